@@ -1,0 +1,80 @@
+cmake_minimum_required(VERSION 3.10)
+project(uwb_novelty_ekf)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
+
+find_package(catkin REQUIRED COMPONENTS message_generation std_msgs)
+catkin_python_setup()
+find_package(Eigen3 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core dnn)
+find_package(mrpt-bayes REQUIRED)
+
+include_directories(include ${catkin_INCLUDE_DIRS})
+
+add_message_files(FILES AnchorRange.msg NoveltyScores.msg UwbRanges.msg)
+generate_messages(DEPENDENCIES std_msgs)
+
+catkin_package(
+  INCLUDE_DIRS include
+  LIBRARIES uwb_novelty_ekf_core
+  CATKIN_DEPENDS message_runtime std_msgs
+  DEPENDS EIGEN3 OpenCV
+)
+
+# ---------------------------------------------------------------------------
+# ROS-free core: anchors, mapping functions, autoencoder runner, MRPT EKF,
+# per-message pipeline, configuration file. Links MRPT, Eigen and OpenCV only.
+# ---------------------------------------------------------------------------
+add_library(uwb_novelty_ekf_core
+  src/core/anchors.cpp
+  src/core/autoencoder.cpp
+  src/core/config_file.cpp
+  src/core/mrpt_1x1_instantiation.cpp
+  src/core/novelty_mapping.cpp
+  src/core/pipeline.cpp
+  src/core/range_ekf.cpp
+  src/core/trilateration.cpp
+  src/core/yaml_reader.cpp
+)
+target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn)
+set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
+install(TARGETS uwb_novelty_ekf_core
+  ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
+  RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
+install(DIRECTORY models DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+# ---------------------------------------------------------------------------
+# Benchmark (Google Benchmark): its own target, not built by default and not a
+# test.  `catkin_make uwb_novelty_ekf_benchmark` (or `make` of that target).
+# ---------------------------------------------------------------------------
+find_package(benchmark QUIET)
+if(benchmark_FOUND)
+  add_executable(uwb_novelty_ekf_benchmark EXCLUDE_FROM_ALL test/benchmark/pipeline_benchmark.cpp)
+  target_link_libraries(uwb_novelty_ekf_benchmark uwb_novelty_ekf_core benchmark::benchmark)
+  target_compile_definitions(uwb_novelty_ekf_benchmark PRIVATE
+    UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data")
+  install(TARGETS uwb_novelty_ekf_benchmark OPTIONAL RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+endif()
+
+# ---------------------------------------------------------------------------
+# Tests (no ROS master needed for the gtests)
+# ---------------------------------------------------------------------------
+if(CATKIN_ENABLE_TESTING)
+  set(UWB_CORE_TESTS
+    test_anchors test_novelty_mapping test_trilateration test_range_ekf
+    test_autoencoder test_pipeline test_config_file)
+  foreach(t ${UWB_CORE_TESTS})
+    catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
+    target_link_libraries(${t} uwb_novelty_ekf_core)
+    target_compile_definitions(${t} PRIVATE UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data")
+  endforeach()
+endif()

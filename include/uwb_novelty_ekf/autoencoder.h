@@ -1,0 +1,56 @@
+// Runs the novelty autoencoder (ONNX, through OpenCV dnn) on one vector of ranges.
+#pragma once
+
+#include <opencv2/core/mat.hpp>
+#include <opencv2/dnn/dnn.hpp>
+
+#include <string>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+/// The sidecar YAML next to a model (MODEL.yaml for MODEL.onnx), written by
+/// train_autoencoder. Inputs are normalised per anchor: (r - range_min) / (range_max - range_min).
+struct AutoencoderMetadata
+{
+  std::vector<std::string> anchor_ids;  ///< input order
+  std::vector<double> range_min;        ///< m, per input
+  std::vector<double> range_max;        ///< m, per input
+};
+
+/// Not thread-safe (cv::dnn::Net is not): one instance per filter, used under its lock.
+class Autoencoder
+{
+public:
+  /// Loads `onnx_path` with cv::dnn::readNetFromONNX and its sidecar (`sidecar_path`, or
+  /// the ONNX path with the extension replaced by .yaml when empty). Runs one forward pass
+  /// to check that the network's output size equals the sidecar's input size.
+  /// Throws ModelError naming the file and what is wrong.
+  static Autoencoder load(const std::string& onnx_path, const std::string& sidecar_path = "");
+
+  /// The sidecar path used for a model path when none is given.
+  static std::string defaultSidecarPath(const std::string& onnx_path);
+
+  /// Throws ModelError (naming the model file) unless the model's anchor ids equal
+  /// `configured_ids`, in the same order.
+  void checkAnchors(const std::vector<std::string>& configured_ids) const;
+
+  std::size_t inputSize() const { return meta_.anchor_ids.size(); }
+  const AutoencoderMetadata& metadata() const { return meta_; }
+  const std::string& modelPath() const { return onnx_path_; }
+
+  /// One forward pass. `ranges_m` has inputSize() ranges in metres in model order;
+  /// writes the de-normalised reconstruction (m) and the per-anchor novelty score
+  /// |reconstructed - input| in normalised units. No allocation after the first call.
+  void run(const double* ranges_m, double* reconstructed_m, double* scores);
+
+private:
+  Autoencoder() = default;
+
+  std::string onnx_path_;
+  AutoencoderMetadata meta_;
+  cv::dnn::Net net_;
+  cv::Mat input_;   // 1 x N, CV_32F
+  cv::Mat output_;  // 1 x N, CV_32F
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,25 @@
+// Exceptions thrown by the core library. Every message names the offending entry
+// (parameter, anchor, file) and the reason, so that a driver can print it as is.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+
+namespace uwb_novelty_ekf
+{
+/// An invalid configuration value: a parameter out of range, a malformed anchor list,
+/// an unknown key in a configuration file.
+class ConfigError : public std::invalid_argument
+{
+public:
+  using std::invalid_argument::invalid_argument;
+};
+
+/// An autoencoder model that cannot be used: missing file, malformed sidecar, input size
+/// or anchor ids that do not match the configured anchors.
+class ModelError : public std::runtime_error
+{
+public:
+  using std::runtime_error::runtime_error;
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,37 @@
+// Mapping functions from a novelty score (normalised units) to the measurement variance
+// (m^2) and the range bias (m) of the EKF correction step (paper, Sec. "Adaptive robot
+// localization with EKF"). Both are rectified linear maps.
+#pragma once
+
+namespace uwb_novelty_ekf
+{
+struct NoveltyMappingParams
+{
+  // Variance ramp. The paper gives the clamp [0.001, 0.1] m^2 and says scores below about
+  // 0.025 are "close to nominal"; it does not say where the ramp reaches 0.1. We put that
+  // upper breakpoint at 0.10: four times the nominal threshold, above the highest average
+  // score of any scenario in Table 1 (0.042), so an NLoS range reaches the ceiling only
+  // when its score is well outside what the paper saw on average.
+  double score_nominal = 0.025;    ///< at or below: variance_min
+  double score_saturation = 0.10;  ///< at or above: variance_max
+  double variance_min = 0.001;     ///< m^2
+  double variance_max = 0.1;       ///< m^2
+
+  // Bias: min(bias_slope * score + bias_offset, bias_max), paper's fitted values.
+  double bias_slope = 0.885;   ///< m per unit of score
+  double bias_offset = 0.115;  ///< m, the bias at zero score (walls bias even LoS ranges)
+  double bias_max = 0.5;       ///< m
+
+  /// Throws ConfigError naming the first invalid parameter.
+  void validate() const;
+};
+
+/// Measurement variance for a score: variance_min up to score_nominal, a straight line up
+/// to variance_max at score_saturation, variance_max beyond. A non-finite score (an
+/// autoencoder that produced NaN) is treated as maximally novel.
+double varianceFromScore(const NoveltyMappingParams& p, double score);
+
+/// Range bias for a score: min(bias_slope * score + bias_offset, bias_max). A non-finite
+/// score gives bias_max.
+double biasFromScore(const NoveltyMappingParams& p, double score);
+}  // namespace uwb_novelty_ekf

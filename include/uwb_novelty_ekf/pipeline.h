@@ -1,0 +1,199 @@
+// The per-message pipeline: the one class that the nodelet, the node and the offline
+// replay tool drive. Validate ranges -> autoencoder novelty scores -> variance and bias
+// per range -> predict to the stamp -> one EKF update per range.
+#pragma once
+
+#include "uwb_novelty_ekf/anchors.h"
+#include "uwb_novelty_ekf/autoencoder.h"
+#include "uwb_novelty_ekf/novelty_mapping.h"
+#include "uwb_novelty_ekf/range_ekf.h"
+
+#include <Eigen/Core>
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+enum class FilterMode
+{
+  kStatic,       ///< fixed variance (static_variance), no bias, no autoencoder: the paper's baseline
+  kNoveltyCov,   ///< variance from the novelty score, no bias
+  kNoveltyFull,  ///< variance and bias from the novelty score: the paper's Nov-EKF
+};
+const char* toString(FilterMode mode);
+/// "static" | "novelty_cov" | "novelty_full"; throws ConfigError otherwise.
+FilterMode parseFilterMode(const std::string& name);
+
+/// Why a range was not used. Counted per cause, per anchor and in total.
+enum class RangeRejection : std::uint8_t
+{
+  kNone = 0,
+  kNonFinite,       ///< NaN or inf
+  kNonPositive,     ///< <= 0
+  kAboveMaxRange,   ///< > max_range
+  kUnknownAnchor,   ///< id not in the configuration
+  kDuplicateAnchor, ///< a second range from the same anchor in one message (the first is kept)
+  kStaleStamp,      ///< message older than the previous one (out of order)
+  kInvalidStamp,    ///< message stamp not finite
+  kGated,           ///< innovation gate (NIS above gate_threshold)
+  kCount
+};
+constexpr std::size_t kNumRangeRejections = static_cast<std::size_t>(RangeRejection::kCount);
+/// snake_case name of a cause ("non_finite", "gated", ...), as shown by diagnostics.
+const char* toString(RangeRejection cause);
+
+struct PipelineParams
+{
+  FilterMode mode = FilterMode::kNoveltyFull;
+  EkfParams ekf;                 ///< accel_noise_density, tag_height, gate_threshold
+  NoveltyMappingParams mapping;  ///< score -> variance, score -> bias
+  double static_variance = 0.01;       ///< m^2, range variance in static mode (paper: 0.01)
+  double max_range = 100.0;            ///< m, longer ranges are rejected
+  double time_jump_reset = 1.0;        ///< s, a stamp this much older than the last one resets the filter
+  double init_window = 1.0;            ///< s, ranges of different messages combined for initialisation
+  double init_velocity_stddev = 1.0;   ///< m/s, initial velocity uncertainty
+  double divergence_variance = 1.0e4;  ///< m^2, position variance (trace) above which the filter re-initialises
+
+  /// Throws ConfigError naming the first invalid parameter.
+  void validate() const;
+};
+
+struct RangeInput
+{
+  std::string anchor_id;
+  double range = 0.0;  ///< m, raw
+};
+
+/// What the pipeline made of one range: the content of one NoveltyScores entry.
+/// Fields that were not computed are NaN (every field of a range whose anchor is unknown
+/// or whose value is invalid; score and reconstruction in static mode).
+struct RangeOutcome
+{
+  std::string anchor_id;
+  double range = 0.0;          ///< m, raw input
+  double reconstructed = 0.0;  ///< m, autoencoder reconstruction
+  double score = 0.0;          ///< normalised units
+  double variance = 0.0;       ///< m^2 used in the update
+  double bias = 0.0;           ///< m subtracted from the range
+  double nis = 0.0;            ///< normalised innovation squared of the update (NaN if none)
+  bool used = false;           ///< applied in an update or in the initialisation
+  RangeRejection rejection = RangeRejection::kNone;
+};
+
+enum class MessageOutcome
+{
+  kUpdated,                 ///< predicted to the stamp and updated (or predicted only, if no range was valid)
+  kInitialised,             ///< this message completed the initialisation
+  kAwaitingInitialisation,  ///< valid ranges buffered; fewer than 3 anchors so far
+  kEmpty,                   ///< no range at all: filter untouched
+  kStaleStamp,              ///< older than the previous message: filter untouched
+  kInvalidStamp,            ///< non-finite stamp: filter untouched
+};
+const char* toString(MessageOutcome outcome);
+
+struct PipelineOutput
+{
+  double stamp = 0.0;
+  MessageOutcome outcome = MessageOutcome::kEmpty;
+  bool reset_by_time_jump = false;  ///< the filter was reset before this message (looping bag)
+  bool reset_by_divergence = false; ///< the filter was reset after this message
+  bool initialised = false;
+  Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< [x, y, vx, vy]
+  Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();
+  std::vector<RangeOutcome> ranges;  ///< one per input range, input order
+};
+
+struct AnchorStatistics
+{
+  std::uint64_t received = 0;  ///< ranges naming this anchor, valid or not
+  std::uint64_t used = 0;
+  std::array<std::uint64_t, kNumRangeRejections> rejected{};
+  double last_stamp = 0.0;     ///< stamp of the last valid range
+  bool has_range = false;
+  double last_score = 0.0;     ///< NaN in static mode
+  double score_sum = 0.0;      ///< sum of scores of valid ranges (for a running mean)
+  std::uint64_t score_count = 0;
+};
+
+struct PipelineCounters
+{
+  std::uint64_t messages = 0;
+  std::uint64_t empty_messages = 0;
+  std::uint64_t stale_messages = 0;
+  std::uint64_t invalid_stamp_messages = 0;
+  std::uint64_t initialisations = 0;
+  std::uint64_t time_jump_resets = 0;
+  std::uint64_t divergence_resets = 0;
+  std::uint64_t internal_errors = 0;  ///< exceptions caught inside process() (should stay 0)
+  std::array<std::uint64_t, kNumRangeRejections> rejected{};  ///< all anchors, known or not
+};
+
+class NoveltyPipeline
+{
+public:
+  /// Throws ConfigError for invalid parameters, or a novelty mode without a model, and
+  /// ModelError when the model's anchors differ from `anchors`.
+  NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model);
+
+  /// Replaces the parameters from the next message on (validated as in the constructor;
+  /// on error nothing changes). The filter state is kept.
+  void setParams(const PipelineParams& params);
+  const PipelineParams& params() const { return params_; }
+
+  /// Processes one ranging epoch. Never throws; the returned reference is valid until the
+  /// next call. Not thread-safe: drivers serialise calls (and setParams) with a lock.
+  const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges) noexcept;
+
+  /// Forgets the state: the next messages re-initialise by trilateration.
+  void reset();
+  /// Sets the position (velocity zero) with the given position covariance, as at `stamp`.
+  /// Throws ConfigError for a non-finite pose or a covariance that is not positive definite.
+  void resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance);
+
+  bool initialised() const { return initialised_; }
+  bool hasModel() const { return model_.has_value(); }
+  const AnchorSet& anchors() const { return anchors_; }
+  const PipelineCounters& counters() const { return counters_; }
+  const std::vector<AnchorStatistics>& anchorStatistics() const { return anchor_stats_; }
+  /// Current estimate (as of the last processed message).
+  Eigen::Vector4d state() const { return ekf_.state(); }
+  Eigen::Matrix4d covariance() const { return ekf_.covariance(); }
+
+private:
+  struct BufferedRange
+  {
+    bool valid = false;
+    double range = 0.0;
+    double stamp = 0.0;
+  };
+
+  void processUnchecked(double stamp, const std::vector<RangeInput>& ranges);
+  void validateRanges(const std::vector<RangeInput>& ranges);
+  void rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause);
+  bool tryInitialise(double stamp);
+  void computeNovelty();
+  void updateFilter();
+  void recordStatistics(double stamp);
+  bool usesModel() const { return params_.mode != FilterMode::kStatic; }
+
+  AnchorSet anchors_;
+  PipelineParams params_;
+  std::optional<Autoencoder> model_;
+  RangeEkf ekf_;
+  bool initialised_ = false;
+  bool has_last_stamp_ = false;
+  double last_stamp_ = 0.0;
+  PipelineOutput out_;
+  PipelineCounters counters_;
+  std::vector<AnchorStatistics> anchor_stats_;
+  std::vector<BufferedRange> init_buffer_;  // per anchor, while not initialised
+  // Per-message scratch, sized to the anchors once.
+  std::vector<int> range_of_anchor_;        // index in out_.ranges of the valid range, or -1
+  std::vector<std::size_t> anchor_of_range_;  // anchor index per out_.ranges entry (max: unknown id)
+  std::vector<double> ae_input_, ae_reconstruction_, ae_scores_;
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,125 @@
+// Constant-velocity EKF over UWB ranges, built on MRPT's CKalmanFilterCapable.
+#pragma once
+
+#include <mrpt/math/CMatrixFixed.h>
+#include <mrpt/math/MatrixVectorBase.h>
+
+// libmrpt-math ships no instantiation of the 1x1 in-place subtraction, yet the base
+// class's default OnSubstractObservationVectors references it when OBS_SIZE = 1. Declare
+// the specialization here (before the KF header instantiates it); it is defined once in
+// src/core/mrpt_1x1_instantiation.cpp.
+namespace mrpt::math
+{
+template <>
+void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfsubs(
+    const CMatrixFixed<double, 1, 1>& m2);
+}  // namespace mrpt::math
+
+// MRPT 2.5's runOneKalmanIteration() ends with MRPT_LOG_DEBUG(mrpt::format(...)), which
+// formats four floats on every iteration even when debug output is off: 40% of an
+// iteration here. Macros expand where the template is defined, so redefining the macro
+// around this include makes that one message lazy (still logged when DEBUG is visible).
+#include <mrpt/system/COutputLogger.h>
+#pragma push_macro("MRPT_LOG_DEBUG")
+#undef MRPT_LOG_DEBUG
+#define MRPT_LOG_DEBUG(_STRING)                                  \
+  do                                                             \
+  {                                                              \
+    if (this->isLoggingLevelVisible(::mrpt::system::LVL_DEBUG))  \
+      this->logStr(::mrpt::system::LVL_DEBUG, _STRING);          \
+  } while (0)
+#include <mrpt/bayes/CKalmanFilterCapable.h>
+#pragma pop_macro("MRPT_LOG_DEBUG")
+
+#include <Eigen/Core>
+
+namespace uwb_novelty_ekf
+{
+struct EkfParams
+{
+  /// Spectral density of the white acceleration driving the constant-velocity model, per
+  /// axis (m^2/s^3). Q over dt is q * [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis.
+  double accel_noise_density = 0.5;
+  /// z of the tag in the world frame (m): the robot moves in a plane.
+  double tag_height = 0.0;
+  /// Normalised innovation squared above which a range is rejected (1 degree of freedom;
+  /// 9 = 3 sigma). 0 disables the gate.
+  double gate_threshold = 0.0;
+
+  void validate() const;
+};
+
+/// What happened to one range in update().
+struct RangeUpdate
+{
+  bool applied = false;      ///< false: rejected by the NIS gate
+  double innovation = 0.0;   ///< m, corrected range minus predicted range
+  double nis = 0.0;          ///< innovation^2 / S
+};
+
+/// State [x, y, vx, vy] in the world frame. One runOneKalmanIteration() per range, so that
+/// each range has its own variance (MRPT asks for one R per iteration); the first range
+/// of an epoch carries the prediction over dt, the others use dt = 0 (no prediction).
+/// All ranges of an epoch are linearised at the epoch's predicted state, which makes the
+/// sequence of scalar updates exactly equal to one batch EKF update with a diagonal R.
+class RangeEkf : public mrpt::bayes::CKalmanFilterCapable<4, 1, 0, 1>
+{
+public:
+  using Vector4 = Eigen::Matrix<double, 4, 1>;
+  using Matrix4 = Eigen::Matrix<double, 4, 4>;
+
+  explicit RangeEkf(const EkfParams& params);
+
+  /// Replaces the parameters (validated by the caller); applies from the next iteration.
+  void setParams(const EkfParams& params) { params_ = params; }
+  const EkfParams& params() const { return params_; }
+
+  /// Sets state and covariance (covariance is symmetrised and repaired if not PD).
+  void reset(const Vector4& x, const Matrix4& P);
+
+  /// Starts an epoch dt seconds after the previous one. The prediction itself is applied
+  /// by the epoch's first update(), or by predictOnly() when the epoch has no range.
+  void beginEpoch(double dt);
+  /// Applies the epoch's pending prediction without an observation.
+  void predictOnly();
+  /// One range update: `corrected_range` = raw range - bias, with its variance (m^2).
+  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance);
+
+  /// State and covariance as they would be after the pending prediction of this epoch.
+  Vector4 state() const;
+  Matrix4 covariance() const;
+  /// Predicted range to `anchor` from the predicted state of the current epoch.
+  double predictedRange(const Eigen::Vector3d& anchor) const;
+
+protected:
+  void OnGetAction(KFArray_ACT& out_u) const override;
+  void OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const override;
+  void OnTransitionJacobian(KFMatrix_VxV& out_F) const override;
+  void OnTransitionNoise(KFMatrix_VxV& out_Q) const override;
+  void OnGetObservationNoise(KFMatrix_OxO& out_R) const override;
+  void OnGetObservationsAndDataAssociation(vector_KFArray_OBS& out_z, std::vector<int>& out_data_association,
+                                           const vector_KFArray_OBS& in_all_predictions, const KFMatrix& in_S,
+                                           const std::vector<size_t>& in_lm_indices_in_S,
+                                           const KFMatrix_OxO& in_R) override;
+  void OnObservationModel(const std::vector<size_t>& idx_landmarks_to_predict,
+                          vector_KFArray_OBS& out_predictions) const override;
+  void OnObservationJacobians(size_t idx_landmark_to_predict, KFMatrix_OxV& Hx, KFMatrix_OxF& Hy) const override;
+  void OnPostIteration() override;
+
+private:
+  /// Range and its Jacobian at the linearisation point.
+  void linearise(const Eigen::Vector3d& anchor);
+  void keepCovarianceSymmetricPositiveDefinite();
+
+  EkfParams params_;
+  double pending_dt_ = 0.0;          // prediction not yet applied in this epoch
+  Vector4 linearisation_point_ = Vector4::Zero();
+  // Inputs of the current iteration, read by the MRPT callbacks.
+  double obs_range_ = 0.0;
+  double obs_variance_ = 1.0;
+  double h0_ = 0.0;                  // range at the linearisation point
+  Eigen::Matrix<double, 1, 4> H0_ = Eigen::Matrix<double, 1, 4>::Zero();
+  bool has_observation_ = false;
+  RangeUpdate last_update_;
+};
+}  // namespace uwb_novelty_ekf

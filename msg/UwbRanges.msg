@@ -1,0 +1,3 @@
+# One ranging epoch: one or several anchors.
+std_msgs/Header header          # stamp = measurement time; frame_id = tag frame
+AnchorRange[] ranges

@@ -1,0 +1,187 @@
+#include "uwb_novelty_ekf/config_file.h"
+
+#include "uwb_novelty_ekf/errors.h"
+#include "yaml_reader.h"
+
+#include <algorithm>
+#include <functional>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+using Setter = std::function<void(Config&, const cv::FileNode&, const std::string& where)>;
+
+double readNumber(const cv::FileNode& n, const std::string& where)
+{
+  if (!(n.isReal() || n.isInt()))
+    throw ConfigError(where + ": expected a number");
+  return n.real();
+}
+
+std::string readString(const cv::FileNode& n, const std::string& where)
+{
+  if (!n.isString())
+    throw ConfigError(where + ": expected a string");
+  return n.string();
+}
+
+Setter number(double PipelineParams::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.*field = readNumber(n, w); };
+}
+Setter mappingNumber(double NoveltyMappingParams::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.mapping.*field = readNumber(n, w); };
+}
+Setter ekfNumber(double EkfParams::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.ekf.*field = readNumber(n, w); };
+}
+Setter text(std::string Config::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.*field = readString(n, w); };
+}
+
+std::vector<Anchor> readAnchors(const cv::FileNode& node, const std::string& where)
+{
+  if (!node.isSeq())
+    throw ConfigError(where + ": expected a list of {id: ..., position: [x, y, z]}");
+  std::vector<Anchor> anchors;
+  for (std::size_t i = 0; i < node.size(); ++i)
+  {
+    const cv::FileNode item = node[static_cast<int>(i)];
+    const std::string at = where + "[" + std::to_string(i) + "]";
+    if (!item.isMap())
+      throw ConfigError(at + ": expected {id: ..., position: [x, y, z]}");
+    for (const std::string& key : item.keys())
+      if (key != "id" && key != "position")
+        throw ConfigError(at + ": unknown key '" + key + "' (known: id, position)");
+    Anchor a;
+    const cv::FileNode id = item["id"];
+    if (id.isString())
+      a.id = id.string();
+    else if (id.isInt())
+      a.id = std::to_string(static_cast<int>(id));
+    else
+      throw ConfigError(at + ".id: expected a string");
+    if (item["position"].empty())
+      throw ConfigError(at + " (id '" + a.id + "'): missing position");
+    const std::vector<double> p = detail::readNumbers(item["position"], at + ".position");
+    if (p.size() != 3)
+      throw ConfigError(at + ".position: expected [x, y, z], got " + std::to_string(p.size()) + " numbers");
+    a.position = Eigen::Vector3d(p[0], p[1], p[2]);
+    anchors.push_back(a);
+  }
+  return anchors;
+}
+
+const std::vector<std::pair<std::string, Setter>>& schema()
+{
+  static const std::vector<std::pair<std::string, Setter>> table = {
+      {"world_frame", text(&Config::world_frame)},
+      {"base_frame", text(&Config::base_frame)},
+      {"odom_frame", text(&Config::odom_frame)},
+      {"tag_height", ekfNumber(&EkfParams::tag_height)},
+      {"anchors", [](Config& c, const cv::FileNode& n, const std::string& w) { c.anchors = readAnchors(n, w); }},
+      {"model", text(&Config::model)},
+      {"mode", [](Config& c, const cv::FileNode& n, const std::string& w) {
+         c.params.mode = parseFilterMode(readString(n, w));
+       }},
+      {"score_nominal", mappingNumber(&NoveltyMappingParams::score_nominal)},
+      {"score_saturation", mappingNumber(&NoveltyMappingParams::score_saturation)},
+      {"variance_min", mappingNumber(&NoveltyMappingParams::variance_min)},
+      {"variance_max", mappingNumber(&NoveltyMappingParams::variance_max)},
+      {"bias_slope", mappingNumber(&NoveltyMappingParams::bias_slope)},
+      {"bias_offset", mappingNumber(&NoveltyMappingParams::bias_offset)},
+      {"bias_max", mappingNumber(&NoveltyMappingParams::bias_max)},
+      {"static_variance", number(&PipelineParams::static_variance)},
+      {"accel_noise_density", ekfNumber(&EkfParams::accel_noise_density)},
+      {"gate_threshold", ekfNumber(&EkfParams::gate_threshold)},
+      {"max_range", number(&PipelineParams::max_range)},
+      {"time_jump_reset", number(&PipelineParams::time_jump_reset)},
+      {"init_window", number(&PipelineParams::init_window)},
+      {"init_velocity_stddev", number(&PipelineParams::init_velocity_stddev)},
+      {"divergence_variance", number(&PipelineParams::divergence_variance)},
+  };
+  return table;
+}
+
+bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
+
+std::string dirName(const std::string& path)
+{
+  const std::size_t slash = path.find_last_of('/');
+  return slash == std::string::npos ? "." : (slash == 0 ? "/" : path.substr(0, slash));
+}
+}  // namespace
+
+const std::vector<std::string>& configKeys()
+{
+  static const std::vector<std::string> keys = [] {
+    std::vector<std::string> k;
+    for (const auto& entry : schema())
+      k.push_back(entry.first);
+    return k;
+  }();
+  return keys;
+}
+
+Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir)
+{
+  cv::FileStorage fs = detail::openYamlText(yaml_text, origin);
+  const cv::FileNode root = fs.root();
+  Config config;
+  const auto& table = schema();
+  for (const std::string& key : root.keys())
+  {
+    const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
+    if (it == table.end())
+      throw ConfigError(origin + ": unknown key '" + key + "' (see README.md, Configuration, for the keys)");
+    try
+    {
+      it->second(config, root[key], key);
+    }
+    catch (const ConfigError& e)
+    {
+      throw ConfigError(origin + ": " + e.what());
+    }
+  }
+  if (config.anchors.empty())
+    throw ConfigError(origin + ": anchors: missing (a list of {id: ..., position: [x, y, z]})");
+  if (!config.model.empty() && !isAbsolute(config.model))
+    config.model = base_dir + "/" + config.model;
+  try
+  {
+    AnchorSet validated(config.anchors);
+    config.params.validate();
+  }
+  catch (const ConfigError& e)
+  {
+    throw ConfigError(origin + ": " + e.what());
+  }
+  return config;
+}
+
+Config loadConfigFile(const std::string& path)
+{
+  return parseConfig(detail::readTextFile(path), path, dirName(path));
+}
+
+std::optional<Autoencoder> loadConfiguredModel(const Config& config)
+{
+  if (config.model.empty())
+    return std::nullopt;
+  Autoencoder model = Autoencoder::load(config.model);
+  std::vector<std::string> ids;
+  for (const Anchor& a : config.anchors)
+    ids.push_back(a.id);
+  model.checkAnchors(ids);
+  return model;
+}
+
+NoveltyPipeline makePipeline(const Config& config)
+{
+  return NoveltyPipeline(AnchorSet(config.anchors), config.params, loadConfiguredModel(config));
+}
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,405 @@
+#include "uwb_novelty_ekf/pipeline.h"
+
+#include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/trilateration.h"
+
+#include <Eigen/Cholesky>
+
+#include <cmath>
+#include <limits>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr std::size_t kUnknown = std::numeric_limits<std::size_t>::max();
+
+void requirePositiveFinite(const char* name, double v)
+{
+  if (!std::isfinite(v) || !(v > 0.0))
+    throw ConfigError(std::string(name) + ": must be finite and > 0, got " + std::to_string(v));
+}
+}  // namespace
+
+const char* toString(FilterMode mode)
+{
+  switch (mode)
+  {
+    case FilterMode::kStatic: return "static";
+    case FilterMode::kNoveltyCov: return "novelty_cov";
+    case FilterMode::kNoveltyFull: return "novelty_full";
+  }
+  return "unknown";
+}
+
+FilterMode parseFilterMode(const std::string& name)
+{
+  for (FilterMode m : {FilterMode::kStatic, FilterMode::kNoveltyCov, FilterMode::kNoveltyFull})
+    if (name == toString(m))
+      return m;
+  throw ConfigError("mode: '" + name + "' is not one of static, novelty_cov, novelty_full");
+}
+
+const char* toString(RangeRejection cause)
+{
+  switch (cause)
+  {
+    case RangeRejection::kNone: return "none";
+    case RangeRejection::kNonFinite: return "non_finite";
+    case RangeRejection::kNonPositive: return "non_positive";
+    case RangeRejection::kAboveMaxRange: return "above_max_range";
+    case RangeRejection::kUnknownAnchor: return "unknown_anchor";
+    case RangeRejection::kDuplicateAnchor: return "duplicate_anchor";
+    case RangeRejection::kStaleStamp: return "stale_stamp";
+    case RangeRejection::kInvalidStamp: return "invalid_stamp";
+    case RangeRejection::kGated: return "gated";
+    case RangeRejection::kCount: break;
+  }
+  return "unknown";
+}
+
+const char* toString(MessageOutcome outcome)
+{
+  switch (outcome)
+  {
+    case MessageOutcome::kUpdated: return "updated";
+    case MessageOutcome::kInitialised: return "initialised";
+    case MessageOutcome::kAwaitingInitialisation: return "awaiting_initialisation";
+    case MessageOutcome::kEmpty: return "empty";
+    case MessageOutcome::kStaleStamp: return "stale_stamp";
+    case MessageOutcome::kInvalidStamp: return "invalid_stamp";
+  }
+  return "unknown";
+}
+
+void PipelineParams::validate() const
+{
+  ekf.validate();
+  mapping.validate();
+  requirePositiveFinite("static_variance", static_variance);
+  requirePositiveFinite("max_range", max_range);
+  requirePositiveFinite("time_jump_reset", time_jump_reset);
+  requirePositiveFinite("init_window", init_window);
+  requirePositiveFinite("init_velocity_stddev", init_velocity_stddev);
+  requirePositiveFinite("divergence_variance", divergence_variance);
+}
+
+NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model)
+  : anchors_(std::move(anchors)), model_(std::move(model)), ekf_(params.ekf)
+{
+  if (anchors_.size() < 3)
+    throw ConfigError("anchors: at least 3 anchors are needed, got " + std::to_string(anchors_.size()));
+  if (model_)
+    model_->checkAnchors(anchors_.ids());
+  setParams(params);
+  const std::size_t n = anchors_.size();
+  anchor_stats_.assign(n, AnchorStatistics{});
+  init_buffer_.assign(n, BufferedRange{});
+  range_of_anchor_.assign(n, -1);
+  ae_input_.assign(n, 0.0);
+  ae_reconstruction_.assign(n, 0.0);
+  ae_scores_.assign(n, 0.0);
+}
+
+void NoveltyPipeline::setParams(const PipelineParams& params)
+{
+  params.validate();
+  if (params.mode != FilterMode::kStatic && !model_)
+    throw ConfigError(std::string("mode: '") + toString(params.mode) +
+                      "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
+  params_ = params;
+  ekf_.setParams(params_.ekf);
+}
+
+void NoveltyPipeline::reset()
+{
+  initialised_ = false;
+  for (BufferedRange& b : init_buffer_)
+    b.valid = false;
+}
+
+void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance)
+{
+  if (!std::isfinite(stamp) || !position.allFinite() || !position_covariance.allFinite())
+    throw ConfigError("reset pose: stamp, position and covariance must be finite");
+  const Eigen::Matrix2d sym = 0.5 * (position_covariance + position_covariance.transpose());
+  if (sym.llt().info() != Eigen::Success)
+    throw ConfigError("reset pose: the position covariance must be positive definite");
+  Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
+  P.topLeftCorner<2, 2>() = sym;
+  P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
+  ekf_.reset(Eigen::Vector4d(position.x(), position.y(), 0.0, 0.0), P);
+  initialised_ = true;
+  has_last_stamp_ = true;
+  last_stamp_ = stamp;
+}
+
+const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<RangeInput>& ranges) noexcept
+{
+  try
+  {
+    processUnchecked(stamp, ranges);
+  }
+  catch (const std::exception&)
+  {
+    // Nothing in the pipeline is expected to throw (inputs are validated first). Should an
+    // OpenCV or MRPT call fail anyway, drop this message's effect and start over cleanly.
+    ++counters_.internal_errors;
+    reset();
+    out_.initialised = false;
+  }
+  return out_;
+}
+
+void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInput>& ranges)
+{
+  ++counters_.messages;
+  out_.stamp = stamp;
+  out_.reset_by_time_jump = false;
+  out_.reset_by_divergence = false;
+  out_.ranges.resize(ranges.size());
+
+  if (!std::isfinite(stamp))
+  {
+    ++counters_.invalid_stamp_messages;
+    rejectAll(ranges, RangeRejection::kInvalidStamp);
+    out_.outcome = MessageOutcome::kInvalidStamp;
+  }
+  else if (ranges.empty())
+  {
+    ++counters_.empty_messages;
+    out_.outcome = MessageOutcome::kEmpty;
+  }
+  else if (has_last_stamp_ && stamp < last_stamp_ && last_stamp_ - stamp <= params_.time_jump_reset)
+  {
+    ++counters_.stale_messages;
+    rejectAll(ranges, RangeRejection::kStaleStamp);
+    out_.outcome = MessageOutcome::kStaleStamp;
+  }
+  else
+  {
+    if (has_last_stamp_ && stamp < last_stamp_)
+    {
+      // A large jump backwards: a looping bag or a restarted clock. Start over.
+      ++counters_.time_jump_resets;
+      out_.reset_by_time_jump = true;
+      reset();
+    }
+    validateRanges(ranges);
+    if (initialised_)
+    {
+      ekf_.beginEpoch(stamp - last_stamp_);
+      computeNovelty();
+      updateFilter();
+      out_.outcome = MessageOutcome::kUpdated;
+      const Eigen::Matrix4d P = ekf_.covariance();
+      if (!ekf_.state().allFinite() || !P.allFinite() || P(0, 0) + P(1, 1) > params_.divergence_variance)
+      {
+        ++counters_.divergence_resets;
+        out_.reset_by_divergence = true;
+        reset();
+      }
+    }
+    else if (tryInitialise(stamp))
+    {
+      computeNovelty();  // scores for the output; the ranges were spent on the fix
+      for (RangeOutcome& r : out_.ranges)
+        r.used = r.rejection == RangeRejection::kNone;
+      out_.outcome = MessageOutcome::kInitialised;
+    }
+    else
+    {
+      out_.outcome = MessageOutcome::kAwaitingInitialisation;
+    }
+    has_last_stamp_ = true;
+    last_stamp_ = stamp;
+    recordStatistics(stamp);
+  }
+  out_.initialised = initialised_;
+  out_.state = ekf_.state();
+  out_.covariance = ekf_.covariance();
+}
+
+void NoveltyPipeline::rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause)
+{
+  for (std::size_t i = 0; i < ranges.size(); ++i)
+  {
+    RangeOutcome& r = out_.ranges[i];
+    r = RangeOutcome{ranges[i].anchor_id, ranges[i].range, kNaN, kNaN, kNaN, kNaN, kNaN, false, cause};
+    ++counters_.rejected[static_cast<std::size_t>(cause)];
+    if (const auto a = anchors_.indexOf(ranges[i].anchor_id))
+    {
+      ++anchor_stats_[*a].received;
+      ++anchor_stats_[*a].rejected[static_cast<std::size_t>(cause)];
+    }
+  }
+}
+
+void NoveltyPipeline::validateRanges(const std::vector<RangeInput>& ranges)
+{
+  std::fill(range_of_anchor_.begin(), range_of_anchor_.end(), -1);
+  anchor_of_range_.resize(ranges.size());
+  for (std::size_t i = 0; i < ranges.size(); ++i)
+  {
+    const RangeInput& in = ranges[i];
+    RangeOutcome& r = out_.ranges[i];
+    r = RangeOutcome{in.anchor_id, in.range, kNaN, kNaN, kNaN, kNaN, kNaN, false, RangeRejection::kNone};
+    const auto a = anchors_.indexOf(in.anchor_id);
+    anchor_of_range_[i] = a ? *a : kUnknown;
+    if (!a)
+      r.rejection = RangeRejection::kUnknownAnchor;
+    else if (!std::isfinite(in.range))
+      r.rejection = RangeRejection::kNonFinite;
+    else if (!(in.range > 0.0))
+      r.rejection = RangeRejection::kNonPositive;
+    else if (in.range > params_.max_range)
+      r.rejection = RangeRejection::kAboveMaxRange;
+    else if (range_of_anchor_[*a] >= 0)
+      r.rejection = RangeRejection::kDuplicateAnchor;
+    else
+    {
+      range_of_anchor_[*a] = static_cast<int>(i);
+  }
+  }
+}
+
+bool NoveltyPipeline::tryInitialise(double stamp)
+{
+  // Asynchronous (one anchor per message) drivers never deliver 3 ranges at once: keep
+  // the latest valid range per anchor for init_window seconds and trilaterate as soon as
+  // 3 anchors are covered.
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+  {
+    BufferedRange& b = init_buffer_[a];
+    if (range_of_anchor_[a] >= 0)
+      b = BufferedRange{true, out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])].range, stamp};
+    else if (b.valid && stamp - b.stamp > params_.init_window)
+      b.valid = false;
+  }
+  // In novelty_full mode the ranges are biased by at least the bias at score 0 (walls and
+  // furniture bias even line-of-sight ranges): remove it for the fix, as the updates will.
+  const double nominal_bias =
+      params_.mode == FilterMode::kNoveltyFull ? biasFromScore(params_.mapping, 0.0) : 0.0;
+  std::vector<Eigen::Vector3d> positions;
+  std::vector<double> ranges, variances;
+  Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+  {
+    centroid += anchors_[a].position.head<2>() / static_cast<double>(anchors_.size());
+    if (!init_buffer_[a].valid)
+      continue;
+    positions.push_back(anchors_[a].position);
+    ranges.push_back(std::max(init_buffer_[a].range - nominal_bias, 0.0));
+    variances.push_back(params_.static_variance);
+  }
+  if (positions.size() < 3)
+    return false;
+  const TrilaterationResult fix = trilaterate(positions, ranges, variances, params_.ekf.tag_height, centroid);
+  if (!fix.ok)
+    return false;
+  // The fix's covariance assumes static_variance; widen it when the residuals say the
+  // ranges were worse than that (NLoS at start-up).
+  const double scale = std::max(1.0, fix.rms_residual * fix.rms_residual / params_.static_variance);
+  Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
+  P.topLeftCorner<2, 2>() = fix.covariance * scale;
+  P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
+  ekf_.reset(Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0), P);
+  initialised_ = true;
+  ++counters_.initialisations;
+  for (BufferedRange& b : init_buffer_)
+    b.valid = false;
+  return true;
+}
+
+void NoveltyPipeline::computeNovelty()
+{
+  const bool novelty = usesModel() && model_;
+  if (novelty)
+  {
+    // The autoencoder sees every configured anchor. An anchor without a valid range in
+    // this message gets the range predicted from the filter's predicted state: that
+    // input is nominal by construction, so it neither raises nor hides the novelty of
+    // the anchors that did report.
+    for (std::size_t a = 0; a < anchors_.size(); ++a)
+      ae_input_[a] = range_of_anchor_[a] >= 0 ? out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])].range
+                                              : ekf_.predictedRange(anchors_[a].position);
+    model_->run(ae_input_.data(), ae_reconstruction_.data(), ae_scores_.data());
+  }
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+  {
+    if (range_of_anchor_[a] < 0)
+      continue;
+    RangeOutcome& r = out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])];
+    if (novelty)
+    {
+      r.reconstructed = ae_reconstruction_[a];
+      r.score = ae_scores_[a];
+    }
+    switch (params_.mode)
+    {
+      case FilterMode::kStatic:
+        r.variance = params_.static_variance;
+        r.bias = 0.0;
+        break;
+      case FilterMode::kNoveltyCov:
+        r.variance = varianceFromScore(params_.mapping, r.score);
+        r.bias = 0.0;
+        break;
+      case FilterMode::kNoveltyFull:
+        r.variance = varianceFromScore(params_.mapping, r.score);
+        r.bias = biasFromScore(params_.mapping, r.score);
+        break;
+    }
+  }
+}
+
+void NoveltyPipeline::updateFilter()
+{
+  bool any = false;
+  for (std::size_t i = 0; i < out_.ranges.size(); ++i)
+  {
+    RangeOutcome& r = out_.ranges[i];
+    if (r.rejection != RangeRejection::kNone)
+      continue;
+    const RangeUpdate u = ekf_.update(anchors_[anchor_of_range_[i]].position, r.range - r.bias, r.variance);
+    any = true;
+    r.nis = u.nis;
+    r.used = u.applied;
+    if (!u.applied)
+      r.rejection = RangeRejection::kGated;
+  }
+  if (!any)
+    ekf_.predictOnly();
+}
+
+void NoveltyPipeline::recordStatistics(double stamp)
+{
+  for (std::size_t i = 0; i < out_.ranges.size(); ++i)
+  {
+    const RangeOutcome& r = out_.ranges[i];
+    const auto cause = static_cast<std::size_t>(r.rejection);
+    if (r.rejection != RangeRejection::kNone)
+      ++counters_.rejected[cause];
+    if (anchor_of_range_[i] == kUnknown)
+      continue;
+    AnchorStatistics& s = anchor_stats_[anchor_of_range_[i]];
+    ++s.received;
+    if (r.rejection != RangeRejection::kNone)
+      ++s.rejected[cause];
+    if (r.used)
+      ++s.used;
+    if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
+    {
+      s.has_range = true;
+      s.last_stamp = stamp;
+      s.last_score = r.score;
+      if (std::isfinite(r.score))
+      {
+        s.score_sum += r.score;
+        ++s.score_count;
+      }
+    }
+  }
+}
+}  // namespace uwb_novelty_ekf

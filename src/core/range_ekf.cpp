@@ -1,0 +1,210 @@
+#include "uwb_novelty_ekf/range_ekf.h"
+
+#include "uwb_novelty_ekf/errors.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include <cmath>
+#include <string>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+// Ranges closer than this (m, 3D) to an anchor have no usable direction.
+constexpr double kMinRangeForJacobian = 1e-6;
+// Eigenvalue floor used when the covariance has to be repaired (m^2 or (m/s)^2).
+constexpr double kMinEigenvalue = 1e-12;
+
+RangeEkf::Matrix4 transition(double dt)
+{
+  RangeEkf::Matrix4 F = RangeEkf::Matrix4::Identity();
+  F(0, 2) = dt;
+  F(1, 3) = dt;
+  return F;
+}
+
+RangeEkf::Matrix4 processNoise(double q, double dt)
+{
+  RangeEkf::Matrix4 Q = RangeEkf::Matrix4::Zero();
+  const double a = q * dt * dt * dt / 3.0, b = q * dt * dt / 2.0, c = q * dt;
+  Q(0, 0) = a; Q(0, 2) = b; Q(2, 0) = b; Q(2, 2) = c;
+  Q(1, 1) = a; Q(1, 3) = b; Q(3, 1) = b; Q(3, 3) = c;
+  return Q;
+}
+}  // namespace
+
+void EkfParams::validate() const
+{
+  if (!std::isfinite(accel_noise_density) || accel_noise_density < 0.0)
+    throw ConfigError("accel_noise_density: must be finite and >= 0, got " + std::to_string(accel_noise_density));
+  if (!std::isfinite(tag_height))
+    throw ConfigError("tag_height: must be finite, got " + std::to_string(tag_height));
+  if (!std::isfinite(gate_threshold) || gate_threshold < 0.0)
+    throw ConfigError("gate_threshold: must be finite and >= 0 (0 disables the gate), got " +
+                      std::to_string(gate_threshold));
+}
+
+RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
+{
+  KF_options.method = mrpt::bayes::kfEKFNaive;
+  KF_options.enable_profiler = false;
+  KF_options.use_analytic_transition_jacobian = true;
+  KF_options.use_analytic_observation_jacobian = true;
+  KF_options.debug_verify_analytic_jacobians = false;  // numeric check asserts with FEAT_SIZE = 0
+  m_xkk.resize(4);
+  m_pkk.setSize(4, 4);
+  reset(Vector4::Zero(), Matrix4::Identity());
+}
+
+void RangeEkf::reset(const Vector4& x, const Matrix4& P)
+{
+  for (int i = 0; i < 4; ++i)
+    m_xkk[i] = x[i];
+  m_pkk.asEigen() = P;
+  keepCovarianceSymmetricPositiveDefinite();
+  pending_dt_ = 0.0;
+  linearisation_point_ = x;
+}
+
+void RangeEkf::beginEpoch(double dt)
+{
+  pending_dt_ = dt;
+  linearisation_point_ = state();
+}
+
+void RangeEkf::predictOnly()
+{
+  if (pending_dt_ == 0.0)
+    return;
+  has_observation_ = false;
+  runOneKalmanIteration();
+  pending_dt_ = 0.0;
+}
+
+RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance)
+{
+  linearise(anchor);
+  obs_range_ = corrected_range;
+  obs_variance_ = variance;
+  has_observation_ = true;
+  last_update_ = RangeUpdate{};
+  runOneKalmanIteration();
+  pending_dt_ = 0.0;
+  return last_update_;
+}
+
+RangeEkf::Vector4 RangeEkf::state() const
+{
+  const Vector4 x(m_xkk[0], m_xkk[1], m_xkk[2], m_xkk[3]);
+  return pending_dt_ == 0.0 ? x : Vector4(transition(pending_dt_) * x);
+}
+
+RangeEkf::Matrix4 RangeEkf::covariance() const
+{
+  const Matrix4 P = m_pkk.asEigen();
+  if (pending_dt_ == 0.0)
+    return P;
+  const Matrix4 F = transition(pending_dt_);
+  return F * P * F.transpose() + processNoise(params_.accel_noise_density, pending_dt_);
+}
+
+double RangeEkf::predictedRange(const Eigen::Vector3d& anchor) const
+{
+  const Eigen::Vector3d tag(linearisation_point_[0], linearisation_point_[1], params_.tag_height);
+  return (tag - anchor).norm();
+}
+
+void RangeEkf::linearise(const Eigen::Vector3d& anchor)
+{
+  const Eigen::Vector3d d(linearisation_point_[0] - anchor.x(), linearisation_point_[1] - anchor.y(),
+                          params_.tag_height - anchor.z());
+  h0_ = d.norm();
+  const double r = std::max(h0_, kMinRangeForJacobian);
+  H0_ << d.x() / r, d.y() / r, 0.0, 0.0;
+}
+
+void RangeEkf::OnGetAction(KFArray_ACT& out_u) const
+{
+  out_u[0] = pending_dt_;
+}
+
+void RangeEkf::OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const
+{
+  const double dt = in_u[0];
+  inout_x[0] += inout_x[2] * dt;
+  inout_x[1] += inout_x[3] * dt;
+  out_skip = (dt == 0.0);  // later ranges of an epoch: the covariance must not change
+}
+
+void RangeEkf::OnTransitionJacobian(KFMatrix_VxV& out_F) const
+{
+  out_F.asEigen() = transition(pending_dt_);
+}
+
+void RangeEkf::OnTransitionNoise(KFMatrix_VxV& out_Q) const
+{
+  out_Q.asEigen() = processNoise(params_.accel_noise_density, pending_dt_);
+}
+
+void RangeEkf::OnGetObservationNoise(KFMatrix_OxO& out_R) const
+{
+  out_R(0, 0) = obs_variance_;
+}
+
+void RangeEkf::OnGetObservationsAndDataAssociation(vector_KFArray_OBS& out_z, std::vector<int>& out_data_association,
+                                                   const vector_KFArray_OBS& in_all_predictions, const KFMatrix& in_S,
+                                                   const std::vector<size_t>& /*in_lm_indices_in_S*/,
+                                                   const KFMatrix_OxO& /*in_R*/)
+{
+  out_z.clear();
+  out_data_association.clear();
+  if (!has_observation_)
+    return;  // prediction only
+  const double innovation = obs_range_ - in_all_predictions[0][0];
+  const double S = in_S(0, 0);
+  last_update_.innovation = innovation;
+  last_update_.nis = innovation * innovation / S;
+  if (params_.gate_threshold > 0.0 && !(last_update_.nis <= params_.gate_threshold))
+    return;  // gated: no update (a NaN NIS is gated too)
+  last_update_.applied = true;
+  KFArray_OBS z;
+  z[0] = obs_range_;
+  out_z.push_back(z);
+}
+
+void RangeEkf::OnObservationModel(const std::vector<size_t>& /*idx_landmarks_to_predict*/,
+                                  vector_KFArray_OBS& out_predictions) const
+{
+  // Linear model around the epoch's linearisation point: h0 + H0 (x - x0).
+  const Vector4 x(m_xkk[0], m_xkk[1], m_xkk[2], m_xkk[3]);
+  out_predictions.resize(1);
+  out_predictions[0][0] = h0_ + H0_.dot(x - linearisation_point_);
+}
+
+void RangeEkf::OnObservationJacobians(size_t /*idx_landmark_to_predict*/, KFMatrix_OxV& Hx,
+                                      KFMatrix_OxF& /*Hy*/) const
+{
+  Hx.asEigen() = H0_;
+}
+
+void RangeEkf::OnPostIteration()
+{
+  // MRPT updates P = (I - K H) P, which drifts from symmetry in floating point.
+  keepCovarianceSymmetricPositiveDefinite();
+}
+
+void RangeEkf::keepCovarianceSymmetricPositiveDefinite()
+{
+  Matrix4 P = m_pkk.asEigen();
+  P = 0.5 * (P + P.transpose()).eval();
+  if (P.allFinite() && P.llt().info() != Eigen::Success)
+  {
+    Eigen::SelfAdjointEigenSolver<Matrix4> eig(P);
+    const Vector4 lambda = eig.eigenvalues().cwiseMax(kMinEigenvalue);
+    P = eig.eigenvectors() * lambda.asDiagonal() * eig.eigenvectors().transpose();
+  }
+  m_pkk.asEigen() = P;
+}
+}  // namespace uwb_novelty_ekf

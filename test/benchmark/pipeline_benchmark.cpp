@@ -1,0 +1,79 @@
+// Per-message cost of the pipeline (6 anchors) against the bare cv::dnn forward pass of
+// the same model. Run: catkin_make uwb_novelty_ekf_benchmark, then
+//   .ws/devel/lib/uwb_novelty_ekf/uwb_novelty_ekf_benchmark
+// Targets (issue 2): novelty_full median <= 2x the bare forward pass and < 20 us.
+#include "uwb_novelty_ekf/config_file.h"
+
+#include <benchmark/benchmark.h>
+#include <opencv2/dnn/dnn.hpp>
+
+#include <cmath>
+#include <vector>
+
+namespace
+{
+using namespace uwb_novelty_ekf;
+
+const std::string kConfig = std::string(UWB_TEST_DATA_DIR) + "/test_config.yaml";
+
+// A figure-8 at 0.5 m/s inside the anchors with 2 cm range noise, one message per 0.1 s.
+std::vector<std::vector<RangeInput>> makeMessages(const Config& cfg, std::size_t count)
+{
+  std::vector<std::vector<RangeInput>> messages(count);
+  unsigned seed = 1;
+  auto noise = [&seed] {
+    seed = seed * 1103515245u + 12345u;
+    return 0.02 * ((static_cast<double>((seed >> 8) & 0xffff) / 65535.0) - 0.5) * 3.46;
+  };
+  for (std::size_t k = 0; k < count; ++k)
+  {
+    const double t = 0.1 * static_cast<double>(k);
+    const Eigen::Vector3d tag(3.0 + 2.0 * std::sin(0.25 * t), 1.5 + 1.0 * std::sin(0.5 * t), cfg.params.ekf.tag_height);
+    for (const Anchor& a : cfg.anchors)
+      messages[k].push_back({a.id, (tag - a.position).norm() + 0.1 + noise()});
+  }
+  return messages;
+}
+
+void runPipeline(benchmark::State& state, FilterMode mode)
+{
+  Config cfg = loadConfigFile(kConfig);
+  cfg.params.mode = mode;
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  const auto messages = makeMessages(cfg, 1000);
+  std::size_t k = 0;
+  double stamp = 0.0;
+  for (auto _ : state)
+  {
+    const PipelineOutput& out = pipeline.process(stamp, messages[k]);
+    benchmark::DoNotOptimize(out.state.data());
+    stamp += 0.1;
+    k = (k + 1) % messages.size();
+  }
+  if (pipeline.counters().internal_errors != 0 || !pipeline.initialised())
+    state.SkipWithError("the pipeline did not track the trajectory");
+}
+
+void BM_PipelineNoveltyFull(benchmark::State& state) { runPipeline(state, FilterMode::kNoveltyFull); }
+void BM_PipelineStatic(benchmark::State& state) { runPipeline(state, FilterMode::kStatic); }
+
+void BM_BareForwardPass(benchmark::State& state)
+{
+  const Config cfg = loadConfigFile(kConfig);
+  cv::dnn::Net net = cv::dnn::readNetFromONNX(cfg.model);
+  cv::Mat input(1, static_cast<int>(cfg.anchors.size()), CV_32F, cv::Scalar(0.5f));
+  cv::Mat output;
+  for (auto _ : state)
+  {
+    net.setInput(input);
+    net.forward(output);
+    benchmark::DoNotOptimize(output.data);
+  }
+}
+
+BENCHMARK(BM_BareForwardPass)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineNoveltyFull)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineStatic)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,139 @@
+#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/errors.h"
+
+#include "test_helpers.h"
+
+#include <gtest/gtest.h>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+const std::string kAnchors =
+    "anchors:\n"
+    "  - {id: \"A0\", position: [0.0, 0.0, 1.5]}\n"
+    "  - {id: \"A1\", position: [6.0, 0.0, 1.5]}\n"
+    "  - {id: \"A2\", position: [6.0, 3.0, 1.5]}\n";
+
+std::string errorOf(const std::string& yaml)
+{
+  try
+  {
+    parseConfig(yaml, "cfg.yaml", "/base");
+  }
+  catch (const ConfigError& e)
+  {
+    return e.what();
+  }
+  return "";
+}
+}  // namespace
+
+TEST(ConfigFile, ReadsTheTestConfiguration)
+{
+  const Config c = test::testConfig();
+  EXPECT_EQ(c.world_frame, "map");
+  EXPECT_EQ(c.base_frame, "base_link");
+  EXPECT_EQ(c.anchors.size(), 6u);
+  EXPECT_EQ(c.anchors[4].id, "A4");
+  EXPECT_DOUBLE_EQ(c.anchors[4].position.z(), 2.1);
+  EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.30);
+  EXPECT_EQ(c.params.mode, FilterMode::kNoveltyFull);
+  EXPECT_EQ(c.model, test::dataPath("test_autoencoder.onnx"));  // relative to the file
+  EXPECT_NO_THROW(makePipeline(c));
+}
+
+TEST(ConfigFile, DefaultsWhenKeysAreAbsent)
+{
+  const Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  const PipelineParams defaults;
+  EXPECT_EQ(c.params.mode, FilterMode::kNoveltyFull);
+  EXPECT_DOUBLE_EQ(c.params.static_variance, 0.01);
+  EXPECT_DOUBLE_EQ(c.params.mapping.bias_slope, 0.885);
+  EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, defaults.ekf.gate_threshold);
+  EXPECT_TRUE(c.model.empty());
+  EXPECT_TRUE(c.odom_frame.empty());
+}
+
+TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
+{
+  const Config c = parseConfig(kAnchors +
+                                   "model: /models/x.onnx\nmode: static\nscore_nominal: 0.02\nscore_saturation: 0.2\n"
+                                   "variance_min: 0.002\nvariance_max: 0.2\nbias_slope: 1.0\nbias_offset: 0.05\n"
+                                   "bias_max: 0.4\nstatic_variance: 0.02\naccel_noise_density: 2\ngate_threshold: 16\n"
+                                   "max_range: 30\ntime_jump_reset: 2\ninit_window: 0.5\ninit_velocity_stddev: 0.3\n"
+                                   "divergence_variance: 50\nodom_frame: odom\ntag_height: 0.25\n",
+                               "cfg.yaml", "/base");
+  EXPECT_EQ(c.model, "/models/x.onnx");
+  EXPECT_EQ(c.params.mode, FilterMode::kStatic);
+  EXPECT_DOUBLE_EQ(c.params.mapping.score_nominal, 0.02);
+  EXPECT_DOUBLE_EQ(c.params.mapping.score_saturation, 0.2);
+  EXPECT_DOUBLE_EQ(c.params.mapping.variance_min, 0.002);
+  EXPECT_DOUBLE_EQ(c.params.mapping.variance_max, 0.2);
+  EXPECT_DOUBLE_EQ(c.params.mapping.bias_slope, 1.0);
+  EXPECT_DOUBLE_EQ(c.params.mapping.bias_offset, 0.05);
+  EXPECT_DOUBLE_EQ(c.params.mapping.bias_max, 0.4);
+  EXPECT_DOUBLE_EQ(c.params.static_variance, 0.02);
+  EXPECT_DOUBLE_EQ(c.params.ekf.accel_noise_density, 2.0);
+  EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, 16.0);
+  EXPECT_DOUBLE_EQ(c.params.max_range, 30.0);
+  EXPECT_DOUBLE_EQ(c.params.time_jump_reset, 2.0);
+  EXPECT_DOUBLE_EQ(c.params.init_window, 0.5);
+  EXPECT_DOUBLE_EQ(c.params.init_velocity_stddev, 0.3);
+  EXPECT_DOUBLE_EQ(c.params.divergence_variance, 50.0);
+  EXPECT_EQ(c.odom_frame, "odom");
+  EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
+  EXPECT_EQ(configKeys().size(), 22u);
+}
+
+TEST(ConfigFile, RelativeModelPathsResolveAgainstTheFilesFolder)
+{
+  EXPECT_EQ(parseConfig(kAnchors + "model: m/lab.onnx\n", "cfg.yaml", "/base").model, "/base/m/lab.onnx");
+}
+
+TEST(ConfigFile, ErrorsNameTheFileAndTheKey)
+{
+  EXPECT_NE(errorOf(kAnchors + "modle: static\n").find("cfg.yaml: unknown key 'modle'"), std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "mode: fancy\n").find("mode: 'fancy'"), std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "static_variance: -1\n").find("static_variance"), std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "static_variance: high\n").find("static_variance: expected a number"),
+            std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "world_frame: [a]\n").find("world_frame: expected a string"), std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "score_saturation: 0.01\n").find("score_saturation"), std::string::npos);
+  EXPECT_NE(errorOf("mode: static\n").find("anchors: missing"), std::string::npos);
+  EXPECT_NE(errorOf("anchors: 3\n").find("anchors: expected a list"), std::string::npos);
+  EXPECT_NE(errorOf("anchors:\n  - {id: A0, position: [0, 0]}\n").find("anchors[0].position: expected [x, y, z]"),
+            std::string::npos);
+  EXPECT_NE(errorOf("anchors:\n  - {id: A0, pos: [0, 0, 1]}\n").find("anchors[0]: unknown key 'pos'"),
+            std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "  - {id: \"A1\", position: [1.0, 1.0, 1.0]}\n").find("duplicate id 'A1'"),
+            std::string::npos);
+  EXPECT_NE(errorOf("anchors: [unclosed\n").find("cfg.yaml"), std::string::npos);
+}
+
+TEST(ConfigFile, MissingFileIsNamed)
+{
+  try
+  {
+    loadConfigFile("/nonexistent/cfg.yaml");
+    FAIL();
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent/cfg.yaml"), std::string::npos);
+  }
+}
+
+TEST(ConfigFile, AMissingModelIsAModelErrorNamingTheFile)
+{
+  Config c = parseConfig(kAnchors + "model: missing.onnx\n", "cfg.yaml", "/base");
+  try
+  {
+    loadConfiguredModel(c);
+    FAIL();
+  }
+  catch (const ModelError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("/base/missing.onnx"), std::string::npos);
+  }
+}

@@ -1,0 +1,341 @@
+#include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/pipeline.h"
+
+#include "test_helpers.h"
+
+#include <gtest/gtest.h>
+
+#include <limits>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+std::size_t count(const NoveltyPipeline& p, RangeRejection cause)
+{
+  return p.counters().rejected[static_cast<std::size_t>(cause)];
+}
+
+bool finite(const PipelineOutput& out) { return out.state.allFinite() && out.covariance.allFinite(); }
+
+/// A pipeline in `mode`, run for `seconds` along the figure-8 with 2 cm noise.
+struct Tracking
+{
+  explicit Tracking(FilterMode mode, double seconds = 5.0)
+    : cfg(test::testConfig()), pipeline([&] {
+        cfg.params.mode = mode;
+        return makePipeline(cfg);
+      }())
+  {
+    for (; t < seconds; t += 0.1)
+      pipeline.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.02, 0.1));
+  }
+  Config cfg;
+  NoveltyPipeline pipeline;
+  std::mt19937 rng{5};
+  double t = 0.0;
+};
+}  // namespace
+
+TEST(Pipeline, InitialisesFromTheFirstCompleteMessageAndTracks)
+{
+  Tracking run(FilterMode::kNoveltyFull, 0.0);
+  const auto& first = run.pipeline.process(0.0, test::rangesAt(run.cfg, test::figureEight(0.0), run.rng, 0.02, 0.1));
+  EXPECT_EQ(first.outcome, MessageOutcome::kInitialised);
+  EXPECT_TRUE(first.initialised);
+  EXPECT_LT((first.state.head<2>() - test::figureEight(0.0)).norm(), 0.1);
+  double sum_sq = 0.0;
+  int n = 0;
+  for (double t = 0.1; t < 30.0; t += 0.1)
+  {
+    const auto& out = run.pipeline.process(t, test::rangesAt(run.cfg, test::figureEight(t), run.rng, 0.02, 0.1));
+    ASSERT_EQ(out.outcome, MessageOutcome::kUpdated);
+    sum_sq += (out.state.head<2>() - test::figureEight(t)).squaredNorm();
+    ++n;
+  }
+  EXPECT_LT(std::sqrt(sum_sq / n), 0.05);
+  EXPECT_EQ(run.pipeline.counters().initialisations, 1u);
+  EXPECT_EQ(run.pipeline.counters().internal_errors, 0u);
+}
+
+TEST(Pipeline, OutputCarriesEverythingNoveltyScoresNeeds)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  auto ranges = test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.02, 0.1);
+  const auto& out = run.pipeline.process(run.t, ranges);
+  ASSERT_EQ(out.ranges.size(), 6u);
+  const auto& p = run.cfg.params.mapping;
+  for (std::size_t i = 0; i < 6; ++i)
+  {
+    const RangeOutcome& r = out.ranges[i];
+    EXPECT_EQ(r.anchor_id, ranges[i].anchor_id);
+    EXPECT_DOUBLE_EQ(r.range, ranges[i].range);
+    EXPECT_TRUE(r.used);
+    EXPECT_NEAR(r.reconstructed, r.range, 0.5);
+    EXPECT_GE(r.score, 0.0);
+    EXPECT_DOUBLE_EQ(r.variance, varianceFromScore(p, r.score));
+    EXPECT_DOUBLE_EQ(r.bias, biasFromScore(p, r.score));
+    EXPECT_TRUE(std::isfinite(r.nis));
+  }
+}
+
+TEST(Pipeline, ModesApplyVarianceAndBiasAsDocumented)
+{
+  {
+    Tracking run(FilterMode::kStatic);
+    const auto& out = run.pipeline.process(run.t, test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.02));
+    for (const auto& r : out.ranges)
+    {
+      EXPECT_DOUBLE_EQ(r.variance, 0.01);
+      EXPECT_DOUBLE_EQ(r.bias, 0.0);
+      EXPECT_TRUE(std::isnan(r.score));  // no autoencoder in static mode
+    }
+  }
+  {
+    Tracking run(FilterMode::kNoveltyCov);
+    const auto& out = run.pipeline.process(run.t, test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.02));
+    for (const auto& r : out.ranges)
+    {
+      EXPECT_DOUBLE_EQ(r.bias, 0.0);
+      EXPECT_DOUBLE_EQ(r.variance, varianceFromScore(run.cfg.params.mapping, r.score));
+    }
+  }
+}
+
+TEST(Pipeline, AnNlosAnchorGetsAHigherScoreAndVariance)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  auto ranges = test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.0, 0.1);
+  ranges[4].range += 0.9;  // a metal plate in front of A4
+  const auto& out = run.pipeline.process(run.t, ranges);
+  for (std::size_t i = 0; i < 6; ++i)
+    if (i != 4)
+    {
+      EXPECT_GT(out.ranges[4].score, out.ranges[i].score);
+      EXPECT_GE(out.ranges[4].variance, out.ranges[i].variance);
+    }
+  EXPECT_GT(out.ranges[4].bias, biasFromScore(run.cfg.params.mapping, 0.0));
+}
+
+TEST(Pipeline, BadRangesAreCountedByCauseAndNeverCorruptTheState)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  const Eigen::Vector2d truth = test::figureEight(run.t);
+  std::vector<RangeInput> bad = {
+      {"A0", kNaN}, {"A1", kInf}, {"A2", -1.0}, {"A3", 0.0}, {"A4", 1e6}, {"Z9", 3.0},
+  };
+  auto good = test::rangesAt(run.cfg, truth, run.rng, 0.02, 0.1);
+  bad.push_back(good[5]);
+  bad.push_back(good[5]);  // duplicate of A5 in the same message
+  const PipelineOutput out = run.pipeline.process(run.t, bad);
+  ASSERT_EQ(out.ranges.size(), 8u);
+  EXPECT_EQ(out.ranges[0].rejection, RangeRejection::kNonFinite);
+  EXPECT_EQ(out.ranges[1].rejection, RangeRejection::kNonFinite);
+  EXPECT_EQ(out.ranges[2].rejection, RangeRejection::kNonPositive);
+  EXPECT_EQ(out.ranges[3].rejection, RangeRejection::kNonPositive);
+  EXPECT_EQ(out.ranges[4].rejection, RangeRejection::kAboveMaxRange);
+  EXPECT_EQ(out.ranges[5].rejection, RangeRejection::kUnknownAnchor);
+  EXPECT_EQ(out.ranges[6].rejection, RangeRejection::kNone);
+  EXPECT_TRUE(out.ranges[6].used);
+  EXPECT_EQ(out.ranges[7].rejection, RangeRejection::kDuplicateAnchor);
+  for (std::size_t i : {0u, 1u, 2u, 3u, 4u, 5u, 7u})
+    EXPECT_FALSE(out.ranges[i].used);
+  EXPECT_TRUE(finite(out));
+  EXPECT_LT((out.state.head<2>() - truth).norm(), 0.15);
+
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kNonFinite), 2u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kNonPositive), 2u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kAboveMaxRange), 1u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kUnknownAnchor), 1u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kDuplicateAnchor), 1u);
+  const auto& a0 = run.pipeline.anchorStatistics()[0];
+  EXPECT_EQ(a0.rejected[static_cast<std::size_t>(RangeRejection::kNonFinite)], 1u);
+  const auto& a5 = run.pipeline.anchorStatistics()[5];
+  EXPECT_EQ(a5.rejected[static_cast<std::size_t>(RangeRejection::kDuplicateAnchor)], 1u);
+}
+
+TEST(Pipeline, EmptyStaleAndInvalidStampedMessagesLeaveTheFilterAlone)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  const double last = run.t - 0.1;
+  const Eigen::Vector4d before = run.pipeline.state();
+  const auto ranges = test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.02, 0.1);
+
+  EXPECT_EQ(run.pipeline.process(run.t, {}).outcome, MessageOutcome::kEmpty);
+  const auto& stale = run.pipeline.process(last - 0.5, ranges);
+  EXPECT_EQ(stale.outcome, MessageOutcome::kStaleStamp);
+  for (const auto& r : stale.ranges)
+    EXPECT_EQ(r.rejection, RangeRejection::kStaleStamp);
+  EXPECT_EQ(run.pipeline.process(kNaN, ranges).outcome, MessageOutcome::kInvalidStamp);
+  EXPECT_EQ(run.pipeline.process(-kInf, ranges).outcome, MessageOutcome::kInvalidStamp);
+  EXPECT_EQ((run.pipeline.state() - before).norm(), 0.0);
+
+  EXPECT_EQ(run.pipeline.counters().empty_messages, 1u);
+  EXPECT_EQ(run.pipeline.counters().stale_messages, 1u);
+  EXPECT_EQ(run.pipeline.counters().invalid_stamp_messages, 2u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kStaleStamp), 6u);
+  EXPECT_EQ(count(run.pipeline, RangeRejection::kInvalidStamp), 12u);
+  EXPECT_EQ(run.pipeline.process(run.t, ranges).outcome, MessageOutcome::kUpdated);
+}
+
+TEST(Pipeline, ABackwardsJumpResetsAndReinitialises)
+{
+  Tracking run(FilterMode::kNoveltyFull, 20.0);
+  const auto& out = run.pipeline.process(0.0, test::rangesAt(run.cfg, test::figureEight(0.0), run.rng, 0.02, 0.1));
+  EXPECT_TRUE(out.reset_by_time_jump);
+  EXPECT_EQ(out.outcome, MessageOutcome::kInitialised);
+  EXPECT_LT((out.state.head<2>() - test::figureEight(0.0)).norm(), 0.1);
+  EXPECT_EQ(run.pipeline.counters().time_jump_resets, 1u);
+  EXPECT_EQ(run.pipeline.counters().initialisations, 2u);
+}
+
+TEST(Pipeline, InitialisesFromAsynchronousOneAnchorMessages)
+{
+  Config cfg = test::testConfig();
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  const Eigen::Vector2d p(2.0, 1.0);
+  std::mt19937 rng(1);
+  const auto all = test::rangesAt(cfg, p, rng, 0.0, 0.115);
+  EXPECT_EQ(pipeline.process(0.00, {all[0]}).outcome, MessageOutcome::kAwaitingInitialisation);
+  EXPECT_EQ(pipeline.process(0.02, {all[1]}).outcome, MessageOutcome::kAwaitingInitialisation);
+  const auto& out = pipeline.process(0.04, {all[2]});
+  EXPECT_EQ(out.outcome, MessageOutcome::kInitialised);
+  EXPECT_LT((out.state.head<2>() - p).norm(), 0.05);
+  // A range older than init_window does not count towards initialisation.
+  NoveltyPipeline slow = makePipeline(cfg);
+  slow.process(0.0, {all[0]});
+  slow.process(2.0, {all[1]});
+  EXPECT_EQ(slow.process(2.1, {all[2]}).outcome, MessageOutcome::kAwaitingInitialisation);
+  EXPECT_EQ(slow.process(2.2, {all[3]}).outcome, MessageOutcome::kInitialised);
+}
+
+TEST(Pipeline, AllRangesInvalidMeansPredictionOnly)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  const Eigen::Matrix4d P0 = run.pipeline.covariance();
+  const auto& out = run.pipeline.process(run.t + 1.0, {{"A0", kNaN}, {"A1", -3.0}});
+  EXPECT_EQ(out.outcome, MessageOutcome::kUpdated);
+  EXPECT_TRUE(finite(out));
+  EXPECT_GT(out.covariance(0, 0), P0(0, 0));
+}
+
+TEST(Pipeline, GateRejectsAGrossOutlierWhenEnabled)
+{
+  Config cfg = test::testConfig();
+  cfg.params.mode = FilterMode::kStatic;
+  cfg.params.ekf.gate_threshold = 9.0;
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  std::mt19937 rng(2);
+  double t = 0.0;
+  for (; t < 5.0; t += 0.1)
+    pipeline.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.02));
+  auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.02);
+  ranges[1].range += 5.0;
+  const auto& out = pipeline.process(t, ranges);
+  EXPECT_EQ(out.ranges[1].rejection, RangeRejection::kGated);
+  EXPECT_FALSE(out.ranges[1].used);
+  EXPECT_GT(out.ranges[1].nis, 9.0);
+  EXPECT_LT((out.state.head<2>() - test::figureEight(t)).norm(), 0.1);
+  EXPECT_EQ(count(pipeline, RangeRejection::kGated), 1u);
+}
+
+TEST(Pipeline, ResetToPoseAndReset)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  run.pipeline.resetToPose(run.t, {1.0, 2.0}, Eigen::Matrix2d::Identity() * 0.04);
+  EXPECT_TRUE(run.pipeline.initialised());
+  EXPECT_NEAR(run.pipeline.state().x(), 1.0, 1e-12);
+  EXPECT_NEAR(run.pipeline.covariance()(1, 1), 0.04, 1e-12);
+  EXPECT_THROW(run.pipeline.resetToPose(run.t, {kNaN, 0.0}, Eigen::Matrix2d::Identity()), ConfigError);
+  EXPECT_THROW(run.pipeline.resetToPose(run.t, {0.0, 0.0}, -Eigen::Matrix2d::Identity()), ConfigError);
+  run.pipeline.reset();
+  EXPECT_FALSE(run.pipeline.initialised());
+}
+
+TEST(Pipeline, ParameterChangesApplyFromTheNextMessageAndAreValidated)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  PipelineParams p = run.pipeline.params();
+  p.mode = FilterMode::kStatic;
+  p.static_variance = 0.02;
+  run.pipeline.setParams(p);
+  const auto& out = run.pipeline.process(run.t, test::rangesAt(run.cfg, test::figureEight(run.t), run.rng, 0.02));
+  EXPECT_DOUBLE_EQ(out.ranges[0].variance, 0.02);
+  p.static_variance = -1.0;
+  EXPECT_THROW(run.pipeline.setParams(p), ConfigError);
+  EXPECT_DOUBLE_EQ(run.pipeline.params().static_variance, 0.02);  // unchanged on error
+}
+
+TEST(Pipeline, NoveltyModesNeedAModel)
+{
+  Config cfg = test::testConfig();
+  cfg.params.mode = FilterMode::kNoveltyCov;
+  try
+  {
+    NoveltyPipeline p(AnchorSet(cfg.anchors), cfg.params, std::nullopt);
+    FAIL() << "expected ConfigError";
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("novelty_cov"), std::string::npos);
+  }
+  cfg.params.mode = FilterMode::kStatic;
+  NoveltyPipeline without_model(AnchorSet(cfg.anchors), cfg.params, std::nullopt);
+  PipelineParams p = cfg.params;
+  p.mode = FilterMode::kNoveltyFull;
+  EXPECT_THROW(without_model.setParams(p), ConfigError);
+}
+
+TEST(Pipeline, AModelForOtherAnchorsIsRefused)
+{
+  Config cfg = test::testConfig();
+  auto anchors = cfg.anchors;
+  std::swap(anchors[0], anchors[1]);
+  EXPECT_THROW(NoveltyPipeline(AnchorSet(anchors), cfg.params, loadConfiguredModel(cfg)), ModelError);
+}
+
+TEST(Pipeline, DivergenceResetsTheFilter)
+{
+  Config cfg = test::testConfig();
+  cfg.params.divergence_variance = 1.0;
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  std::mt19937 rng(4);
+  pipeline.process(0.0, test::rangesAt(cfg, test::figureEight(0.0), rng, 0.02, 0.1));
+  ASSERT_TRUE(pipeline.initialised());
+  // 60 s without a usable range: the covariance grows past 1 m^2.
+  const auto& out = pipeline.process(60.0, {{"A0", kNaN}});
+  EXPECT_TRUE(out.reset_by_divergence);
+  EXPECT_FALSE(out.initialised);
+  EXPECT_EQ(pipeline.counters().divergence_resets, 1u);
+  EXPECT_EQ(pipeline.process(60.1, test::rangesAt(cfg, test::figureEight(0.0), rng, 0.02, 0.1)).outcome,
+            MessageOutcome::kInitialised);
+}
+
+// Random garbage for a while: nothing throws, the state stays finite, and the filter
+// tracks again once good data returns.
+TEST(Pipeline, SurvivesRandomGarbage)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1e3, 1e3);
+  const std::vector<double> specials = {kNaN, kInf, -kInf, 0.0, -0.0, 1e308, -1e308, 5e-324};
+  const std::vector<std::string> ids = {"A0", "A1", "A2", "A3", "A4", "A5", "", "A0 ", "\xff"};
+  double t = run.t;
+  for (int k = 0; k < 2000; ++k)
+  {
+    std::vector<RangeInput> msg(rng() % 12);
+    for (auto& r : msg)
+      r = {ids[rng() % ids.size()], (rng() % 3 == 0) ? specials[rng() % specials.size()] : u(rng)};
+    t += (rng() % 10 == 0) ? u(rng) : 0.05;
+    const auto& out = run.pipeline.process(t, msg);
+    ASSERT_TRUE(finite(out)) << "message " << k;
+  }
+  EXPECT_EQ(run.pipeline.counters().internal_errors, 0u);
+  double t_good = std::max(t, 0.0) + 100.0;
+  for (int k = 0; k < 100; ++k, t_good += 0.1)
+    run.pipeline.process(t_good, test::rangesAt(run.cfg, test::figureEight(t_good), run.rng, 0.02, 0.1));
+  EXPECT_LT((run.pipeline.state().head<2>() - test::figureEight(t_good - 0.1)).norm(), 0.1);
+}

@@ -1,0 +1,167 @@
+#include "uwb_novelty_ekf/range_ekf.h"
+
+#include "test_helpers.h"
+
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
+
+#include <random>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+const std::vector<Eigen::Vector3d> kAnchors = {{0, 0, 1.5}, {3, -1, 2.0}, {6, 0, 1.6},
+                                               {6, 3, 1.5}, {3, 4, 2.1},  {0, 3, 1.7}};
+
+EkfParams params(double gate = 0.0)
+{
+  EkfParams p;
+  p.tag_height = 0.3;
+  p.accel_noise_density = 0.5;
+  p.gate_threshold = gate;
+  return p;
+}
+
+double trueRange(const Eigen::Vector2d& p, const Eigen::Vector3d& a)
+{
+  return (Eigen::Vector3d(p.x(), p.y(), 0.3) - a).norm();
+}
+}  // namespace
+
+// 60 s of a figure-8 at 10 Hz, 6 anchors, 5 cm Gaussian range noise, starting 1 m off.
+TEST(RangeEkf, ConvergesOnASyntheticTrajectoryToWithinTheNoiseLevel)
+{
+  constexpr double kSigma = 0.05;
+  RangeEkf ekf(params());
+  Eigen::Matrix4d P0 = Eigen::Matrix4d::Identity();
+  ekf.reset(Eigen::Vector4d(test::figureEight(0).x() + 0.8, test::figureEight(0).y() - 0.6, 0, 0), P0);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0.0, kSigma);
+  double sum_sq = 0.0;
+  int n = 0;
+  for (int k = 1; k <= 600; ++k)
+  {
+    const double t = 0.1 * k;
+    const Eigen::Vector2d truth = test::figureEight(t);
+    ekf.beginEpoch(0.1);
+    for (const auto& a : kAnchors)
+      ASSERT_TRUE(ekf.update(a, trueRange(truth, a) + noise(rng), kSigma * kSigma).applied);
+    if (t > 5.0)  // after convergence
+    {
+      sum_sq += (ekf.state().head<2>() - truth).squaredNorm();
+      ++n;
+    }
+  }
+  const double rmse = std::sqrt(sum_sq / n);
+  // Tolerance: the position RMSE stays below the range noise itself (6 anchors average it
+  // down; the constant-velocity model lags a little in the turns).
+  EXPECT_LT(rmse, kSigma) << "position RMSE " << rmse << " m";
+  const Eigen::Matrix4d P = ekf.covariance();
+  EXPECT_LT(std::sqrt(P(0, 0) + P(1, 1)), kSigma);
+  EXPECT_TRUE((P - P.transpose()).cwiseAbs().maxCoeff() == 0.0);
+  EXPECT_EQ(P.llt().info(), Eigen::Success);
+}
+
+TEST(RangeEkf, GatesAFiveMetreOutlierAndKeepsTheState)
+{
+  RangeEkf ekf(params(/*gate=*/9.0));
+  const Eigen::Vector2d truth(2.0, 1.0);
+  ekf.reset(Eigen::Vector4d(truth.x(), truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 0.01);
+  ekf.beginEpoch(0.1);
+  const Eigen::Vector4d before = ekf.state();
+  const RangeUpdate u = ekf.update(kAnchors[2], trueRange(truth, kAnchors[2]) + 5.0, 0.01);
+  EXPECT_FALSE(u.applied);
+  EXPECT_GT(u.nis, 100.0);
+  EXPECT_NEAR(u.innovation, 5.0, 1e-9);
+  ekf.predictOnly();
+  EXPECT_LT((ekf.state() - before).norm(), 1e-12);
+  // A consistent range right after passes the same gate.
+  EXPECT_TRUE(ekf.update(kAnchors[2], trueRange(truth, kAnchors[2]) + 0.05, 0.01).applied);
+}
+
+TEST(RangeEkf, WithoutGateTheOutlierIsApplied)
+{
+  RangeEkf ekf(params(/*gate=*/0.0));
+  ekf.reset(Eigen::Vector4d(2.0, 1.0, 0, 0), Eigen::Matrix4d::Identity() * 0.01);
+  ekf.beginEpoch(0.1);
+  EXPECT_TRUE(ekf.update(kAnchors[2], trueRange({2.0, 1.0}, kAnchors[2]) + 5.0, 0.01).applied);
+}
+
+// Sequential scalar updates (one MRPT iteration per range) against a batch EKF update with
+// a diagonal R, written out with Eigen.
+TEST(RangeEkf, SequentialUpdatesEqualOneBatchUpdate)
+{
+  const EkfParams p = params();
+  const Eigen::Vector4d x0(2.3, 1.1, 0.4, -0.2);
+  Eigen::Matrix4d P0;
+  P0 << 0.20, 0.03, 0.01, 0.00,  //
+      0.03, 0.15, 0.00, 0.02,    //
+      0.01, 0.00, 0.30, 0.05,    //
+      0.00, 0.02, 0.05, 0.25;
+  const double dt = 0.1;
+  const std::vector<double> z = {2.95, 2.35, 3.80, 4.35, 3.10, 2.70};
+  const std::vector<double> var = {0.001, 0.01, 0.05, 0.002, 0.1, 0.02};
+
+  RangeEkf ekf(p);
+  ekf.reset(x0, P0);
+  ekf.beginEpoch(dt);
+  for (std::size_t i = 0; i < kAnchors.size(); ++i)
+    ASSERT_TRUE(ekf.update(kAnchors[i], z[i], var[i]).applied);
+
+  // Reference: predict, then the batch EKF update.
+  Eigen::Matrix4d F = Eigen::Matrix4d::Identity();
+  F(0, 2) = F(1, 3) = dt;
+  const double q = p.accel_noise_density;
+  Eigen::Matrix4d Q = Eigen::Matrix4d::Zero();
+  for (int axis = 0; axis < 2; ++axis)
+  {
+    Q(axis, axis) = q * dt * dt * dt / 3;
+    Q(axis, axis + 2) = Q(axis + 2, axis) = q * dt * dt / 2;
+    Q(axis + 2, axis + 2) = q * dt;
+  }
+  const Eigen::Vector4d xp = F * x0;
+  const Eigen::Matrix4d Pp = F * P0 * F.transpose() + Q;
+  const int m = static_cast<int>(kAnchors.size());
+  Eigen::MatrixXd H(m, 4);
+  Eigen::VectorXd y(m);
+  Eigen::MatrixXd R = Eigen::MatrixXd::Zero(m, m);
+  for (int i = 0; i < m; ++i)
+  {
+    const Eigen::Vector3d d(xp.x() - kAnchors[i].x(), xp.y() - kAnchors[i].y(), p.tag_height - kAnchors[i].z());
+    H.row(i) << d.x() / d.norm(), d.y() / d.norm(), 0, 0;
+    y(i) = z[i] - d.norm();
+    R(i, i) = var[i];
+  }
+  const Eigen::MatrixXd S = H * Pp * H.transpose() + R;
+  const Eigen::MatrixXd K = Pp * H.transpose() * S.inverse();
+  const Eigen::Vector4d x_ref = xp + K * y;
+  Eigen::Matrix4d P_ref = (Eigen::Matrix4d::Identity() - K * H) * Pp;
+  P_ref = 0.5 * (P_ref + P_ref.transpose()).eval();
+
+  EXPECT_LT((ekf.state() - x_ref).cwiseAbs().maxCoeff(), 1e-9) << ekf.state().transpose() << "\n" << x_ref.transpose();
+  EXPECT_LT((ekf.covariance() - P_ref).cwiseAbs().maxCoeff(), 1e-9);
+  // And the update moved the state (the test is not vacuous).
+  EXPECT_GT((x_ref - xp).norm(), 0.05);
+}
+
+TEST(RangeEkf, PredictOnlyGrowsTheCovarianceAndMovesWithTheVelocity)
+{
+  RangeEkf ekf(params());
+  ekf.reset(Eigen::Vector4d(1, 1, 0.5, -0.5), Eigen::Matrix4d::Identity() * 0.01);
+  ekf.beginEpoch(2.0);
+  ekf.predictOnly();
+  EXPECT_NEAR(ekf.state().x(), 2.0, 1e-12);
+  EXPECT_NEAR(ekf.state().y(), 0.0, 1e-12);
+  // 0.01 + dt^2 * 0.01 + q dt^3 / 3
+  EXPECT_NEAR(ekf.covariance()(0, 0), 0.01 + 4 * 0.01 + 0.5 * 8 / 3, 1e-12);
+}
+
+TEST(RangeEkf, ResetRepairsANonPositiveDefiniteCovariance)
+{
+  RangeEkf ekf(params());
+  Eigen::Matrix4d bad = Eigen::Matrix4d::Identity();
+  bad(0, 1) = bad(1, 0) = 2.0;  // indefinite
+  ekf.reset(Eigen::Vector4d::Zero(), bad);
+  EXPECT_EQ(ekf.covariance().llt().info(), Eigen::Success);
+}

@@ -1,0 +1,67 @@
+#include "uwb_novelty_ekf/trilateration.h"
+
+#include <Eigen/LU>
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+const std::vector<Eigen::Vector3d> kAnchors = {{0, 0, 1.5}, {6, 0, 1.6}, {6, 3, 1.5}, {0, 3, 1.7}};
+constexpr double kTagHeight = 0.3;
+
+std::vector<double> exactRanges(const Eigen::Vector2d& p)
+{
+  std::vector<double> r;
+  for (const auto& a : kAnchors)
+    r.push_back((Eigen::Vector3d(p.x(), p.y(), kTagHeight) - a).norm());
+  return r;
+}
+}  // namespace
+
+TEST(Trilateration, ExactRangesGiveTheExactPosition)
+{
+  const Eigen::Vector2d truth(4.2, 0.7);
+  const auto fix = trilaterate(kAnchors, exactRanges(truth), std::vector<double>(4, 0.01), kTagHeight, {3.0, 1.5});
+  ASSERT_TRUE(fix.ok);
+  EXPECT_NEAR(fix.position.x(), truth.x(), 1e-9);
+  EXPECT_NEAR(fix.position.y(), truth.y(), 1e-9);
+  EXPECT_LT(fix.rms_residual, 1e-9);
+  EXPECT_GT(fix.covariance.determinant(), 0.0);
+}
+
+TEST(Trilateration, NoisyRangesGiveAFixWithinTheNoise)
+{
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  const Eigen::Vector2d truth(1.0, 2.5);
+  auto r = exactRanges(truth);
+  for (double& v : r)
+    v += noise(rng);
+  const auto fix = trilaterate(kAnchors, r, std::vector<double>(4, 0.0025), kTagHeight, {3.0, 1.5});
+  ASSERT_TRUE(fix.ok);
+  EXPECT_LT((fix.position - truth).norm(), 0.15);
+  // The reported covariance is of the order of the noise (sigma 5 cm).
+  EXPECT_GT(std::sqrt(fix.covariance.trace()), 0.02);
+  EXPECT_LT(std::sqrt(fix.covariance.trace()), 0.2);
+}
+
+TEST(Trilateration, ThreeAnchorsSuffice)
+{
+  const std::vector<Eigen::Vector3d> three(kAnchors.begin(), kAnchors.begin() + 3);
+  const Eigen::Vector2d truth(2.0, 1.0);
+  auto r = exactRanges(truth);
+  r.resize(3);
+  const auto fix = trilaterate(three, r, {0.01, 0.01, 0.01}, kTagHeight, {4.0, 1.0});
+  ASSERT_TRUE(fix.ok);
+  EXPECT_NEAR((fix.position - truth).norm(), 0.0, 1e-8);
+}
+
+TEST(Trilateration, RefusesUnderdeterminedInput)
+{
+  EXPECT_FALSE(trilaterate({kAnchors[0], kAnchors[1]}, {1.0, 2.0}, {0.01, 0.01}, kTagHeight, {3, 1}).ok);
+  EXPECT_FALSE(trilaterate(kAnchors, {1.0, 2.0, 3.0}, {0.01, 0.01, 0.01, 0.01}, kTagHeight, {3, 1}).ok);
+}
