@@ -1,0 +1,40 @@
+# The simulated lab: a stand-in for the paper's PIC4SeR room (about 6 m x 3 m inside 6
+# UWB anchors in a hexagon, Clearpath Jackal, Vicon ground truth). Read by
+# src/uwb_novelty_ekf/simulator.py; every number of the range model is explained there.
+name: pic4ser_lab_sim
+world_frame: map
+tag_height: 0.30               # m, tag on the robot
+# Room walls (polygon, m): reflecting surfaces for the multipath term.
+walls: [[-1.2, -1.4], [7.2, -1.4], [7.2, 4.4], [-1.2, 4.4]]
+wall_reflection: 0.45          # amplitude of a wall's contribution (plasterboard/concrete)
+floor_reflection: 0.35         # the floor (the tag is only 0.3 m above it)
+# The rectangle the robot drives in (x_min, y_min, x_max, y_max).
+area: [0.3, 0.3, 5.7, 2.7]
+robot: {max_speed: 1.0, max_accel: 1.0, max_lateral_accel: 0.7}
+# Anchors in a hexagon around the area, at different heights as mounted on walls and
+# stands. `bias`: per-anchor constant range offset (antenna delay calibration residual).
+anchors:
+  - {id: "A0", position: [-0.45, -0.45, 1.45], bias: 0.09}
+  - {id: "A1", position: [3.00, -0.95, 2.10], bias: 0.12}
+  - {id: "A2", position: [6.45, -0.45, 1.60], bias: 0.10}
+  - {id: "A3", position: [6.45, 3.45, 2.35], bias: 0.13}
+  - {id: "A4", position: [3.00, 3.95, 1.75], bias: 0.08}
+  - {id: "A5", position: [-0.45, 3.45, 1.90], bias: 0.11}
+# The ablation's layouts: the side anchors (A1, A4: middle of the long sides) removed.
+anchor_sets:
+  6: ["A0", "A1", "A2", "A3", "A4", "A5"]
+  5: ["A0", "A1", "A2", "A3", "A5"]
+  4: ["A0", "A2", "A3", "A5"]
+range_model:
+  rate: 10.0                   # Hz, ranging epochs
+  los_sigma: 0.035             # m, white range noise in line of sight
+  pulse_width: 0.30            # m (1 ns): reflections with a smaller excess path bias the first path
+  outlier_rate: 0.003          # per range, gross first-path detection errors
+  outlier_range: [0.8, 6.0]    # m, added to the range by a gross outlier
+  ground_truth_rate: 100.0     # Hz
+materials:
+  # excess: how the first path is delayed. "dielectric": (sqrt(eps_r) - 1) * thickness
+  # crossed; "metal": no penetration, the first path diffracts around the obstacle.
+  metal:    {excess: metal, eps_r: 1.0, sigma: 0.12, tail_mean: 0.30, tail_prob: 0.50, missing: 0.10}
+  wood:     {excess: dielectric, eps_r: 2.0, sigma: 0.06, tail_mean: 0.05, tail_prob: 0.15, missing: 0.01}
+  concrete: {excess: dielectric, eps_r: 6.0, sigma: 0.10, tail_mean: 0.10, tail_prob: 0.30, missing: 0.05}

@@ -1,0 +1,56 @@
+"""Reading interfaces.md bags from Python (training and evaluation)."""
+import numpy as np
+
+
+def read_range_messages(bag_path, topic="/uwb/ranges"):
+    """[(stamp_s, [(anchor_id, range), ...]), ...] in bag order. rosbag builds the message
+    classes from the bag's own definitions, so no generated code is needed."""
+    import rosbag
+
+    out = []
+    with rosbag.Bag(bag_path) as bag:
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            out.append((msg.header.stamp.to_sec(), [(r.anchor_id, r.range) for r in msg.ranges]))
+    return out
+
+
+def read_ground_truth(bag_path, topic="/ground_truth/pose"):
+    """N x 3 array (stamp_s, x, y), sorted by stamp; empty (0 x 3) without the topic."""
+    import rosbag
+
+    rows = []
+    with rosbag.Bag(bag_path) as bag:
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            rows.append((msg.header.stamp.to_sec(), msg.pose.position.x, msg.pose.position.y))
+    rows = np.array(rows, dtype=float).reshape(-1, 3)
+    return rows[np.argsort(rows[:, 0], kind="stable")]
+
+
+def interpolate_ground_truth(gt, stamps):
+    """Ground-truth (x, y) at `stamps` (linear); NaN outside the ground truth's span."""
+    stamps = np.asarray(stamps, float)
+    xy = np.column_stack([np.interp(stamps, gt[:, 0], gt[:, 1]), np.interp(stamps, gt[:, 0], gt[:, 2])])
+    outside = (stamps < gt[0, 0]) | (stamps > gt[-1, 0])
+    xy[outside] = np.nan
+    return xy
+
+
+def range_vectors(messages, anchor_ids, hold=0.5):
+    """Autoencoder samples from range messages: one row (ranges of `anchor_ids`, in that
+    order) per message at which every anchor has a valid range no older than `hold`
+    seconds. With one message per epoch this is one row per complete epoch; with
+    asynchronous drivers (one anchor per message) it samples and holds the latest range
+    of each anchor. Returns (stamps [M], ranges [M x N])."""
+    index = {a: i for i, a in enumerate(anchor_ids)}
+    latest = np.full(len(anchor_ids), np.nan)
+    latest_t = np.full(len(anchor_ids), -np.inf)
+    stamps, rows = [], []
+    for t, ranges in messages:
+        for a, r in ranges:
+            i = index.get(a)
+            if i is not None and np.isfinite(r) and r > 0:
+                latest[i], latest_t[i] = r, t
+        if np.all(t - latest_t <= hold):
+            stamps.append(t)
+            rows.append(latest.copy())
+    return np.array(stamps), np.array(rows).reshape(-1, len(anchor_ids))

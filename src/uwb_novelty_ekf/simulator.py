@@ -1,0 +1,331 @@
+"""Simulator of the paper's lab and scenarios: robot trajectories, UWB ranges, bags.
+
+Range model (per tag-anchor pair and ranging epoch), each term with its physical reason:
+
+* Line of sight: r = d + b_i + e_mp + n, with d the true 3D distance, b_i a constant
+  per-anchor offset and n ~ N(0, los_sigma^2).
+  - b_i (~0.1 m): residual of the antenna-delay calibration. Decawave's DW1000 adds the
+    antenna delay of both ends to every two-way-ranging time of flight; a few hundred ps
+    of calibration error is 5-15 cm (Decawave APS014, "Antenna delay calibration of DW1000
+    based products"). The paper's fitted q = 0.115 m is of this size.
+  - n, los_sigma = 3.5 cm: DW1000 datasheet ranging precision (+-10 cm, 2-5 cm std in LoS).
+* Multipath, e_mp >= 0, smooth in position: a reflection whose excess path length D over
+  the direct path is shorter than the pulse width (~1 ns, 0.3 m) overlaps with the direct
+  pulse and pulls the detected first path late (Decawave APS006 part 1, "Channel effects
+  on communications range and time stamp accuracy"; position-dependent range bias as in
+  Ledergerber and D'Andrea, "Ultra-wideband range measurement model with Gaussian
+  processes", IEEE CCTA 2017). Each wall and the floor is an image source (image method):
+  e_mp = sum_k a_k * D_k * exp(-D_k / pulse_width). The floor term matters for a ground
+  robot: its tag is only 0.3 m above the floor.
+* NLoS, when the tag-anchor path crosses an obstacle (a vertical prism: 2D polygon and a
+  height, static or present only in a time window). The first path is delayed
+  (Alavi and Pahlavan, "Modeling of the TOA-based distance measurement error using UWB
+  indoor radio measurements", IEEE Comm. Letters 2006: positive NLoS bias, larger spread):
+  - dielectric (wood, concrete): the wave crosses the material slower, excess
+    (sqrt(eps_r) - 1) * thickness crossed;
+  - metal: nothing crosses it; the first path is the shortest detour around its edges or
+    over its top (diffraction), excess = detour - d;
+  plus a wider Gaussian (material sigma), a heavy positive tail (with probability
+  tail_prob an exponential excess of mean tail_mean: the weakened first path is missed
+  and a later one detected) and missing ranges (probability `missing`: the receiver
+  reports no valid first path; Decawave APS011, "Sources of error in DW1000 based
+  two-way ranging schemes").
+* Gross outliers (rate outlier_rate): a wrong first-path detection adds U(outlier_range)
+  (APS011).
+
+Nothing here knows about the filter: the error comes from geometry and materials only.
+"""
+import math
+import os
+
+import numpy as np
+import yaml
+
+from . import geometry
+
+
+# --------------------------------------------------------------------------- files
+
+def load_yaml(path):
+    with open(path) as f:
+        return yaml.safe_load(f)
+
+
+def load_scenario(path):
+    """A scenario with its lab, obstacles resolved to polygons."""
+    scenario = load_yaml(path)
+    lab_path = os.path.join(os.path.dirname(os.path.abspath(path)), scenario["lab"])
+    scenario["lab"] = load_yaml(lab_path)
+    scenario["lab_path"] = lab_path
+    anchors = {a["id"]: np.array(a["position"], float) for a in scenario["lab"]["anchors"]}
+    scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"]) for o in scenario.get("obstacles", [])]
+    return scenario
+
+
+def resolve_obstacle(spec, anchors, area):
+    """Obstacle spec -> {name, material, polygon, height, active}. Shapes: `polygon`,
+    `box` (center, size), `plate` (in front of an anchor, facing the area's centre)."""
+    o = dict(spec)
+    shape = o.get("shape", "polygon")
+    if shape == "box":
+        (cx, cy), (sx, sy) = o["center"], o["size"]
+        o["polygon"] = [[cx - sx / 2, cy - sy / 2], [cx + sx / 2, cy - sy / 2],
+                        [cx + sx / 2, cy + sy / 2], [cx - sx / 2, cy + sy / 2]]
+    elif shape == "plate":
+        a = anchors[o["in_front_of"]][:2]
+        centre = np.array([(area[0] + area[2]) / 2, (area[1] + area[3]) / 2])
+        u = (centre - a) / np.linalg.norm(centre - a)  # towards the area
+        n = np.array([-u[1], u[0]])                    # along the plate
+        c = a + u * o.get("distance", 0.35)
+        half_w, half_t = o.get("width", 0.7) / 2, o.get("thickness", 0.03) / 2
+        o["polygon"] = [list(c + s * half_w * n + t * half_t * u) for s, t in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    elif shape != "polygon":
+        raise ValueError("obstacle %r: unknown shape %r" % (o.get("name"), shape))
+    o["polygon"] = [[float(x), float(y)] for x, y in o["polygon"]]
+    o["active"] = o.get("active")  # [t_start, t_end] in s from the start, or None: always
+    return o
+
+
+def obstacle_active(obstacle, t):
+    w = obstacle["active"]
+    return w is None or (w[0] <= t < w[1])
+
+
+# --------------------------------------------------------------------------- trajectories
+
+def _chaikin(points, closed, iterations=3):
+    p = np.asarray(points, float)
+    for _ in range(iterations):
+        q = p if not closed else np.vstack([p, p[:1]])
+        new = []
+        for a, b in zip(q[:-1], q[1:]):
+            new += [0.75 * a + 0.25 * b, 0.25 * a + 0.75 * b]
+        p = np.array(new) if closed else np.vstack([q[:1], new, q[-1:]])
+    return p
+
+
+def _catmull_rom(points, samples_per_segment=40):
+    p = np.vstack([points[:1], points, points[-1:]])
+    out = []
+    for i in range(1, len(p) - 2):
+        p0, p1, p2, p3 = p[i - 1], p[i], p[i + 1], p[i + 2]
+        for t in np.linspace(0, 1, samples_per_segment, endpoint=False):
+            out.append(0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t ** 2 +
+                              (-p0 + 3 * p1 - 3 * p2 + p3) * t ** 3))
+    out.append(points[-1])
+    return np.array(out)
+
+
+def _resample(poly, step=0.01):
+    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    keep = np.concatenate([[True], seg > 1e-9])
+    s, poly = s[keep], poly[keep]
+    grid = np.arange(0, s[-1], step)
+    return np.column_stack([np.interp(grid, s, poly[:, 0]), np.interp(grid, s, poly[:, 1])])
+
+
+def base_path(traj, area):
+    """One loop of the geometric path (polyline) of a trajectory type."""
+    x0, y0, x1, y1 = area
+    cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
+    kind = traj["type"]
+    if kind == "line":  # along the long axis and back
+        return np.array([[x0 + 0.2, cy], [x1 - 0.2, cy], [x0 + 0.2, cy]]), False
+    if kind == "rectangle":
+        corners = [[x0 + 0.2, y0 + 0.2], [x1 - 0.2, y0 + 0.2], [x1 - 0.2, y1 - 0.2], [x0 + 0.2, y1 - 0.2]]
+        return _chaikin(corners, closed=True, iterations=4), True
+    if kind == "infinite":  # lemniscate of Gerono across the area
+        s = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
+        return np.column_stack([cx + (hx - 0.2) * np.sin(s), cy + (hy - 0.2) * np.sin(2 * s)]), True
+    if kind == "random":  # random waypoints covering the area, through a smooth spline
+        rng = np.random.default_rng(traj.get("waypoint_seed", 0))
+        n = int(traj["duration"] * traj.get("speed", 0.7) / 2.0) + 4
+        pts = np.column_stack([rng.uniform(x0 + 0.1, x1 - 0.1, n), rng.uniform(y0 + 0.1, y1 - 0.1, n)])
+        return np.clip(_catmull_rom(pts), [x0, y0], [x1, y1]), False
+    raise ValueError("unknown trajectory type %r" % kind)
+
+
+def trajectory(traj, area, robot, rate):
+    """Samples (t, x, y, yaw, vx, vy) at `rate` Hz for traj['duration'] seconds, along the
+    path with the speed limited by the commanded speed, max_speed, lateral acceleration
+    in the turns and longitudinal acceleration (the robot starts from rest)."""
+    loop, closed = base_path(traj, area)
+    duration = float(traj["duration"])
+    speed = min(float(traj.get("speed", 0.7)), robot["max_speed"])
+    loop_len = np.sum(np.linalg.norm(np.diff(loop, axis=0), axis=1))
+    repeats = int(math.ceil(speed * duration * 1.2 / max(loop_len, 1e-6))) + 1
+    path = np.vstack([loop] * repeats) if closed else np.vstack([loop if i % 2 == 0 else loop[::-1] for i in range(repeats)])
+    path = _resample(path, 0.01)
+    d = np.diff(path, axis=0)
+    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    turn = np.abs(np.diff(heading))
+    curvature = np.concatenate([[0], turn / 0.01, [0]])
+    # A reversal (the line's ends) is a stop and a turn on the spot.
+    v = np.minimum(speed, np.sqrt(robot["max_lateral_accel"] / np.maximum(curvature, 1e-9)))
+    v[np.concatenate([[False], turn > 2.5, [False]])] = 0.0
+    v[0] = 0.0
+    a, ds = robot["max_accel"], 0.01
+    for i in range(1, len(v)):
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2 * a * ds))
+    for i in range(len(v) - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * a * ds))
+    v = np.maximum(v, 1e-3)  # a stop lasts a moment, not forever
+    t_path = np.concatenate([[0], np.cumsum(2 * ds / (v[:-1] + v[1:]))])
+    t = np.arange(0.0, min(duration, t_path[-1]), 1.0 / rate)
+    x, y = np.interp(t, t_path, path[:, 0]), np.interp(t, t_path, path[:, 1])
+    yaw = np.interp(t, t_path[:-1], heading)
+    vx, vy = np.gradient(x, t), np.gradient(y, t)
+    return np.column_stack([t, x, y, yaw, vx, vy])
+
+
+# --------------------------------------------------------------------------- ranges
+
+class RangeModel:
+    def __init__(self, lab, obstacles, rng):
+        self.lab, self.obstacles, self.rng = lab, obstacles, rng
+        self.m = lab["range_model"]
+        walls = lab["walls"]
+        self.walls = [(np.array(walls[i], float), np.array(walls[(i + 1) % len(walls)], float)) for i in range(len(walls))]
+
+    def multipath(self, tag, anchor):
+        """Positive, smooth range error from the walls' and the floor's reflections."""
+        d = np.linalg.norm(tag - anchor)
+        tau = self.m["pulse_width"]
+        images = [(self.lab["floor_reflection"], np.array([anchor[0], anchor[1], -anchor[2]]))]
+        for a, b in self.walls:
+            e = (b - a) / np.linalg.norm(b - a)
+            p = anchor[:2] - a
+            mirrored = a + 2 * np.dot(p, e) * e - p
+            # The specular point must lie on the wall segment.
+            seg_t = None
+            dd = tag[:2] - mirrored
+            denom = dd[0] * e[1] - dd[1] * e[0]
+            if abs(denom) > 1e-12:
+                w = a - mirrored
+                seg_t = (w[0] * dd[1] - w[1] * dd[0]) / denom
+            if seg_t is not None and 0.0 <= seg_t <= np.linalg.norm(b - a):
+                images.append((self.lab["wall_reflection"], np.array([mirrored[0], mirrored[1], anchor[2]])))
+        err = 0.0
+        for amplitude, image in images:
+            excess = np.linalg.norm(tag - image) - d
+            err += amplitude * excess * math.exp(-excess / tau)
+        return err
+
+    def metal_detour(self, tag, anchor, obstacle):
+        """Shortest path around the obstacle's vertical edges or over its top, minus the
+        direct path (the first path of a diffracted wave)."""
+        d = np.linalg.norm(tag - anchor)
+        best = math.inf
+        direction = anchor[:2] - tag[:2]
+        length2 = max(np.dot(direction, direction), 1e-12)
+        for vx, vy in obstacle["polygon"]:
+            s = np.clip(np.dot(np.array([vx, vy]) - tag[:2], direction) / length2, 0, 1)
+            corner = np.array([vx, vy, tag[2] + s * (anchor[2] - tag[2])])
+            best = min(best, np.linalg.norm(corner - tag) + np.linalg.norm(anchor - corner))
+        crossing = geometry.segment_polygon_crossing(tag[:2], anchor[:2], obstacle["polygon"])
+        if crossing is not None:
+            s = 0.5 * (crossing[0] + crossing[1])
+            top = np.array([*(tag[:2] + s * direction), obstacle["height"]])
+            best = min(best, np.linalg.norm(top - tag) + np.linalg.norm(anchor - top))
+        return max(best - d, 0.0)
+
+    def measure(self, tag, anchor_pos, anchor_bias, t):
+        """One range (m), or None for a missing one."""
+        rng, m = self.rng, self.m
+        d = float(np.linalg.norm(tag - anchor_pos))
+        sigma, excess, p_missing, tail = m["los_sigma"], 0.0, 0.0, None
+        for o in self.obstacles:
+            if not obstacle_active(o, t):
+                continue
+            inside = geometry.path_through_prism(tag, anchor_pos, o["polygon"], o["height"])
+            if inside <= 0.0:
+                continue
+            mat = self.lab["materials"][o["material"]]
+            if mat["excess"] == "metal":
+                excess += self.metal_detour(tag, anchor_pos, o)
+            else:
+                excess += (math.sqrt(mat["eps_r"]) - 1.0) * inside
+            sigma = max(sigma, mat["sigma"])
+            p_missing = 1 - (1 - p_missing) * (1 - mat["missing"])
+            tail = mat if tail is None or mat["tail_mean"] > tail["tail_mean"] else tail
+        # Random draws in a fixed order whatever the branch, so that one scenario's noise
+        # does not depend on whether another anchor was blocked.
+        u_missing, u_tail, tail_draw = rng.random(), rng.random(), rng.exponential(1.0)
+        noise, u_outlier, outlier = rng.normal(0.0, 1.0), rng.random(), rng.uniform(*m["outlier_range"])
+        if u_missing < p_missing:
+            return None
+        r = d + anchor_bias + self.multipath(tag, anchor_pos) + excess + sigma * noise
+        if tail is not None and u_tail < tail["tail_prob"]:
+            r += tail["tail_mean"] * tail_draw
+        if u_outlier < m["outlier_rate"]:
+            r += outlier
+        return max(r, 0.01)
+
+
+def simulate(scenario, anchor_ids=None, seed=None, progress=False):
+    """Runs a scenario. Returns (ground_truth [N x 6: t, x, y, yaw, vx, vy],
+    epochs [list of (t, [(anchor_id, range), ...])]) with t from 0."""
+    lab = scenario["lab"]
+    rng = np.random.default_rng(scenario.get("seed", 0) if seed is None else seed)
+    m = lab["range_model"]
+    gt = trajectory(scenario["trajectory"], lab["area"], lab["robot"], m["ground_truth_rate"])
+    model = RangeModel(lab, scenario["obstacles"], rng)
+    anchors = [a for a in lab["anchors"] if anchor_ids is None or a["id"] in anchor_ids]
+    all_anchors = lab["anchors"]
+    epochs = []
+    times = np.arange(0.0, gt[-1, 0], 1.0 / m["rate"])
+    iterator = times
+    if progress:
+        from tqdm import tqdm
+        iterator = tqdm(times, desc=scenario["name"], unit="epoch", leave=False)
+    for t in iterator:
+        x, y = np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+        tag = np.array([x, y, lab["tag_height"]])
+        ranges = []
+        # Every anchor is drawn even when left out of this layout, so that the 4-, 5- and
+        # 6-anchor bags of a scenario share the same noise on the anchors they share.
+        for a in all_anchors:
+            r = model.measure(tag, np.array(a["position"], float), a.get("bias", 0.0), t)
+            if r is not None and a in anchors:
+                ranges.append((a["id"], r))
+        epochs.append((float(t), ranges))
+    return gt, epochs
+
+
+# --------------------------------------------------------------------------- bags
+
+BAG_START = 1000.0  # s: stamps of simulated bags start here (any positive time works)
+
+
+def write_bag(path, gt, epochs, world_frame="map", tag_frame="uwb_tag", round_robin=False, rate=10.0):
+    """/uwb/ranges (UwbRanges) and /ground_truth/pose (PoseStamped, tag position on the
+    ground plane) per interfaces.md. With round_robin, one anchor per message, spread
+    evenly over the epoch, like TWR drivers that poll the anchors in turn."""
+    import rosbag
+    import rospy
+    from geometry_msgs.msg import PoseStamped
+    from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with rosbag.Bag(path, "w") as bag:
+        out = []
+        for t, x, y, yaw, _, _ in gt:
+            msg = PoseStamped()
+            msg.header.stamp = rospy.Time.from_sec(BAG_START + t)
+            msg.header.frame_id = world_frame
+            msg.pose.position.x, msg.pose.position.y = float(x), float(y)
+            msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+            out.append((msg.header.stamp, "/ground_truth/pose", msg))
+        for t, ranges in epochs:
+            groups = [[r] for r in ranges] if round_robin else [ranges]
+            for k, group in enumerate(groups):
+                if not group:
+                    continue
+                msg = UwbRanges()
+                msg.header.stamp = rospy.Time.from_sec(BAG_START + t + (k / (len(groups) * rate) if round_robin else 0.0))
+                msg.header.frame_id = tag_frame
+                msg.ranges = [AnchorRange(anchor_id=a, range=float(r)) for a, r in group]
+                out.append((msg.header.stamp, "/uwb/ranges", msg))
+        for stamp, topic, msg in sorted(out, key=lambda e: (e[0], e[1])):
+            bag.write(topic, msg, t=stamp)

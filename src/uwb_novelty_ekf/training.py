@@ -1,0 +1,205 @@
+"""Training the novelty autoencoder on nominal bags (PyTorch), export and self-check.
+
+The paper trains on a few nominal runs (no labels), 10 epochs, Adam lr 1e-3, batch 32,
+hidden layers 15/30/15 chosen by a grid search, inputs normalised to [0, 1]. When the
+bags carry ground truth, the bias mapping zeta(e) = m e + q is fitted as the paper does:
+per anchor, raw range minus the range computed from ground truth against the novelty
+score, a first-degree polynomial, then m and q averaged over the anchors.
+"""
+import itertools
+import os
+
+import numpy as np
+import torch
+
+from . import bag_io
+from .autoencoder_model import NoveltyAutoencoder, export_onnx, normalise, write_sidecar
+
+PAPER_GRID = {"e1": [15, 20], "e2": [20, 30, 40], "batch": [16, 32, 64], "lr": [0.001, 0.01]}
+ONNX_TOLERANCE = 1e-5
+
+
+def load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold=0.5):
+    """Samples of all bags: ranges [M x N] and, where the bag has ground truth, the true
+    3D distances [M x N] (NaN rows without)."""
+    all_ranges, all_truth, per_bag = [], [], []
+    for path in bag_paths:
+        stamps, ranges = bag_io.range_vectors(bag_io.read_range_messages(path), anchor_ids, hold)
+        gt = bag_io.read_ground_truth(path)
+        truth = np.full_like(ranges, np.nan)
+        if len(gt) >= 2 and len(stamps):
+            xy = bag_io.interpolate_ground_truth(gt, stamps)
+            tag = np.column_stack([xy, np.full(len(xy), tag_height)])
+            truth = np.linalg.norm(tag[:, None, :] - anchor_positions[None, :, :], axis=2)
+        all_ranges.append(ranges)
+        all_truth.append(truth)
+        per_bag.append((path, len(ranges), len(gt) >= 2))
+    return np.vstack(all_ranges), np.vstack(all_truth), per_bag
+
+
+def _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, progress=None):
+    torch.manual_seed(seed)
+    model = NoveltyAutoencoder(x_train.shape[1], e1=e1, e2=e2, d1=e1)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    loss_fn = torch.nn.MSELoss()
+    gen = torch.Generator().manual_seed(seed)
+    history = []
+    for epoch in range(epochs):
+        model.train()
+        perm = torch.randperm(len(x_train), generator=gen)
+        total = 0.0
+        for i in range(0, len(x_train), batch):
+            xb = x_train[perm[i:i + batch]]
+            opt.zero_grad()
+            loss = loss_fn(model(xb), xb)
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(xb)
+        model.eval()
+        with torch.no_grad():
+            val = loss_fn(model(x_val), x_val).item()
+        history.append((total / len(x_train), val))
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(train="%.2e" % history[-1][0], val="%.2e" % val)
+    return model, history
+
+
+def fit_bias(scores, errors):
+    """Per anchor: least-squares line errors = m * score + q. Returns (m, q, per_anchor)."""
+    per_anchor = []
+    for i in range(scores.shape[1]):
+        ok = np.isfinite(errors[:, i]) & np.isfinite(scores[:, i])
+        if ok.sum() < 10:
+            continue
+        m, q = np.polyfit(scores[ok, i], errors[ok, i], 1)
+        per_anchor.append((float(m), float(q)))
+    if not per_anchor:
+        return None
+    ms, qs = zip(*per_anchor)
+    return float(np.mean(ms)), float(np.mean(qs)), per_anchor
+
+
+def check_onnx_with_opencv(onnx_path, model, x):
+    """Max |OpenCV dnn - PyTorch| over the samples x (the C++ runner uses OpenCV dnn)."""
+    import cv2
+
+    net = cv2.dnn.readNetFromONNX(onnx_path)
+    with torch.no_grad():
+        ref = model(x).numpy()
+    worst = 0.0
+    for k in range(len(x)):  # one sample at a time, as the runner does
+        net.setInput(x[k:k + 1].numpy())
+        out = net.forward()
+        worst = max(worst, float(np.max(np.abs(out.reshape(-1) - ref[k]))))
+    return worst
+
+
+def save_loss_curve(path, history, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = np.array(history)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.semilogy(np.arange(1, len(h) + 1), h[:, 0], "o-", label="training")
+    ax.semilogy(np.arange(1, len(h) + 1), h[:, 1], "s-", label="validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE (normalised units$^2$)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=10, batch=32, lr=1e-3,
+          e1=15, e2=30, val_fraction=0.2, seed=0, grid_search=False, normalization="per-anchor", hold=0.5,
+          log=print):
+    """Trains, exports OUTPUT (.onnx) and its sidecar, checks the export; returns a summary."""
+    from tqdm import tqdm
+
+    ranges, truth, per_bag = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold)
+    if len(ranges) < 20:
+        raise ValueError("only %d complete range vectors in the bags (need >= 20); is /uwb/ranges there and "
+                         "are the anchor ids %s?" % (len(ranges), anchor_ids))
+    # Robust span: gross outliers (a few per thousand ranges) would otherwise stretch the
+    # normalisation; vectors with a range outside the span are dropped from training.
+    lo, hi = np.percentile(ranges, 0.5, axis=0), np.percentile(ranges, 99.5, axis=0)
+    if normalization == "global":
+        lo, hi = np.full(len(anchor_ids), lo.min()), np.full(len(anchor_ids), hi.max())
+    elif normalization != "per-anchor":
+        raise ValueError("normalization must be per-anchor or global")
+    margin = 0.05 * (hi - lo)
+    range_min, range_max = lo - margin, np.maximum(hi + margin, lo - margin + 1e-3)
+    inside = np.all((ranges >= range_min) & (ranges <= range_max), axis=1)
+    log("dropped %d of %d vectors with a range outside the robust span (gross outliers)"
+        % ((~inside).sum(), len(ranges)))
+    ranges, truth = ranges[inside], truth[inside]
+    x_all = torch.tensor(normalise(ranges, range_min, range_max), dtype=torch.float32)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(x_all))
+    n_val = max(1, int(round(val_fraction * len(x_all))))
+    val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
+    x_train, x_val = x_all[train_idx], x_all[val_idx]
+    log("training data: %d vectors from %d bags (%d training, %d validation), %d anchors"
+        % (len(x_all), len(bag_paths), len(train_idx), len(val_idx), len(anchor_ids)))
+
+    grid_results = []
+    if grid_search:
+        combos = list(itertools.product(PAPER_GRID["e1"], PAPER_GRID["e2"], PAPER_GRID["batch"], PAPER_GRID["lr"]))
+        with tqdm(total=len(combos) * epochs, desc="grid search", unit="epoch") as bar:
+            for c_e1, c_e2, c_batch, c_lr in combos:
+                _, hist = _train(x_train, x_val, c_e1, c_e2, c_batch, c_lr, epochs, seed, bar)
+                grid_results.append({"e1": c_e1, "e2": c_e2, "batch": c_batch, "lr": c_lr, "val_loss": hist[-1][1]})
+        best = min(grid_results, key=lambda r: r["val_loss"])
+        e1, e2, batch, lr = best["e1"], best["e2"], best["batch"], best["lr"]
+        log("grid search: best E1=D1=%d E2=%d batch=%d lr=%g (validation MSE %.3e)" % (e1, e2, batch, lr, best["val_loss"]))
+
+    with tqdm(total=epochs, desc="training", unit="epoch") as bar:
+        model, history = _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, bar)
+    model.eval()
+
+    with torch.no_grad():
+        recon = model(x_all).numpy()
+    scores = np.abs(recon - x_all.numpy())
+    percentiles = {"p%d" % p: float(np.percentile(scores, p)) for p in (50, 90, 95, 99)}
+    percentiles["mean"] = float(scores.mean())
+    percentiles["per_anchor_p95"] = [float(v) for v in np.percentile(scores, 95, axis=0)]
+
+    bias = fit_bias(scores, ranges - truth) if np.isfinite(truth).any() else None
+
+    os.makedirs(os.path.dirname(os.path.abspath(output)) or ".", exist_ok=True)
+    export_onnx(model, output)
+    worst = check_onnx_with_opencv(output, model, x_val)
+    if not worst <= ONNX_TOLERANCE:
+        raise RuntimeError("%s: OpenCV dnn differs from PyTorch by %.2e (> %.0e) on the validation samples"
+                           % (output, worst, ONNX_TOLERANCE))
+    sidecar_path = os.path.splitext(output)[0] + ".yaml"
+    loss_png = os.path.splitext(output)[0] + "_loss.png"
+    training = {
+        "bags": [os.path.basename(p) for p, _, _ in per_bag],
+        "samples": int(len(x_all)), "training_samples": int(len(train_idx)), "validation_samples": int(len(val_idx)),
+        "architecture": [len(anchor_ids), e1, e2, e1, len(anchor_ids)],
+        "epochs": epochs, "batch": batch, "lr": lr, "seed": seed, "normalization": normalization,
+        "final_training_mse": float(history[-1][0]), "final_validation_mse": float(history[-1][1]),
+        "opencv_max_abs_diff": worst, "torch_version": str(torch.__version__),
+    }
+    extra = {"training": training, "score_percentiles": percentiles}
+    if bias is not None:
+        extra["bias_fit"] = {"m": bias[0], "q": bias[1], "per_anchor": [{"m": m, "q": q} for m, q in bias[2]]}
+    if grid_results:
+        extra["grid_search"] = grid_results
+    write_sidecar(sidecar_path, anchor_ids, range_min, range_max, extra)
+    save_loss_curve(loss_png, history, "autoencoder %s" % os.path.basename(output))
+    log("exported %s (OpenCV dnn matches PyTorch to %.1e), sidecar %s, loss curve %s"
+        % (output, worst, sidecar_path, loss_png))
+    log("novelty scores on the training data: mean %.4f, p50 %.4f, p95 %.4f, p99 %.4f"
+        % (percentiles["mean"], percentiles["p50"], percentiles["p95"], percentiles["p99"]))
+    if bias is not None:
+        log("bias mapping fitted on ground truth (paper: m = 0.885, q = 0.115 m): m = %.3f, q = %.3f m" % bias[:2])
+    else:
+        log("no /ground_truth/pose in the bags: bias mapping not fitted")
+    return {"sidecar": sidecar_path, "loss_png": loss_png, "history": history, "bias_fit": bias,
+            "percentiles": percentiles, "opencv_max_abs_diff": worst, "model": model}
