@@ -45,12 +45,21 @@ add_library(uwb_novelty_ekf_core
 target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn)
 set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
-install(TARGETS uwb_novelty_ekf_core
+# ---------------------------------------------------------------------------
+# Command-line tools (rosrun uwb_novelty_ekf TOOL --help)
+# ---------------------------------------------------------------------------
+add_executable(score_ranges src/tools/score_ranges.cpp)
+target_link_libraries(score_ranges uwb_novelty_ekf_core)
+
+catkin_install_python(PROGRAMS scripts/simulate scripts/train_autoencoder scripts/make_default_models
+  DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
+
+install(TARGETS uwb_novelty_ekf_core score_ranges
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 install(DIRECTORY include/${PROJECT_NAME}/ DESTINATION ${CATKIN_PACKAGE_INCLUDE_DESTINATION})
-install(DIRECTORY models DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY cfg models DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 
 # ---------------------------------------------------------------------------
 # Benchmark (Google Benchmark): its own target, not built by default and not a
@@ -75,6 +84,13 @@ if(CATKIN_ENABLE_TESTING)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)
-    target_compile_definitions(${t} PRIVATE UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data")
+    target_compile_definitions(${t} PRIVATE UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data"
+      UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   endforeach()
+
+  # Python tests (simulator, training, the PyTorch -> ONNX -> C++ runner cross-check), with
+  # the devel space's environment (generated messages) and Debian's python3.
+  catkin_run_tests_target(pytest python pytest-python.xml
+    COMMAND "env UWB_TOOLS_DIR=${CATKIN_DEVEL_PREFIX}/lib/${PROJECT_NAME} /usr/bin/python3 -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/test/python --junitxml=${CATKIN_TEST_RESULTS_DIR}/${PROJECT_NAME}/pytest-python.xml"
+    DEPENDENCIES score_ranges)
 endif()

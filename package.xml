@@ -21,6 +21,15 @@
   <!-- MRPT 2.x (CKalmanFilterCapable): Debian's libmrpt-bayes-dev, ros-noetic-mrpt2 on Noetic -->
   <depend>mrpt2</depend>
   <exec_depend>message_runtime</exec_depend>
+  <!-- Python tools: simulator, training, evaluation -->
+  <exec_depend>rosbag</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-torch</exec_depend>
 
   <test_depend>rosunit</test_depend>
   <test_depend>gtest</test_depend>

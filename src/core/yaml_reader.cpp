@@ -9,9 +9,95 @@
 
 namespace uwb_novelty_ekf::detail
 {
+namespace
+{
+struct Line
+{
+  std::size_t indent;
+  std::string content;  // without the indentation
+};
+
+// The line without its comment: a '#' at the start or after a blank, outside quotes.
+std::string withoutComment(const std::string& line)
+{
+  char quote = 0;
+  for (std::size_t i = 0; i < line.size(); ++i)
+  {
+    const char ch = line[i];
+    if (quote)
+    {
+      if (ch == quote)
+        quote = 0;
+    }
+    else if (ch == '"' || ch == '\'')
+      quote = ch;
+    else if (ch == '#' && (i == 0 || line[i - 1] == ' ' || line[i - 1] == '\t'))
+    {
+      std::size_t end = i;
+      while (end > 0 && (line[end - 1] == ' ' || line[end - 1] == '\t'))
+        --end;
+      return line.substr(0, end);
+    }
+  }
+  return line;
+}
+
+// Indentation of the key on a line ("key:" or "- key:" or "- - key:"), and whether the
+// line is a key that opens a block (nothing after the colon but a comment).
+bool opensBlock(const Line& line, std::size_t& key_indent)
+{
+  std::string c = line.content;
+  while (!c.empty() && (c.back() == ' ' || c.back() == '\r'))
+    c.pop_back();
+  key_indent = line.indent;
+  while (c.rfind("- ", 0) == 0)
+  {
+    c.erase(0, 2);
+    key_indent += 2;
+  }
+  return !c.empty() && c.back() == ':';
+}
+}  // namespace
+
+std::string indentBlockSequences(const std::string& text)
+{
+  std::vector<Line> lines;
+  std::size_t start = 0;
+  while (start <= text.size())
+  {
+    std::size_t end = text.find('\n', start);
+    if (end == std::string::npos)
+      end = text.size();
+    const std::string raw = withoutComment(text.substr(start, end - start));
+    const std::size_t indent = raw.find_first_not_of(' ');
+    lines.push_back(indent == std::string::npos ? Line{0, ""} : Line{indent, raw.substr(indent)});
+    start = end + 1;
+  }
+  std::string out;
+  std::vector<std::size_t> open;  // indentation of the indentless sequences we are in
+  bool prev_opens = false;
+  std::size_t prev_key_indent = 0;
+  for (const Line& line : lines)
+  {
+    if (line.content.empty())
+    {
+      out += "\n";
+      continue;
+    }
+    const bool item = line.content == "-" || line.content.rfind("- ", 0) == 0;
+    while (!open.empty() && (line.indent < open.back() || (line.indent == open.back() && !item)))
+      open.pop_back();
+    if (prev_opens && item && line.indent == prev_key_indent)
+      open.push_back(line.indent);
+    out += std::string(line.indent + 2 * open.size(), ' ') + line.content + "\n";
+    prev_opens = opensBlock(line, prev_key_indent);
+  }
+  return out;
+}
+
 cv::FileStorage openYamlText(const std::string& text, const std::string& origin)
 {
-  std::string source = text;
+  std::string source = indentBlockSequences(text);
   if (source.rfind("%YAML", 0) != 0)
     source = "%YAML 1.0\n---\n" + source;
   cv::FileStorage fs;

@@ -8,7 +8,13 @@
 
 namespace uwb_novelty_ekf::detail
 {
-/// Opens YAML text with cv::FileStorage. OpenCV's parser insists on a "%YAML" directive
+/// OpenCV's parser rejects block sequences that are not indented under their key
+/// ("key:\n- item", PyYAML's and rosparam's default style) and comments after plain
+/// scalars. Drops comments and re-indents such sequences by two spaces per level;
+/// everything else is left as written.
+std::string indentBlockSequences(const std::string& text);
+
+/// Opens YAML text with cv::FileStorage (after indentBlockSequences). OpenCV's parser insists on a "%YAML" directive
 /// on the first line, which hand-written and rosparam-dumped files do not have: it is
 /// added when missing. Throws ConfigError (prefixed with `origin`) on a parse error.
 cv::FileStorage openYamlText(const std::string& text, const std::string& origin);

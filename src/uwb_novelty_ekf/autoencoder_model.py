@@ -44,13 +44,23 @@ def export_onnx(model, path):
 
 def write_opencv_yaml(path, doc):
     """YAML that both PyYAML and OpenCV's cv::FileStorage (the C++ side) read: a %YAML
-    directive first (OpenCV refuses files without one) and block sequences indented under
-    their key (OpenCV rejects PyYAML's default unindented "key:\n- item")."""
+    directive first (OpenCV refuses files without one), block sequences indented under
+    their key (OpenCV rejects PyYAML's default unindented "key:\n- item") and strings
+    quoted unless they are plain identifiers (OpenCV reads an unquoted "1.13.0a0" as a
+    malformed number; it also refuses quoted keys, hence not all strings)."""
+    import re
+
     import yaml
 
     class IndentedDumper(yaml.SafeDumper):
         def increase_indent(self, flow=False, indentless=False):
             return super().increase_indent(flow, False)
+
+    def represent_str(dumper, value):
+        plain = re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value) and value.lower() not in ("true", "false", "null")
+        return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=None if plain else '"')
+
+    IndentedDumper.add_representer(str, represent_str)
 
     with open(path, "w") as f:
         f.write("%YAML 1.0\n---\n")

@@ -160,7 +160,8 @@ def trajectory(traj, area, robot, rate):
     d = np.diff(path, axis=0)
     heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     turn = np.abs(np.diff(heading))
-    curvature = np.concatenate([[0], turn / 0.01, [0]])
+    # Curvature over a 0.25 m window: the resampled polyline's vertex-to-vertex turns are noisy.
+    curvature = np.convolve(np.concatenate([[0], turn / 0.01, [0]]), np.ones(25) / 25, mode="same")
     # A reversal (the line's ends) is a stop and a turn on the spot.
     v = np.minimum(speed, np.sqrt(robot["max_lateral_accel"] / np.maximum(curvature, 1e-9)))
     v[np.concatenate([[False], turn > 2.5, [False]])] = 0.0

@@ -137,3 +137,45 @@ TEST(ConfigFile, AMissingModelIsAModelErrorNamingTheFile)
     EXPECT_NE(std::string(e.what()).find("/base/missing.onnx"), std::string::npos);
   }
 }
+
+// PyYAML's and rosparam's default style puts block sequences at their key's indentation,
+// which OpenCV's parser alone rejects.
+TEST(ConfigFile, AcceptsUnindentedBlockSequences)
+{
+  const std::string yaml =
+      "# written by yaml.safe_dump\n"
+      "anchors:\n"
+      "- id: A0\n"
+      "  position:\n"
+      "  - 0.0\n"
+      "  - 0.0\n"
+      "  - 1.5\n"
+      "- id: A1   # second\n"
+      "  position: [6.0, 0.0, 1.5]\n"
+      "- {id: A2, position: [6.0, 3.0, 1.5]}\n"
+      "\n"
+      "mode: static\n"
+      "tag_height: 0.25\n";
+  const Config c = parseConfig(yaml, "cfg.yaml", "/base");
+  ASSERT_EQ(c.anchors.size(), 3u);
+  EXPECT_EQ(c.anchors[1].id, "A1");
+  EXPECT_DOUBLE_EQ(c.anchors[0].position.z(), 1.5);
+  EXPECT_DOUBLE_EQ(c.anchors[2].position.y(), 3.0);
+  EXPECT_EQ(c.params.mode, FilterMode::kStatic);
+  EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
+}
+
+// The shipped configurations (models/, made by scripts/make_default_models) load with
+// their models in the core library, and their anchors are those of the simulated lab.
+TEST(ShippedModels, EveryConfigurationLoadsWithItsModel)
+{
+  for (int n : {6, 5, 4})
+  {
+    const std::string path = std::string(UWB_MODELS_DIR) + "/lab_" + std::to_string(n) + "_anchors_config.yaml";
+    const Config c = loadConfigFile(path);
+    EXPECT_EQ(c.anchors.size(), static_cast<std::size_t>(n)) << path;
+    EXPECT_EQ(c.params.mode, FilterMode::kNoveltyFull);
+    NoveltyPipeline p = makePipeline(c);
+    EXPECT_TRUE(p.hasModel());
+  }
+}

@@ -1,0 +1,166 @@
+"""Simulator: geometry, NLoS only where the path is blocked, time windows, determinism,
+bag contents."""
+import copy
+import os
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from uwb_novelty_ekf import bag_io, geometry, simulator
+
+SCENARIOS = os.path.join(REPO, "cfg", "scenarios")
+
+
+def test_segment_intersection():
+    assert geometry.segments_intersect((0, 0), (2, 2), (0, 2), (2, 0))
+    assert not geometry.segments_intersect((0, 0), (1, 1), (2, 0), (3, 1))
+    assert geometry.segments_intersect((0, 0), (2, 0), (1, 0), (3, 0))  # collinear overlap
+    assert not geometry.segments_intersect((0, 0), (1, 0), (2, 0), (3, 0))  # collinear apart
+    assert geometry.segments_intersect((0, 0), (1, 0), (1, 0), (1, 5))  # touching end
+
+
+def test_segment_polygon_crossing():
+    square = [[1, -1], [2, -1], [2, 1], [1, 1]]
+    t0, t1 = geometry.segment_polygon_crossing((0, 0), (4, 0), square)
+    assert t0 == pytest.approx(0.25) and t1 == pytest.approx(0.5)
+    assert geometry.segment_polygon_crossing((0, 2), (4, 2), square) is None
+    # Concave polygon (a U): a segment through the notch misses it.
+    u_shape = [[0, 0], [3, 0], [3, 3], [2, 3], [2, 1], [1, 1], [1, 3], [0, 3]]
+    assert geometry.segment_polygon_crossing((1.5, 4), (1.5, 1.5), u_shape) is None
+    assert geometry.segment_polygon_crossing((1.5, 4), (1.5, 0.5), u_shape) is not None
+
+
+def test_path_through_prism_respects_the_height():
+    plate = [[1, -1], [1.1, -1], [1.1, 1], [1, 1]]
+    assert geometry.path_through_prism((0, 0, 0.3), (2, 0, 0.3), plate, 1.0) == pytest.approx(0.1)
+    assert geometry.path_through_prism((0, 0, 1.5), (2, 0, 1.5), plate, 1.0) == 0.0  # passes over it
+    assert geometry.path_through_prism((0, 2, 0.3), (2, 2, 0.3), plate, 1.0) == 0.0  # beside it
+
+
+def _scenario(name):
+    return simulator.load_scenario(os.path.join(SCENARIOS, name))
+
+
+def _errors(scenario, anchor, t_from=0.0, t_to=1e9):
+    gt, epochs = simulator.simulate(scenario)
+    pos = {a["id"]: np.array(a["position"]) for a in scenario["lab"]["anchors"]}
+    out = []
+    for t, ranges in epochs:
+        if not (t_from <= t < t_to):
+            continue
+        xy = bag_io.interpolate_ground_truth(np.column_stack([gt[:, 0], gt[:, 1], gt[:, 2]]), [t])[0]
+        for a, r in ranges:
+            if a == anchor:
+                out.append(r - np.linalg.norm(np.array([xy[0], xy[1], scenario["lab"]["tag_height"]]) - pos[a]))
+    return np.array(out)
+
+
+def test_plate_makes_nlos_only_while_it_is_there():
+    s5 = _scenario("s5_rectangle_plate_a2.yaml")
+    before, during, after = _errors(s5, "A2", 0, 15), _errors(s5, "A2", 15, 40), _errors(s5, "A2", 40, 60)
+    assert np.median(during) > np.median(before) + 0.1
+    assert abs(np.median(after) - np.median(before)) < 0.05
+    # Other anchors are unaffected by the plate in front of A2.
+    a0_during = _errors(s5, "A0", 15, 40)
+    assert abs(np.median(a0_during) - np.median(_errors(s5, "A0", 0, 15))) < 0.05
+    # Missing ranges: the plate drops some of A2's ranges, not the others'.
+    assert len(during) < 0.97 * len(a0_during)
+
+
+def test_nlos_only_where_the_segment_is_blocked():
+    s = _scenario("s1_line.yaml")
+    lab = s["lab"]
+    obstacle = simulator.resolve_obstacle({"name": "box", "material": "metal", "shape": "box",
+                                           "center": [3.0, 0.5], "size": [0.4, 0.4], "height": 2.5},
+                                          {}, lab["area"])
+    model = simulator.RangeModel(lab, [obstacle], np.random.default_rng(0))
+    quiet = copy.deepcopy(lab)
+    quiet["range_model"]["los_sigma"] = 0.0
+    quiet["range_model"]["outlier_rate"] = 0.0
+    quiet["materials"]["metal"].update(sigma=0.0, tail_prob=0.0, missing=0.0)
+    model = simulator.RangeModel(quiet, [obstacle], np.random.default_rng(0))
+    clear = simulator.RangeModel(quiet, [], np.random.default_rng(0))
+    anchor = np.array([3.0, -0.95, 2.1])
+    blocked_tag = np.array([3.0, 1.5, 0.3])  # the box is between the tag and the anchor
+    free_tag = np.array([0.8, 1.5, 0.3])
+    assert model.measure(blocked_tag, anchor, 0.0, 0.0) > clear.measure(blocked_tag, anchor, 0.0, 0.0) + 0.02
+    assert model.measure(free_tag, anchor, 0.0, 0.0) == pytest.approx(clear.measure(free_tag, anchor, 0.0, 0.0))
+    # LoS with no noise: distance + multipath (>= 0), and the multipath is smooth.
+    d = np.linalg.norm(free_tag - anchor)
+    r1 = clear.measure(free_tag, anchor, 0.0, 0.0)
+    r2 = clear.measure(free_tag + [0.01, 0, 0], anchor, 0.0, 0.0)
+    assert d <= r1 < d + 0.2
+    assert abs(r2 - r1) < 0.02
+
+
+def test_time_windowed_obstacle():
+    plate = {"active": [10.0, 20.0]}
+    assert not simulator.obstacle_active(plate, 9.99)
+    assert simulator.obstacle_active(plate, 10.0)
+    assert not simulator.obstacle_active(plate, 20.0)
+    assert simulator.obstacle_active({"active": None}, 123.0)
+
+
+def test_trajectory_respects_the_robot_limits():
+    s = _scenario("s4_random_cabinet.yaml")
+    gt = simulator.trajectory(s["trajectory"], s["lab"]["area"], s["lab"]["robot"], 100.0)
+    speed = np.hypot(gt[:, 4], gt[:, 5])
+    assert gt[-1, 0] == pytest.approx(80.0, abs=0.05)
+    assert speed.max() <= s["lab"]["robot"]["max_speed"] + 0.05
+    accel = (speed[10:] - speed[:-10]) / 0.1  # over 0.1 s
+    assert np.percentile(np.abs(accel), 99) <= s["lab"]["robot"]["max_accel"] * 1.2
+    x0, y0, x1, y1 = s["lab"]["area"]
+    assert gt[:, 1].min() >= x0 - 1e-6 and gt[:, 1].max() <= x1 + 1e-6
+    assert gt[:, 2].min() >= y0 - 1e-6 and gt[:, 2].max() <= y1 + 1e-6
+
+
+def test_deterministic_per_seed():
+    s = _scenario("s9_infinite_two_anchors.yaml")
+    _, a = simulator.simulate(s)
+    _, b = simulator.simulate(s)
+    _, c = simulator.simulate(s, seed=12345)
+    assert a == b
+    assert a != c
+
+
+def test_fewer_anchors_share_the_same_ranges():
+    s = _scenario("s5_rectangle_plate_a2.yaml")
+    _, six = simulator.simulate(s, anchor_ids=s["lab"]["anchor_sets"][6])
+    _, four = simulator.simulate(s, anchor_ids=s["lab"]["anchor_sets"][4])
+    for (t6, r6), (t4, r4) in zip(six, four):
+        assert t6 == t4
+        assert [r for r in r6 if r[0] in s["lab"]["anchor_sets"][4]] == r4
+
+
+@pytest.mark.parametrize("round_robin", [False, True])
+def test_bag_contents_follow_the_interfaces(tmp_path, round_robin):
+    import rosbag
+
+    s = _scenario("s2_rectangle.yaml")
+    s["trajectory"]["duration"] = 5.0
+    gt, epochs = simulator.simulate(s)
+    path = str(tmp_path / "s2.bag")
+    simulator.write_bag(path, gt, epochs, round_robin=round_robin)
+    with rosbag.Bag(path) as bag:
+        info = bag.get_type_and_topic_info()
+        assert info.topics["/uwb/ranges"].msg_type == "uwb_novelty_ekf/UwbRanges"
+        assert info.topics["/ground_truth/pose"].msg_type == "geometry_msgs/PoseStamped"
+        assert info.topics["/ground_truth/pose"].frequency >= 50.0
+        last = {}
+        n_ranges = 0
+        for topic, msg, t in bag.read_messages():
+            stamp = msg.header.stamp.to_sec()
+            assert stamp >= last.get(topic, -1.0)  # monotonic per topic
+            assert t.to_sec() == pytest.approx(stamp)
+            last[topic] = stamp
+            if topic == "/uwb/ranges":
+                assert msg.header.frame_id == "uwb_tag"
+                assert all(r.anchor_id in {"A0", "A1", "A2", "A3", "A4", "A5"} and r.range > 0 for r in msg.ranges)
+                assert len(msg.ranges) == 1 if round_robin else len(msg.ranges) >= 1
+                n_ranges += len(msg.ranges)
+            else:
+                assert msg.header.frame_id == "map"
+    assert n_ranges == sum(len(r) for _, r in epochs)
+    stamps, vectors = bag_io.range_vectors(bag_io.read_range_messages(path), ["A0", "A1", "A2", "A3", "A4", "A5"])
+    assert len(vectors) > 0.8 * len(epochs)
