@@ -9,7 +9,7 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
 
-find_package(catkin REQUIRED COMPONENTS message_generation std_msgs)
+find_package(catkin REQUIRED COMPONENTS message_generation rosbag_storage std_msgs)
 catkin_python_setup()
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core dnn)
@@ -51,10 +51,14 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 add_executable(score_ranges src/tools/score_ranges.cpp)
 target_link_libraries(score_ranges uwb_novelty_ekf_core)
 
+add_executable(replay_bag src/tools/replay_bag.cpp)
+target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES})
+add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
+
 catkin_install_python(PROGRAMS scripts/simulate scripts/train_autoencoder scripts/make_default_models
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
-install(TARGETS uwb_novelty_ekf_core score_ranges
+install(TARGETS uwb_novelty_ekf_core score_ranges replay_bag
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})

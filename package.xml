@@ -16,6 +16,7 @@
 
   <build_depend>message_generation</build_depend>
   <depend>std_msgs</depend>
+  <depend>rosbag_storage</depend>
   <depend>eigen</depend>
   <depend>libopencv-dev</depend>
   <!-- MRPT 2.x (CKalmanFilterCapable): Debian's libmrpt-bayes-dev, ros-noetic-mrpt2 on Noetic -->

@@ -29,6 +29,10 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
 /// Reads and parses a configuration file (model paths relative to the file's folder).
 Config loadConfigFile(const std::string& path);
 
+/// Sets one key as if it were in the file (`value` is YAML, e.g. "9" or "static"), then
+/// re-validates. Relative model paths are taken as given. Throws ConfigError.
+void applyConfigOverride(Config& config, const std::string& key, const std::string& value);
+
 /// The model the configuration asks for, loaded and checked against its anchors, or
 /// nullopt when `model` is empty. Throws ModelError.
 std::optional<Autoencoder> loadConfiguredModel(const Config& config);

@@ -52,6 +52,7 @@ struct PipelineParams
   EkfParams ekf;                 ///< accel_noise_density, tag_height, gate_threshold
   NoveltyMappingParams mapping;  ///< score -> variance, score -> bias
   double static_variance = 0.01;       ///< m^2, range variance in static mode (paper: 0.01)
+  double static_bias = 0.0;            ///< m, constant bias subtracted in static mode (paper: none)
   double max_range = 100.0;            ///< m, longer ranges are rejected
   double time_jump_reset = 1.0;        ///< s, a stamp this much older than the last one resets the filter
   double init_window = 1.0;            ///< s, ranges of different messages combined for initialisation

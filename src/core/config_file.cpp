@@ -96,6 +96,7 @@ const std::vector<std::pair<std::string, Setter>>& schema()
       {"bias_offset", mappingNumber(&NoveltyMappingParams::bias_offset)},
       {"bias_max", mappingNumber(&NoveltyMappingParams::bias_max)},
       {"static_variance", number(&PipelineParams::static_variance)},
+      {"static_bias", number(&PipelineParams::static_bias)},
       {"accel_noise_density", ekfNumber(&EkfParams::accel_noise_density)},
       {"gate_threshold", ekfNumber(&EkfParams::gate_threshold)},
       {"max_range", number(&PipelineParams::max_range)},
@@ -161,6 +162,20 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
     throw ConfigError(origin + ": " + e.what());
   }
   return config;
+}
+
+void applyConfigOverride(Config& config, const std::string& key, const std::string& value)
+{
+  const auto& table = schema();
+  const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
+  if (it == table.end())
+    throw ConfigError("unknown key '" + key + "' (see README.md, Configuration, for the keys)");
+  cv::FileStorage fs = detail::openYamlText(key + ": " + value + "\n", "override " + key);
+  Config updated = config;
+  it->second(updated, fs.root()[key], key);
+  AnchorSet validated(updated.anchors);
+  updated.params.validate();
+  config = updated;
 }
 
 Config loadConfigFile(const std::string& path)

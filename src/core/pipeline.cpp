@@ -78,6 +78,8 @@ void PipelineParams::validate() const
   ekf.validate();
   mapping.validate();
   requirePositiveFinite("static_variance", static_variance);
+  if (!std::isfinite(static_bias))
+    throw ConfigError("static_bias: must be finite, got " + std::to_string(static_bias));
   requirePositiveFinite("max_range", max_range);
   requirePositiveFinite("time_jump_reset", time_jump_reset);
   requirePositiveFinite("init_window", init_window);
@@ -277,10 +279,11 @@ bool NoveltyPipeline::tryInitialise(double stamp)
     else if (b.valid && stamp - b.stamp > params_.init_window)
       b.valid = false;
   }
-  // In novelty_full mode the ranges are biased by at least the bias at score 0 (walls and
-  // furniture bias even line-of-sight ranges): remove it for the fix, as the updates will.
-  const double nominal_bias =
-      params_.mode == FilterMode::kNoveltyFull ? biasFromScore(params_.mapping, 0.0) : 0.0;
+  // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
+  // bias at score 0 (walls and furniture bias even line-of-sight ranges).
+  const double nominal_bias = params_.mode == FilterMode::kNoveltyFull ? biasFromScore(params_.mapping, 0.0)
+                              : params_.mode == FilterMode::kStatic    ? params_.static_bias
+                                                                       : 0.0;
   std::vector<Eigen::Vector3d> positions;
   std::vector<double> ranges, variances;
   Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
@@ -340,7 +343,7 @@ void NoveltyPipeline::computeNovelty()
     {
       case FilterMode::kStatic:
         r.variance = params_.static_variance;
-        r.bias = 0.0;
+        r.bias = params_.static_bias;
         break;
       case FilterMode::kNoveltyCov:
         r.variance = varianceFromScore(params_.mapping, r.score);

@@ -8,6 +8,8 @@
 #include <opencv2/dnn/dnn.hpp>
 
 #include <cmath>
+#include <cstdlib>
+#include <opencv2/core/utility.hpp>
 #include <vector>
 
 namespace
@@ -76,4 +78,14 @@ BENCHMARK(BM_PipelineNoveltyFull)->Repetitions(15)->ReportAggregatesOnly(true)->
 BENCHMARK(BM_PipelineStatic)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv)
+{
+  // OpenCV's default thread pool is what a nodelet gets (cv::setNumThreads is process-wide,
+  // so the library leaves it alone). UWB_CV_THREADS=1 measures the single-threaded
+  // configuration that the offline replay tool uses.
+  const char* threads = std::getenv("UWB_CV_THREADS");
+  if (threads && *threads)
+    cv::setNumThreads(std::atoi(threads));
+  ::benchmark::Initialize(&argc, argv);
+  ::benchmark::RunSpecifiedBenchmarks();
+}

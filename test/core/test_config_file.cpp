@@ -83,7 +83,7 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
   EXPECT_DOUBLE_EQ(c.params.divergence_variance, 50.0);
   EXPECT_EQ(c.odom_frame, "odom");
   EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
-  EXPECT_EQ(configKeys().size(), 22u);
+  EXPECT_EQ(configKeys().size(), 23u);
 }
 
 TEST(ConfigFile, RelativeModelPathsResolveAgainstTheFilesFolder)
@@ -178,4 +178,16 @@ TEST(ShippedModels, EveryConfigurationLoadsWithItsModel)
     NoveltyPipeline p = makePipeline(c);
     EXPECT_TRUE(p.hasModel());
   }
+}
+
+TEST(ConfigFile, OverridesUseTheSameSchemaAndValidation)
+{
+  Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  applyConfigOverride(c, "gate_threshold", "9");
+  applyConfigOverride(c, "mode", "static");
+  EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, 9.0);
+  EXPECT_EQ(c.params.mode, FilterMode::kStatic);
+  EXPECT_THROW(applyConfigOverride(c, "gate_threshold", "-1"), ConfigError);
+  EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, 9.0);  // unchanged on error
+  EXPECT_THROW(applyConfigOverride(c, "no_such_key", "1"), ConfigError);
 }

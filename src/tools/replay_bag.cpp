@@ -1,0 +1,205 @@
+// replay_bag: runs the filter of the nodelet (the core NoveltyPipeline) over every
+// /uwb/ranges message of a bag as fast as it can, and writes one CSV row per message.
+//
+//   replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]
+//              [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]
+//              [--set KEY=VALUE ...] [--topic /uwb/ranges] [--quiet]
+#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/UwbRanges.h"
+
+#include <opencv2/core/utility.hpp>
+#include <rosbag/bag.h>
+#include <rosbag/view.h>
+
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace
+{
+using namespace uwb_novelty_ekf;
+
+const char* kUsage =
+    "usage: replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]\n"
+    "                  [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]\n"
+    "                  [--set KEY=VALUE ...] [--topic /uwb/ranges] [--quiet]\n"
+    "\n"
+    "Runs the nodelet's filter over every UwbRanges message of the bag (no real-time\n"
+    "playback). OUT.csv: one row per message, after it was processed:\n"
+    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y   (NaN until the filter is initialised)\n"
+    "NOVELTY.csv: one row per range: stamp,anchor_id,range,reconstructed,score,variance,\n"
+    "  bias,nis,used,rejection\n"
+    "--set overrides a configuration key (e.g. --set gate_threshold=9); --mode and --model\n"
+    "override those keys.\n";
+
+struct Options
+{
+  std::string bag, config, mode, model, output, novelty_output, topic = "/uwb/ranges";
+  std::vector<std::pair<std::string, std::string>> overrides;
+  bool quiet = false;
+};
+
+[[noreturn]] void fail(const std::string& why, int code = 2)
+{
+  std::cerr << "replay_bag: error: " << why << "\n";
+  if (code == 2)
+    std::cerr << kUsage;
+  std::exit(code);
+}
+
+Options parse(int argc, char** argv)
+{
+  Options o;
+  for (int i = 1; i < argc; ++i)
+  {
+    const std::string a = argv[i];
+    if (a == "--help" || a == "-h")
+    {
+      std::cout << kUsage;
+      std::exit(0);
+    }
+    if (a == "--quiet")
+    {
+      o.quiet = true;
+      continue;
+    }
+    if (i + 1 >= argc)
+      fail("missing value after " + a);
+    const std::string v = argv[++i];
+    if (a == "--bag") o.bag = v;
+    else if (a == "--config") o.config = v;
+    else if (a == "--mode") o.mode = v;
+    else if (a == "--model") o.model = v;
+    else if (a == "--output") o.output = v;
+    else if (a == "--novelty-output") o.novelty_output = v;
+    else if (a == "--topic") o.topic = v;
+    else if (a == "--set")
+    {
+      const std::size_t eq = v.find('=');
+      if (eq == std::string::npos || eq == 0)
+        fail("--set needs KEY=VALUE, got '" + v + "'");
+      o.overrides.emplace_back(v.substr(0, eq), v.substr(eq + 1));
+    }
+    else fail("unknown option " + a);
+  }
+  if (o.bag.empty() || o.config.empty() || o.output.empty())
+    fail("--bag, --config and --output are required");
+  return o;
+}
+
+struct File
+{
+  explicit File(const std::string& path) : f(std::fopen(path.c_str(), "w"))
+  {
+    if (!f)
+      fail(path + ": cannot write", 1);
+  }
+  ~File() { std::fclose(f); }
+  std::FILE* f;
+};
+}  // namespace
+
+int main(int argc, char** argv)
+{
+  const Options opt = parse(argc, argv);
+  // One sample per forward pass: OpenCV's thread pool only adds overhead here, and this
+  // process is ours alone (a nodelet leaves the process-wide setting to its manager).
+  cv::setNumThreads(1);
+
+  std::unique_ptr<NoveltyPipeline> pipeline;
+  try
+  {
+    Config cfg = loadConfigFile(opt.config);
+    if (!opt.mode.empty())
+      applyConfigOverride(cfg, "mode", opt.mode);
+    if (!opt.model.empty())
+      cfg.model = opt.model;
+    for (const auto& [key, value] : opt.overrides)
+      applyConfigOverride(cfg, key, value);
+    if (cfg.params.mode == FilterMode::kStatic && opt.model.empty())
+      cfg.model.clear();  // static mode runs no autoencoder: do not require the file
+    pipeline = std::make_unique<NoveltyPipeline>(makePipeline(cfg));
+  }
+  catch (const std::exception& e)
+  {
+    fail(e.what(), 1);
+  }
+
+  rosbag::Bag bag;
+  try
+  {
+    bag.open(opt.bag, rosbag::bagmode::Read);
+  }
+  catch (const std::exception& e)
+  {
+    fail(opt.bag + ": cannot open bag (" + e.what() + ")", 1);
+  }
+  rosbag::View view(bag, rosbag::TopicQuery(opt.topic));
+  if (view.size() == 0)
+    fail(opt.bag + ": no messages on " + opt.topic, 1);
+
+  File out(opt.output);
+  std::fputs("stamp,x,y,vx,vy,var_x,cov_xy,var_y\n", out.f);
+  std::unique_ptr<File> novelty;
+  if (!opt.novelty_output.empty())
+  {
+    novelty = std::make_unique<File>(opt.novelty_output);
+    std::fputs("stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection\n", novelty->f);
+  }
+
+  std::vector<RangeInput> ranges;
+  std::size_t messages = 0;
+  double first_stamp = 0.0, last_stamp = 0.0;
+  const auto start = std::chrono::steady_clock::now();
+  for (const rosbag::MessageInstance& m : view)
+  {
+    const UwbRanges::ConstPtr msg = m.instantiate<UwbRanges>();
+    if (!msg)
+      fail(opt.bag + ": " + opt.topic + " carries " + m.getDataType() + ", not uwb_novelty_ekf/UwbRanges", 1);
+    const double stamp = msg->header.stamp.toSec();
+    ranges.resize(msg->ranges.size());
+    for (std::size_t i = 0; i < ranges.size(); ++i)
+    {
+      ranges[i].anchor_id = msg->ranges[i].anchor_id;
+      ranges[i].range = msg->ranges[i].range;
+    }
+    const PipelineOutput& o = pipeline->process(stamp, ranges);
+    if (o.initialised)
+      std::fprintf(out.f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g\n", stamp, o.state[0], o.state[1], o.state[2],
+                   o.state[3], o.covariance(0, 0), o.covariance(0, 1), o.covariance(1, 1));
+    else
+      std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan\n", stamp);
+    if (novelty)
+      for (const RangeOutcome& r : o.ranges)
+        std::fprintf(novelty->f, "%.6f,%s,%.6f,%.6f,%.6g,%.6g,%.6f,%.6g,%d,%s\n", stamp, r.anchor_id.c_str(), r.range,
+                     r.reconstructed, r.score, r.variance, r.bias, r.nis, r.used ? 1 : 0, toString(r.rejection));
+    if (messages == 0)
+      first_stamp = stamp;
+    last_stamp = stamp;
+    ++messages;
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (!opt.quiet)
+  {
+    const PipelineCounters& c = pipeline->counters();
+    const double span = last_stamp - first_stamp;
+    std::fprintf(stderr,
+                 "replay_bag: %zu messages, %.1f s of bag in %.3f s (%.0fx real time, %.2f us per message); "
+                 "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence)\n",
+                 messages, span, wall, wall > 0 ? span / wall : 0.0, 1e6 * wall / std::max<std::size_t>(messages, 1),
+                 toString(pipeline->params().mode), static_cast<unsigned long long>(c.initialisations),
+                 static_cast<unsigned long long>(c.time_jump_resets),
+                 static_cast<unsigned long long>(c.divergence_resets));
+    std::string rejected;
+    for (std::size_t i = 1; i < kNumRangeRejections; ++i)
+      if (c.rejected[i])
+        rejected += std::string(" ") + toString(static_cast<RangeRejection>(i)) + "=" + std::to_string(c.rejected[i]);
+    if (!rejected.empty())
+      std::fprintf(stderr, "replay_bag: rejected ranges:%s\n", rejected.c_str());
+  }
+  return 0;
+}
