@@ -55,7 +55,7 @@ add_executable(replay_bag src/tools/replay_bag.cpp)
 target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
-catkin_install_python(PROGRAMS scripts/simulate scripts/train_autoencoder scripts/make_default_models
+catkin_install_python(PROGRAMS scripts/evaluate scripts/make_default_models scripts/simulate scripts/train_autoencoder
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 install(TARGETS uwb_novelty_ekf_core score_ranges replay_bag
@@ -96,5 +96,5 @@ if(CATKIN_ENABLE_TESTING)
   # the devel space's environment (generated messages) and Debian's python3.
   catkin_run_tests_target(pytest python pytest-python.xml
     COMMAND "env UWB_TOOLS_DIR=${CATKIN_DEVEL_PREFIX}/lib/${PROJECT_NAME} /usr/bin/python3 -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/test/python --junitxml=${CATKIN_TEST_RESULTS_DIR}/${PROJECT_NAME}/pytest-python.xml"
-    DEPENDENCIES score_ranges)
+    DEPENDENCIES score_ranges replay_bag)
 endif()

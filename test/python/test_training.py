@@ -8,8 +8,8 @@ import pytest
 import torch
 import yaml
 
-from conftest import REPO
-from uwb_novelty_ekf import simulator, training
+from conftest import REPO, simulated_bag
+from uwb_novelty_ekf import training
 from uwb_novelty_ekf.autoencoder_model import normalise
 
 TOOLS = os.environ.get("UWB_TOOLS_DIR", os.path.join(REPO, ".ws", "devel", "lib", "uwb_novelty_ekf"))
@@ -18,11 +18,7 @@ TOOLS = os.environ.get("UWB_TOOLS_DIR", os.path.join(REPO, ".ws", "devel", "lib"
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     work = tmp_path_factory.mktemp("training")
-    s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "train_random_1.yaml"))
-    s["trajectory"]["duration"] = 12.0
-    gt, epochs = simulator.simulate(s)
-    bag = str(work / "tiny.bag")
-    simulator.write_bag(bag, gt, epochs)
+    bag, s, epochs = simulated_bag(work, "train_random_1.yaml", 12.0, "tiny.bag")
     ids = [a["id"] for a in s["lab"]["anchors"]]
     pos = np.array([a["position"] for a in s["lab"]["anchors"]], float)
     out = str(work / "tiny.onnx")
@@ -77,10 +73,6 @@ def test_cpp_runner_refuses_a_csv_without_the_models_anchors(tiny_model, tmp_pat
 
 
 def test_too_little_data_is_a_clear_error(tmp_path):
-    s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "train_random_1.yaml"))
-    s["trajectory"]["duration"] = 12.0
-    gt, epochs = simulator.simulate(s)
-    bag = str(tmp_path / "t.bag")
-    simulator.write_bag(bag, gt, epochs)
+    bag, _, _ = simulated_bag(tmp_path, "train_random_1.yaml", 12.0)
     with pytest.raises(ValueError, match="complete range vectors"):
         training.train([bag], ["X0", "X1", "X2"], np.zeros((3, 3)), 0.3, str(tmp_path / "m.onnx"), log=lambda *_: None)

@@ -1,0 +1,179 @@
+"""Replay evaluation: runs replay_bag (the C++ filter) over bags in several modes, aligns
+the estimates with ground truth, computes the paper's metrics, and the posterior
+Cramer-Rao bound of the simulated line-of-sight scenarios."""
+import csv
+import os
+import subprocess
+import tempfile
+
+import numpy as np
+
+from . import bag_io
+
+# Methods compared: the paper's two, its ablation, and stronger baselines.
+#   name -> (replay mode, config overrides, label)
+# "@key" stands for that key's value in the configuration (its default if absent): the
+# tuned static EKF uses the Nov-EKF's own floor variance and fitted constant bias, so it
+# is tuned on the training data only, like the Nov-EKF.
+METHODS = {
+    "static": ("static", {}, "static EKF (paper)"),
+    "static_gated": ("static", {"gate_threshold": "9"}, "static EKF + NIS gate (9)"),
+    "static_bias": ("static", {"static_bias": "@bias_offset"}, "static EKF - constant bias q"),
+    "static_tuned": ("static", {"static_variance": "@variance_min", "static_bias": "@bias_offset",
+                                "gate_threshold": "9"}, "tuned static EKF (var_min, - q, gate 9)"),
+    "novelty_cov": ("novelty_cov", {}, "Nov-EKF, covariance only"),
+    "novelty_full": ("novelty_full", {}, "Nov-EKF (covariance + bias)"),
+    "novelty_full_gated": ("novelty_full", {"gate_threshold": "9"}, "Nov-EKF + NIS gate (9)"),
+}
+CONFIG_DEFAULTS = {"bias_offset": 0.115, "variance_min": 0.001}
+
+
+def find_tool(name):
+    if os.environ.get("UWB_TOOLS_DIR"):
+        return os.path.join(os.environ["UWB_TOOLS_DIR"], name)
+    try:
+        return subprocess.check_output(["catkin_find", "--first-only", "uwb_novelty_ekf", name], text=True).strip()
+    except (OSError, subprocess.CalledProcessError):
+        raise RuntimeError("cannot find the %s executable: build the workspace and source devel/setup.bash, "
+                           "or set UWB_TOOLS_DIR" % name)
+
+
+def config_value(config_path, key, default):
+    import yaml
+
+    with open(config_path) as f:
+        return yaml.safe_load(f).get(key, default)
+
+
+def replay(bag, config, method, work_dir, novelty=False):
+    """Runs replay_bag for one method; returns (estimates CSV path, novelty CSV path or
+    None, replay_bag's summary line)."""
+    mode, overrides, _ = METHODS[method]
+    base = os.path.join(work_dir, "%s__%s" % (os.path.splitext(os.path.basename(bag))[0], method))
+    cmd = [find_tool("replay_bag"), "--bag", bag, "--config", config, "--mode", mode, "--output", base + ".csv"]
+    for key, value in overrides.items():
+        if value.startswith("@"):
+            value = str(config_value(config, value[1:], CONFIG_DEFAULTS[value[1:]]))
+        cmd += ["--set", "%s=%s" % (key, value)]
+    if novelty:
+        cmd += ["--novelty-output", base + "_novelty.csv"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError("replay_bag failed on %s (%s): %s" % (bag, method, proc.stderr.strip()))
+    summary = [l for l in proc.stderr.splitlines() if "real time" in l]
+    return base + ".csv", (base + "_novelty.csv" if novelty else None), (summary[0] if summary else "")
+
+
+def read_estimates(path):
+    d = np.genfromtxt(path, delimiter=",", names=True)
+    return np.atleast_1d(d)
+
+
+def read_novelty(path):
+    rows = []
+    with open(path) as f:
+        for r in csv.DictReader(f):
+            rows.append(r)
+    return rows
+
+
+def errors(estimates, gt):
+    """Per estimate (after initialisation, inside the ground truth's span): stamp, ex, ey."""
+    ok = np.isfinite(estimates["x"]) & np.isfinite(estimates["y"])
+    stamps = estimates["stamp"][ok]
+    xy = bag_io.interpolate_ground_truth(gt, stamps)
+    inside = np.isfinite(xy[:, 0])
+    return np.column_stack([stamps[inside], estimates["x"][ok][inside] - xy[inside, 0],
+                            estimates["y"][ok][inside] - xy[inside, 1]])
+
+
+def metrics(err):
+    """The paper's RMSE/MAE (cm) plus p50/p95 of the Euclidean error. RMSE_tot =
+    sqrt(RMSE_x^2 + RMSE_y^2); MAE_tot = mean Euclidean error."""
+    ex, ey = err[:, 1], err[:, 2]
+    e = np.hypot(ex, ey)
+    cm = 100.0
+    return {
+        "rmse_x": cm * float(np.sqrt(np.mean(ex ** 2))), "rmse_y": cm * float(np.sqrt(np.mean(ey ** 2))),
+        "rmse_tot": cm * float(np.sqrt(np.mean(ex ** 2 + ey ** 2))),
+        "mae_x": cm * float(np.mean(np.abs(ex))), "mae_y": cm * float(np.mean(np.abs(ey))),
+        "mae_tot": cm * float(np.mean(e)),
+        "p50": cm * float(np.percentile(e, 50)), "p95": cm * float(np.percentile(e, 95)),
+        "samples": int(len(e)),
+    }
+
+
+def novelty_summary(novelty_rows):
+    """Mean score over the ranges that got one (the analogue of the paper's Table 1), and
+    per anchor."""
+    scores = {}
+    for r in novelty_rows:
+        s = float(r["score"])
+        if np.isfinite(s):
+            scores.setdefault(r["anchor_id"], []).append(s)
+    every = [s for v in scores.values() for s in v]
+    return {"mean": float(np.mean(every)) if every else float("nan"),
+            "per_anchor": {a: float(np.mean(v)) for a, v in sorted(scores.items())}}
+
+
+def evaluate_bag(job):
+    """One (bag, config, method) job for a process pool. Returns a result dict."""
+    bag, config, method, work_dir, label = job
+    est_csv, nov_csv, summary = replay(bag, config, method, work_dir, novelty=(method == "novelty_full"))
+    gt = bag_io.read_ground_truth(bag)
+    out = {"bag": bag, "label": label, "method": method, "estimates": est_csv, "novelty": nov_csv,
+           "replay_summary": summary}
+    if len(gt) < 2:
+        out["metrics"] = None  # no ground truth: estimates only
+    else:
+        err = errors(read_estimates(est_csv), gt)
+        out["metrics"] = metrics(err) if len(err) else None
+    if nov_csv:
+        out["novelty_summary"] = novelty_summary(read_novelty(nov_csv))
+    return out
+
+
+def run_jobs(jobs, processes, desc="replaying"):
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    results = []
+    with ProcessPoolExecutor(max_workers=processes) as pool:
+        for r in tqdm(pool.map(evaluate_bag, jobs), total=len(jobs), desc=desc, unit="run"):
+            results.append(r)
+    return results
+
+
+# --------------------------------------------------------------------------- PCRB
+
+def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):
+    """Posterior Cramer-Rao bound (Tichavsky et al. 1998) of the planar position for the
+    filter's own model: constant velocity with white acceleration of density q, ranges
+    with white Gaussian noise sigma at `rate` Hz, evaluated along the true trajectory.
+    Returns the RMS over the trajectory of sqrt(trace of the position block) (m), and the
+    per-epoch values. Deterministic range biases are outside the bound: it is the floor of
+    an estimator that knows them."""
+    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / rate)
+    x = np.interp(t, gt[:, 0], gt[:, 1])
+    y = np.interp(t, gt[:, 0], gt[:, 2])
+    dt = 1.0 / rate
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    Q = np.zeros((4, 4))
+    for a in (0, 1):
+        Q[a, a], Q[a, a + 2], Q[a + 2, a], Q[a + 2, a + 2] = q * dt ** 3 / 3, q * dt ** 2 / 2, q * dt ** 2 / 2, q * dt
+    J = np.eye(4) / p0
+    bound = []
+    for k in range(len(t)):
+        if k:
+            J = np.linalg.inv(Q + F @ np.linalg.inv(J) @ F.T)
+        d = np.column_stack([x[k] - anchors[:, 0], y[k] - anchors[:, 1], tag_height - anchors[:, 2]])
+        r = np.linalg.norm(d, axis=1)
+        H = np.zeros((len(anchors), 4))
+        H[:, 0], H[:, 1] = d[:, 0] / r, d[:, 1] / r
+        J = J + H.T @ H / sigma ** 2
+        P = np.linalg.inv(J)
+        bound.append(np.sqrt(P[0, 0] + P[1, 1]))
+    bound = np.array(bound)
+    return float(np.sqrt(np.mean(bound ** 2))), bound

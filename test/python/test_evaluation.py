@@ -1,0 +1,96 @@
+"""Evaluation: metrics against hand-computed values, ground-truth alignment, the PCRB,
+and `evaluate --bag` end to end through the real replay_bag."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import REPO, simulated_bag
+from uwb_novelty_ekf import bag_io, evaluation
+
+TOOLS = os.environ.get("UWB_TOOLS_DIR", os.path.join(REPO, ".ws", "devel", "lib", "uwb_novelty_ekf"))
+
+
+def test_metrics_match_hand_computed_values():
+    err = np.array([[0.0, 0.03, 0.04], [0.1, 0.0, 0.0], [0.2, -0.03, -0.04], [0.3, 0.0, 0.0]])
+    m = evaluation.metrics(err)
+    assert m["rmse_x"] == pytest.approx(100 * np.sqrt(2 * 0.03 ** 2 / 4))
+    assert m["rmse_y"] == pytest.approx(100 * np.sqrt(2 * 0.04 ** 2 / 4))
+    assert m["rmse_tot"] == pytest.approx(np.hypot(m["rmse_x"], m["rmse_y"]))
+    assert m["mae_x"] == pytest.approx(1.5) and m["mae_y"] == pytest.approx(2.0)
+    assert m["mae_tot"] == pytest.approx(2.5)  # mean Euclidean error: (5 + 0 + 5 + 0) / 4 cm
+    assert m["p50"] == pytest.approx(2.5) and m["samples"] == 4
+
+
+def test_errors_interpolate_the_ground_truth_and_skip_uninitialised_rows():
+    gt = np.array([[0.0, 0.0, 1.0], [1.0, 1.0, 1.0], [2.0, 2.0, 3.0]])
+    est = np.array([(0.5, 0.6, 1.0), (1.5, np.nan, np.nan), (1.5, 1.5, 2.5), (5.0, 0.0, 0.0)],
+                   dtype=[("stamp", float), ("x", float), ("y", float)])
+    e = evaluation.errors(est, gt)
+    assert e.shape == (2, 3)  # NaN row and the row beyond the ground truth are dropped
+    assert e[0, 1] == pytest.approx(0.1) and e[0, 2] == pytest.approx(0.0)
+    assert e[1, 1] == pytest.approx(0.0) and e[1, 2] == pytest.approx(0.5)
+
+
+def test_pcrb_at_rest_equals_the_accumulated_information():
+    anchors = np.array([[0, 0, 1.5], [6, 0, 1.5], [6, 3, 2.0], [0, 3, 1.0]], float)
+    gt = np.array([[0.0, 2.0, 1.0], [10.0, 2.0, 1.0]])
+    sigma, rate = 0.05, 10.0
+    _, bound = evaluation.pcrb(gt, anchors, 0.3, sigma, rate, q=0.0, p0=1.0)
+    d = np.column_stack([2.0 - anchors[:, 0], 1.0 - anchors[:, 1], 0.3 - anchors[:, 2]])
+    H = np.zeros((4, 4))
+    H[:, :2] = d[:, :2] / np.linalg.norm(d, axis=1)[:, None]
+    k = len(bound)
+    # With q = 0 the velocity is never observed directly by one epoch; compare the bound
+    # against the same recursion written as a batch: J_k = F^-T J_{k-1} F^-1 + H^T H / s^2.
+    dt = 1.0 / rate
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    J = np.eye(4)
+    for i in range(k):
+        if i:
+            Fi = np.linalg.inv(F)
+            J = Fi.T @ J @ Fi
+        J = J + H.T @ H / sigma ** 2
+    P = np.linalg.inv(J)
+    assert bound[-1] == pytest.approx(np.sqrt(P[0, 0] + P[1, 1]), rel=1e-6)
+    assert bound[-1] < bound[0]  # information accumulates
+
+
+def test_evaluate_end_to_end_on_a_simulated_bag(tmp_path):
+    bag, _, epochs = simulated_bag(tmp_path, "s9_infinite_two_anchors.yaml", 25.0)
+    out = tmp_path / "eval"
+    env = dict(os.environ, UWB_TOOLS_DIR=TOOLS)
+    proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate"), "--bag", bag, "--config",
+                           os.path.join(REPO, "models", "lab_6_anchors_config.yaml"), "--methods",
+                           "static,novelty_full", "--output-dir", str(out), "--jobs", "2"],
+                          capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    results = {r["method"]: r for r in json.load(open(out / "results.json"))}
+    assert set(results) == {"static", "novelty_full"}
+    # The reported metrics are those of replay_bag's CSV against the bag's ground truth.
+    est = evaluation.read_estimates(results["novelty_full"]["estimates"])
+    assert len(est) == len(epochs) - sum(1 for _, r in epochs if not r)
+    recomputed = evaluation.metrics(evaluation.errors(est, bag_io.read_ground_truth(bag)))
+    assert results["novelty_full"]["metrics"]["rmse_tot"] == pytest.approx(recomputed["rmse_tot"])
+    assert results["novelty_full"]["metrics"]["rmse_tot"] < results["static"]["metrics"]["rmse_tot"]
+    assert "mean" in results["novelty_full"]["novelty_summary"]
+    assert (out / "results.md").read_text().count("|") > 20
+    for fig in ("trajectories.png", "error_pdf_cdf.png", "xy_against_time.png", "novelty_per_anchor.png"):
+        assert (out / "figures" / fig).stat().st_size > 5000
+
+
+def test_replay_bag_rejects_a_missing_bag_and_a_bad_override(tmp_path):
+    cfg = os.path.join(REPO, "models", "lab_6_anchors_config.yaml")
+    tool = os.path.join(TOOLS, "replay_bag")
+    p = subprocess.run([tool, "--bag", str(tmp_path / "none.bag"), "--config", cfg, "--output", str(tmp_path / "o.csv")],
+                       capture_output=True, text=True)
+    assert p.returncode == 1 and "none.bag" in p.stderr
+    p = subprocess.run([tool, "--bag", "x.bag", "--config", cfg, "--output", "o.csv", "--set", "gate_threshold=-2"],
+                       capture_output=True, text=True)
+    assert p.returncode == 1 and "gate_threshold" in p.stderr
+    p = subprocess.run([tool, "--help"], capture_output=True, text=True)
+    assert p.returncode == 0 and "stamp,x,y,vx,vy,var_x,cov_xy,var_y" in p.stdout
