@@ -9,21 +9,26 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
 
-find_package(catkin REQUIRED COMPONENTS message_generation rosbag_storage std_msgs)
+find_package(catkin REQUIRED COMPONENTS
+  diagnostic_updater dynamic_reconfigure geometry_msgs message_generation nav_msgs nodelet pluginlib
+  rosbag_storage roscpp std_msgs tf2 tf2_geometry_msgs tf2_ros visualization_msgs)
 catkin_python_setup()
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core dnn)
 find_package(mrpt-bayes REQUIRED)
 
-include_directories(include ${catkin_INCLUDE_DIRS})
+include_directories(include)
+include_directories(SYSTEM ${catkin_INCLUDE_DIRS})
 
 add_message_files(FILES AnchorRange.msg NoveltyScores.msg UwbRanges.msg)
 generate_messages(DEPENDENCIES std_msgs)
+generate_dynamic_reconfigure_options(cfg/NoveltyEkf.cfg)
 
 catkin_package(
   INCLUDE_DIRS include
-  LIBRARIES uwb_novelty_ekf_core
-  CATKIN_DEPENDS message_runtime std_msgs
+  LIBRARIES uwb_novelty_ekf_core uwb_novelty_ekf_ros
+  CATKIN_DEPENDS diagnostic_updater dynamic_reconfigure geometry_msgs message_runtime nav_msgs nodelet roscpp
+    std_msgs tf2_ros visualization_msgs
   DEPENDS EIGEN3 OpenCV
 )
 
@@ -46,6 +51,22 @@ target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen open
 set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # ---------------------------------------------------------------------------
+# ROS layer: one wrapper class over the core, driven by the nodelet and the node
+# ---------------------------------------------------------------------------
+add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp)
+target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
+add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
+
+add_library(uwb_novelty_ekf_nodelet src/ros/novelty_ekf_nodelet.cpp)
+target_link_libraries(uwb_novelty_ekf_nodelet uwb_novelty_ekf_ros ${catkin_LIBRARIES})
+
+add_executable(novelty_ekf_node src/ros/novelty_ekf_node.cpp)
+target_link_libraries(novelty_ekf_node uwb_novelty_ekf_ros ${catkin_LIBRARIES})
+
+install(FILES nodelet_plugins.xml DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+install(DIRECTORY launch_files DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
+
+# ---------------------------------------------------------------------------
 # Command-line tools (rosrun uwb_novelty_ekf TOOL --help)
 # ---------------------------------------------------------------------------
 add_executable(score_ranges src/tools/score_ranges.cpp)
@@ -58,7 +79,7 @@ add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 catkin_install_python(PROGRAMS scripts/evaluate scripts/make_default_models scripts/simulate scripts/train_autoencoder
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
-install(TARGETS uwb_novelty_ekf_core score_ranges replay_bag
+install(TARGETS uwb_novelty_ekf_core uwb_novelty_ekf_ros uwb_novelty_ekf_nodelet novelty_ekf_node score_ranges replay_bag
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -90,6 +111,15 @@ if(CATKIN_ENABLE_TESTING)
     target_link_libraries(${t} uwb_novelty_ekf_core)
     target_compile_definitions(${t} PRIVATE UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data"
       UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
+  endforeach()
+
+  # rostests: real nodelet manager / node, bag playback, live bad input, reconfiguration.
+  find_package(rostest REQUIRED)
+  find_package(roslaunch REQUIRED)
+  roslaunch_add_file_check(launch_files)
+  roslaunch_add_file_check(test/rostest/side_by_side.launch)
+  foreach(t bag_playback_nodelet bag_playback_node live_input model_errors odom_frame output_rates)
+    add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()
 
   # Python tests (simulator, training, the PyTorch -> ONNX -> C++ runner cross-check), with

@@ -17,6 +17,17 @@
   <build_depend>message_generation</build_depend>
   <depend>std_msgs</depend>
   <depend>rosbag_storage</depend>
+  <depend>roscpp</depend>
+  <depend>nodelet</depend>
+  <depend>pluginlib</depend>
+  <depend>dynamic_reconfigure</depend>
+  <depend>diagnostic_updater</depend>
+  <depend>geometry_msgs</depend>
+  <depend>nav_msgs</depend>
+  <depend>visualization_msgs</depend>
+  <depend>tf2</depend>
+  <depend>tf2_ros</depend>
+  <depend>tf2_geometry_msgs</depend>
   <depend>eigen</depend>
   <depend>libopencv-dev</depend>
   <!-- MRPT 2.x (CKalmanFilterCapable): Debian's libmrpt-bayes-dev, ros-noetic-mrpt2 on Noetic -->
@@ -24,7 +35,7 @@
   <exec_depend>message_runtime</exec_depend>
   <!-- Python tools: simulator, training, evaluation -->
   <exec_depend>rosbag</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>rviz</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
@@ -33,6 +44,11 @@
   <exec_depend>python3-torch</exec_depend>
 
   <test_depend>rosunit</test_depend>
+  <test_depend>rostest</test_depend>
+  <test_depend>roslaunch</test_depend>
   <test_depend>gtest</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <export>
+    <nodelet plugin="${prefix}/nodelet_plugins.xml"/>
+  </export>
 </package>

@@ -12,6 +12,21 @@
 
 namespace uwb_novelty_ekf
 {
+/// Options of the ROS drivers (nodelet, node). Plain values, parsed and validated here
+/// with everything else so that one schema covers the whole file.
+struct NodeOptions
+{
+  bool require_model = false;       ///< refuse to start without a usable model (else: static mode + ERROR)
+  bool publish_tf = true;           ///< broadcast world -> base (or world -> odom)
+  bool anchors_from_tf = false;     ///< read anchor positions from tf (world_frame -> anchor id frame)
+  double anchor_timeout = 2.0;      ///< s without a range from an anchor: stale (WARN)
+  double input_timeout = 1.0;       ///< s without any range message: WARN
+  double input_error_timeout = 5.0; ///< s without any range message: ERROR
+  int trail_length = 300;           ///< estimates kept in the rviz trail
+
+  void validate() const;
+};
+
 struct Config
 {
   std::string world_frame = "map";
@@ -20,6 +35,7 @@ struct Config
   std::vector<Anchor> anchors;     ///< order = autoencoder input order
   std::string model;               ///< resolved path of the ONNX model, empty for none
   PipelineParams params;           ///< mode, mapping, noise, gating, initialisation
+  NodeOptions node;                ///< ROS drivers only
 };
 
 /// Parses YAML text. Relative model paths are resolved against `base_dir`. Unknown keys,

@@ -4,6 +4,7 @@
 #include "yaml_reader.h"
 
 #include <algorithm>
+#include <cmath>
 #include <functional>
 
 namespace uwb_novelty_ekf
@@ -24,6 +25,31 @@ std::string readString(const cv::FileNode& n, const std::string& where)
   if (!n.isString())
     throw ConfigError(where + ": expected a string");
   return n.string();
+}
+
+bool readBool(const cv::FileNode& n, const std::string& where)
+{
+  // OpenCV has no boolean type: YAML true/false arrive as strings, 0/1 as integers.
+  if (n.isInt())
+    return static_cast<int>(n) != 0;
+  if (n.isString())
+  {
+    const std::string v = n.string();
+    if (v == "true" || v == "True" || v == "TRUE")
+      return true;
+    if (v == "false" || v == "False" || v == "FALSE")
+      return false;
+  }
+  throw ConfigError(where + ": expected true or false");
+}
+
+Setter nodeFlag(bool NodeOptions::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.node.*field = readBool(n, w); };
+}
+Setter nodeNumber(double NodeOptions::*field)
+{
+  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.node.*field = readNumber(n, w); };
 }
 
 Setter number(double PipelineParams::*field)
@@ -104,6 +130,17 @@ const std::vector<std::pair<std::string, Setter>>& schema()
       {"init_window", number(&PipelineParams::init_window)},
       {"init_velocity_stddev", number(&PipelineParams::init_velocity_stddev)},
       {"divergence_variance", number(&PipelineParams::divergence_variance)},
+      {"require_model", nodeFlag(&NodeOptions::require_model)},
+      {"publish_tf", nodeFlag(&NodeOptions::publish_tf)},
+      {"anchors_from_tf", nodeFlag(&NodeOptions::anchors_from_tf)},
+      {"anchor_timeout", nodeNumber(&NodeOptions::anchor_timeout)},
+      {"input_timeout", nodeNumber(&NodeOptions::input_timeout)},
+      {"input_error_timeout", nodeNumber(&NodeOptions::input_error_timeout)},
+      {"trail_length", [](Config& c, const cv::FileNode& n, const std::string& w) {
+         if (!n.isInt())
+           throw ConfigError(w + ": expected an integer");
+         c.node.trail_length = static_cast<int>(n);
+       }},
   };
   return table;
 }
@@ -116,6 +153,18 @@ std::string dirName(const std::string& path)
   return slash == std::string::npos ? "." : (slash == 0 ? "/" : path.substr(0, slash));
 }
 }  // namespace
+
+void NodeOptions::validate() const
+{
+  for (const auto& [name, v] : {std::pair<const char*, double>{"anchor_timeout", anchor_timeout},
+                                {"input_timeout", input_timeout}, {"input_error_timeout", input_error_timeout}})
+    if (!std::isfinite(v) || !(v > 0.0))
+      throw ConfigError(std::string(name) + ": must be finite and > 0, got " + std::to_string(v));
+  if (input_error_timeout < input_timeout)
+    throw ConfigError("input_error_timeout: must be >= input_timeout (" + std::to_string(input_timeout) + ")");
+  if (trail_length < 0)
+    throw ConfigError("trail_length: must be >= 0, got " + std::to_string(trail_length));
+}
 
 const std::vector<std::string>& configKeys()
 {
@@ -156,6 +205,7 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
   {
     AnchorSet validated(config.anchors);
     config.params.validate();
+    config.node.validate();
   }
   catch (const ConfigError& e)
   {
@@ -175,6 +225,7 @@ void applyConfigOverride(Config& config, const std::string& key, const std::stri
   it->second(updated, fs.root()[key], key);
   AnchorSet validated(updated.anchors);
   updated.params.validate();
+  updated.node.validate();
   config = updated;
 }
 

@@ -62,7 +62,9 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
                                    "variance_min: 0.002\nvariance_max: 0.2\nbias_slope: 1.0\nbias_offset: 0.05\n"
                                    "bias_max: 0.4\nstatic_variance: 0.02\naccel_noise_density: 2\ngate_threshold: 16\n"
                                    "max_range: 30\ntime_jump_reset: 2\ninit_window: 0.5\ninit_velocity_stddev: 0.3\n"
-                                   "divergence_variance: 50\nodom_frame: odom\ntag_height: 0.25\n",
+                                   "divergence_variance: 50\nodom_frame: odom\ntag_height: 0.25\n"
+                                   "require_model: true\npublish_tf: false\nanchors_from_tf: true\nanchor_timeout: 3\n"
+                                   "input_timeout: 0.5\ninput_error_timeout: 4\ntrail_length: 10\n",
                                "cfg.yaml", "/base");
   EXPECT_EQ(c.model, "/models/x.onnx");
   EXPECT_EQ(c.params.mode, FilterMode::kStatic);
@@ -83,7 +85,14 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
   EXPECT_DOUBLE_EQ(c.params.divergence_variance, 50.0);
   EXPECT_EQ(c.odom_frame, "odom");
   EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
-  EXPECT_EQ(configKeys().size(), 23u);
+  EXPECT_TRUE(c.node.require_model);
+  EXPECT_FALSE(c.node.publish_tf);
+  EXPECT_TRUE(c.node.anchors_from_tf);
+  EXPECT_DOUBLE_EQ(c.node.anchor_timeout, 3.0);
+  EXPECT_DOUBLE_EQ(c.node.input_timeout, 0.5);
+  EXPECT_DOUBLE_EQ(c.node.input_error_timeout, 4.0);
+  EXPECT_EQ(c.node.trail_length, 10);
+  EXPECT_EQ(configKeys().size(), 30u);
 }
 
 TEST(ConfigFile, RelativeModelPathsResolveAgainstTheFilesFolder)
@@ -99,6 +108,11 @@ TEST(ConfigFile, ErrorsNameTheFileAndTheKey)
   EXPECT_NE(errorOf(kAnchors + "static_variance: high\n").find("static_variance: expected a number"),
             std::string::npos);
   EXPECT_NE(errorOf(kAnchors + "world_frame: [a]\n").find("world_frame: expected a string"), std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "require_model: maybe\n").find("require_model: expected true or false"),
+            std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "input_timeout: 5\ninput_error_timeout: 2\n").find("input_error_timeout"),
+            std::string::npos);
+  EXPECT_NE(errorOf(kAnchors + "trail_length: 2.5\n").find("trail_length: expected an integer"), std::string::npos);
   EXPECT_NE(errorOf(kAnchors + "score_saturation: 0.01\n").find("score_saturation"), std::string::npos);
   EXPECT_NE(errorOf("mode: static\n").find("anchors: missing"), std::string::npos);
   EXPECT_NE(errorOf("anchors: 3\n").find("anchors: expected a list"), std::string::npos);

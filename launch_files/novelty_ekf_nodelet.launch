@@ -1,0 +1,26 @@
+<!-- The Nov-EKF nodelet, in its own manager or loaded into an existing one.
+     roslaunch uwb_novelty_ekf novelty_ekf_nodelet.launch manager:=/my_robot/nodelet_manager -->
+<launch>
+  <arg name="config" default="$(find uwb_novelty_ekf)/models/lab_6_anchors_config.yaml"
+       doc="configuration file (README.md, Configuration)"/>
+  <arg name="model" default="$(find uwb_novelty_ekf)/models/lab_6_anchors.onnx"
+       doc="ONNX model (absolute path; overrides the file's 'model'); empty: the file's, which must then be absolute"/>
+  <arg name="ns" default="/" doc="namespace of the topics"/>
+  <arg name="manager" default="" doc="existing nodelet manager to load into; empty: start one"/>
+  <arg name="odom_frame" default="" doc="when set, tf is world -> odom (REP-105) instead of world -> base"/>
+  <arg name="ranges_topic" default="uwb/ranges" doc="the UWB driver's UwbRanges topic"/>
+  <arg name="nodelet_name" default="novelty_ekf"/>
+  <arg name="manager_name" value="$(eval manager if manager != '' else 'uwb_nodelet_manager')"/>
+
+  <group ns="$(arg ns)">
+    <node if="$(eval manager == '')" pkg="nodelet" type="nodelet" name="uwb_nodelet_manager" args="manager"
+          output="screen"/>
+    <node pkg="nodelet" type="nodelet" name="$(arg nodelet_name)" output="screen"
+          args="load uwb_novelty_ekf/NoveltyEkfNodelet $(arg manager_name)">
+      <rosparam command="load" file="$(arg config)"/>
+      <param if="$(eval model != '')" name="model" value="$(arg model)"/>
+      <param if="$(eval odom_frame != '')" name="odom_frame" value="$(arg odom_frame)"/>
+      <remap from="uwb/ranges" to="$(arg ranges_topic)"/>
+    </node>
+  </group>
+</launch>

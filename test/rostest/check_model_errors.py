@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""rostest: start-up errors (see model_errors.test)."""
+import threading
+import unittest
+
+import numpy as np
+import rosgraph
+import rospy
+import rostest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
+
+
+class ModelErrors(unittest.TestCase):
+    def setUp(self):
+        cfg = yaml.safe_load(open(rospy.get_param("~config")))
+        self.anchors = {a["id"]: np.array(a["position"], float) for a in cfg["anchors"]}
+        self.lock = threading.Lock()
+        self.status, self.novelty = {}, {}
+        rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
+        for ns in ("missing", "mismatch"):
+            rospy.Subscriber("/%s/uwb/novelty" % ns, NoveltyScores, self.on_novelty, ns)
+        self.pub = rospy.Publisher("/uwb/ranges", UwbRanges, queue_size=10)
+
+    def on_diagnostics(self, msg):
+        with self.lock:
+            for s in msg.status:
+                self.status[s.name] = s
+
+    def on_novelty(self, msg, ns):
+        with self.lock:
+            self.novelty[ns] = msg
+
+    def test_start_up_errors(self):
+        deadline = rospy.Time.now() + rospy.Duration(30)
+        while rospy.Time.now() < deadline:
+            msg = UwbRanges()
+            msg.header.stamp = rospy.Time.now()
+            for a, p in self.anchors.items():
+                msg.ranges.append(AnchorRange(anchor_id=a, range=float(np.linalg.norm(np.array([2, 1, 0.3]) - p))))
+            self.pub.publish(msg)
+            rospy.sleep(0.1)
+            with self.lock:
+                done = set(self.novelty) == {"missing", "mismatch"} and \
+                    sum(1 for n in self.status if n.endswith(": filter")) >= 2
+            if done:
+                break
+        with self.lock:
+            status = dict(self.status)
+            novelty = dict(self.novelty)
+        filters = {n.split(":")[0].strip("/").split("/")[0]: s for n, s in status.items() if n.endswith(": filter")}
+        # Missing model: ERROR naming the file, running static.
+        self.assertIn("missing", filters)
+        self.assertEqual(filters["missing"].level, DiagnosticStatus.ERROR)
+        self.assertIn("/nonexistent/site.onnx", filters["missing"].message)
+        self.assertEqual({kv.key: kv.value for kv in filters["missing"].values}["mode"], "static")
+        self.assertTrue(all(v == 0.01 for v in novelty["missing"].variances))
+        # A model for other anchors: ERROR naming both anchor lists, running static.
+        self.assertEqual(filters["mismatch"].level, DiagnosticStatus.ERROR)
+        self.assertIn("[A0, A2, A3, A5]", filters["mismatch"].message)
+        self.assertTrue(all(v == 0.01 for v in novelty["mismatch"].variances))
+        # require_model and an invalid parameter: the nodelets refused to start.
+        master = rosgraph.Master("/check_model_errors")
+        published = {t for t, _ in master.getPublishedTopics("/")}
+        self.assertIn("/missing/uwb/odometry", published)
+        self.assertNotIn("/required/uwb/odometry", published)
+        self.assertNotIn("/invalid/uwb/odometry", published)
+        self.assertNotIn("required", filters)
+        self.assertNotIn("invalid", filters)
+
+
+if __name__ == "__main__":
+    rospy.init_node("check_model_errors")
+    rostest.rosrun("uwb_novelty_ekf", "model_errors", ModelErrors)
