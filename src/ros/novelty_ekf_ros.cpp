@@ -207,10 +207,13 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
 {
   const ros::WallTime start = ros::WallTime::now();
   std::lock_guard<std::mutex> lock(mutex_);
-  std::vector<RangeInput> ranges(msg->ranges.size());
-  for (std::size_t i = 0; i < ranges.size(); ++i)
-    ranges[i] = {msg->ranges[i].anchor_id, msg->ranges[i].range};
-  const PipelineOutput& out = pipeline_->process(msg->header.stamp.toSec(), ranges);
+  ranges_.resize(msg->ranges.size());
+  for (std::size_t i = 0; i < ranges_.size(); ++i)
+  {
+    ranges_[i].anchor_id = msg->ranges[i].anchor_id;
+    ranges_[i].range = msg->ranges[i].range;
+  }
+  const PipelineOutput& out = pipeline_->process(msg->header.stamp.toSec(), ranges_);
   if (out.reset_by_time_jump)
   {
     // A looping bag or a restarted clock: forget tf history from the "future" too.
@@ -323,11 +326,10 @@ void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput
     while (static_cast<int>(trail_.size()) > config_.node.trail_length)
       trail_.pop_front();
   }
-  static thread_local ros::WallTime last_markers;
   const ros::WallTime now = ros::WallTime::now();
-  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers).toSec() >= kMarkerPeriod)
+  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
   {
-    last_markers = now;
+    last_markers_wall_ = now;
     publishMarkers(header, out);
   }
 }
@@ -508,10 +510,9 @@ void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& 
     stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::WARN, "no range message");
   if (!model_error_.empty())
     stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "model not usable: " + model_error_);
-  static thread_local std::uint64_t divergences_seen = 0;
-  if (c.divergence_resets > divergences_seen)
+  if (c.divergence_resets > divergences_reported_)
     stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "filter diverged and was reset");
-  divergences_seen = c.divergence_resets;
+  divergences_reported_ = c.divergence_resets;
   stat.add("initialised", pipeline_->initialised());
   stat.add("mode", toString(pipeline_->params().mode));
   stat.add("model loaded", pipeline_->hasModel());
@@ -569,6 +570,8 @@ void NoveltyEkfRos::diagnoseAnchor(std::size_t anchor, diagnostic_updater::Diagn
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
   before = s;
+  // The updater runs the anchor tasks in order, after the filter's: the report period
+  // ends with the last anchor.
   if (anchor + 1 == stats_at_last_diagnostics_.size())
     last_diagnostics_wall_ = now;
 }

@@ -65,6 +65,9 @@ private:
   double nis_sum_ = 0.0;
   std::uint64_t nis_count_ = 0;
   std::deque<geometry_msgs::Point> trail_;
+  std::vector<RangeInput> ranges_;  // per-message scratch, reused
+  ros::WallTime last_markers_wall_;
+  std::uint64_t divergences_reported_ = 0;
   std::vector<double> callback_us_;  // range-callback durations since the last report (us)
 };
 }  // namespace uwb_novelty_ekf
