@@ -76,7 +76,7 @@ add_executable(replay_bag src/tools/replay_bag.cpp)
 target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
-catkin_install_python(PROGRAMS scripts/evaluate scripts/make_default_models scripts/simulate scripts/train_autoencoder
+catkin_install_python(PROGRAMS scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/simulate scripts/train_autoencoder
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 install(TARGETS uwb_novelty_ekf_core uwb_novelty_ekf_ros uwb_novelty_ekf_nodelet novelty_ekf_node score_ranges replay_bag

@@ -1,0 +1,54 @@
+"""Dataset importers on the real data in ../shared/datasets (as CI lays it out)."""
+import os
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from uwb_novelty_ekf import bag_io, datasets
+
+DATA = os.environ.get("UWB_DATASETS", os.path.join(REPO, "..", "shared", "datasets"))
+needs_data = pytest.mark.skipif(not os.path.isdir(os.path.join(DATA, "lias_planar")),
+                                reason="no ../shared/datasets next to the repository")
+
+
+@pytest.fixture(scope="module")
+def lias_mid():
+    return datasets.read_lias(os.path.join(DATA, "lias_planar"), "mid")
+
+
+@needs_data
+def test_lias_tag_track_and_clock_offset(lias_mid):
+    uwb_t, ranges, mocap_t, centroid, rotations = lias_mid
+    assert ranges.shape[1] == 8 and np.isnan(ranges).any()  # a few rows lack a7
+    z_down, _ = datasets.lias_tag_track(centroid, rotations, True)
+    z_up, _ = datasets.lias_tag_track(centroid, rotations, False)
+    spread_down = datasets.range_residual_spread(uwb_t, ranges, mocap_t, z_down, 0.0) / 8
+    spread_up = datasets.range_residual_spread(uwb_t, ranges, mocap_t, z_up, 0.0) / 8
+    assert spread_down < 0.06 < spread_up  # cm-resolution ranges: only one reading fits
+    offset, _, _ = datasets.estimate_clock_offset(uwb_t, ranges, mocap_t, z_down)
+    assert 0.0 < offset < 0.3
+    # The estimator recovers a clock shift we add ourselves.
+    shifted, _, _ = datasets.estimate_clock_offset(uwb_t - 0.4, ranges, mocap_t, z_down)
+    assert shifted == pytest.approx(offset + 0.4, abs=0.02)
+
+
+@needs_data
+def test_labyrinth_bag(tmp_path):
+    import rosbag
+
+    bag = str(tmp_path / "labyrinth.bag")
+    cfg = str(tmp_path / "labyrinth.yaml")
+    summary = datasets.write_labyrinth_bag(os.path.join(DATA, "labyrinth"), bag, cfg)
+    assert summary["range_messages"] == 233 and summary["anchors"] == ["105", "107", "108", "109"]
+    with rosbag.Bag(bag) as b:
+        topics = b.get_type_and_topic_info().topics
+        assert topics["/uwb/ranges"].message_count == 233
+        assert topics["/odom"].msg_type == "nav_msgs/Odometry"
+        for _, msg, _ in b.read_messages(topics=["/uwb/ranges"]):
+            assert len(msg.ranges) == 1  # asynchronous: one anchor per message
+    gt = bag_io.read_ground_truth(bag)
+    assert len(gt) == 233 and np.all(np.diff(gt[:, 0]) >= 0)
+    import yaml
+    c = yaml.safe_load(open(cfg))
+    assert [a["id"] for a in c["anchors"]] == ["105", "107", "108", "109"] and c["mode"] == "static"
