@@ -11,6 +11,7 @@ namespace
 // Below this triangle area (m^2) for every triple, the anchors are treated as collinear:
 // a planar fix would then be ill-conditioned across the line.
 constexpr double kMinTriangleArea = 1e-3;
+constexpr double kMaxCoordinate = 1e6;  // m
 }  // namespace
 
 AnchorSet::AnchorSet(std::vector<Anchor> anchors) : anchors_(std::move(anchors))
@@ -26,8 +27,8 @@ AnchorSet::AnchorSet(std::vector<Anchor> anchors) : anchors_(std::move(anchors))
     const std::string where = "anchors[" + std::to_string(i) + "]";
     if (a.id.empty())
       throw ConfigError(where + ": empty id");
-    if (!a.position.allFinite())
-      throw ConfigError(where + " (id '" + a.id + "'): position has a non-finite coordinate");
+    if (!a.position.allFinite() || a.position.cwiseAbs().maxCoeff() > kMaxCoordinate)
+      throw ConfigError(where + " (id '" + a.id + "'): position has a non-finite coordinate or one beyond 1e6 m");
     if (!index_.emplace(a.id, i).second)
       throw ConfigError(where + ": duplicate id '" + a.id + "' (also anchors[" +
                         std::to_string(index_.at(a.id)) + "])");

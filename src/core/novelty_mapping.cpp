@@ -31,13 +31,15 @@ void NoveltyMappingParams::validate() const
   if (!(score_saturation > score_nominal))
     throw ConfigError("score_saturation: must be greater than score_nominal (" +
                       std::to_string(score_nominal) + "), got " + std::to_string(score_saturation));
-  if (!(variance_min > 0.0))
-    throw ConfigError("variance_min: must be > 0, got " + std::to_string(variance_min));
-  if (!(variance_max >= variance_min))
-    throw ConfigError("variance_max: must be >= variance_min (" + std::to_string(variance_min) +
-                      "), got " + std::to_string(variance_max));
-  if (bias_max < 0.0)
-    throw ConfigError("bias_max: must be >= 0, got " + std::to_string(bias_max));
+  if (!(variance_min >= 1e-9))
+    throw ConfigError("variance_min: must be >= 1e-9, got " + std::to_string(variance_min));
+  if (!(variance_max >= variance_min) || !(variance_max <= 1e6))
+    throw ConfigError("variance_max: must be in [variance_min (" + std::to_string(variance_min) +
+                      "), 1e6], got " + std::to_string(variance_max));
+  if (bias_max < 0.0 || bias_max > 100.0)
+    throw ConfigError("bias_max: must be in [0, 100], got " + std::to_string(bias_max));
+  if (std::abs(bias_offset) > 100.0 || std::abs(bias_slope) > 1e6)
+    throw ConfigError("bias_offset/bias_slope: |bias_offset| <= 100 m and |bias_slope| <= 1e6");
 }
 
 double varianceFromScore(const NoveltyMappingParams& p, double score)

@@ -15,10 +15,13 @@ namespace
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kUnknown = std::numeric_limits<std::size_t>::max();
 
-void requirePositiveFinite(const char* name, double v)
+// Bounds keep every product of the filter far from overflow and underflow; they are
+// orders of magnitude beyond any sensible value.
+void requireInRange(const char* name, double v, double lo, double hi)
 {
-  if (!std::isfinite(v) || !(v > 0.0))
-    throw ConfigError(std::string(name) + ": must be finite and > 0, got " + std::to_string(v));
+  if (!std::isfinite(v) || !(v >= lo) || !(v <= hi))
+    throw ConfigError(std::string(name) + ": must be in [" + std::to_string(lo) + ", " + std::to_string(hi) +
+                      "], got " + std::to_string(v));
 }
 }  // namespace
 
@@ -77,14 +80,13 @@ void PipelineParams::validate() const
 {
   ekf.validate();
   mapping.validate();
-  requirePositiveFinite("static_variance", static_variance);
-  if (!std::isfinite(static_bias))
-    throw ConfigError("static_bias: must be finite, got " + std::to_string(static_bias));
-  requirePositiveFinite("max_range", max_range);
-  requirePositiveFinite("time_jump_reset", time_jump_reset);
-  requirePositiveFinite("init_window", init_window);
-  requirePositiveFinite("init_velocity_stddev", init_velocity_stddev);
-  requirePositiveFinite("divergence_variance", divergence_variance);
+  requireInRange("static_variance", static_variance, 1e-9, 1e6);
+  requireInRange("static_bias", static_bias, -100.0, 100.0);
+  requireInRange("max_range", max_range, 1e-3, 1e6);
+  requireInRange("time_jump_reset", time_jump_reset, 1e-6, 1e9);
+  requireInRange("init_window", init_window, 1e-6, 1e6);
+  requireInRange("init_velocity_stddev", init_velocity_stddev, 1e-6, 1e3);
+  requireInRange("divergence_variance", divergence_variance, 1e-6, 1e12);
 }
 
 NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model)
@@ -117,17 +119,25 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
 void NoveltyPipeline::reset()
 {
   initialised_ = false;
+  // A benign state, so that outputs stay finite until the next initialisation even when
+  // the reset was caused by a non-finite or exploded estimate.
+  ekf_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
   for (BufferedRange& b : init_buffer_)
     b.valid = false;
 }
 
 void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance)
 {
+  // Beyond these the estimate could not be used anyway (and would overflow on prediction).
+  constexpr double kMaxCoordinate = 1e6;  // m
   if (!std::isfinite(stamp) || !position.allFinite() || !position_covariance.allFinite())
     throw ConfigError("reset pose: stamp, position and covariance must be finite");
-  const Eigen::Matrix2d sym = 0.5 * (position_covariance + position_covariance.transpose());
-  if (sym.llt().info() != Eigen::Success)
-    throw ConfigError("reset pose: the position covariance must be positive definite");
+  if (position.cwiseAbs().maxCoeff() > kMaxCoordinate)
+    throw ConfigError("reset pose: position beyond 1e6 m");
+  const Eigen::Matrix2d sym = 0.5 * position_covariance + 0.5 * position_covariance.transpose();
+  if (sym.llt().info() != Eigen::Success || !(sym.trace() <= params_.divergence_variance))
+    throw ConfigError("reset pose: the position covariance must be positive definite with a trace up to "
+                      "divergence_variance");
   Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
   P.topLeftCorner<2, 2>() = sym;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
@@ -299,7 +309,7 @@ bool NoveltyPipeline::tryInitialise(double stamp)
   if (positions.size() < 3)
     return false;
   const TrilaterationResult fix = trilaterate(positions, ranges, variances, params_.ekf.tag_height, centroid);
-  if (!fix.ok)
+  if (!fix.ok || !(fix.covariance.trace() <= params_.divergence_variance))
     return false;
   // The fix's covariance assumes static_variance; widen it when the residuals say the
   // ranges were worse than that (NLoS at start-up).

@@ -37,10 +37,10 @@ RangeEkf::Matrix4 processNoise(double q, double dt)
 
 void EkfParams::validate() const
 {
-  if (!std::isfinite(accel_noise_density) || accel_noise_density < 0.0)
-    throw ConfigError("accel_noise_density: must be finite and >= 0, got " + std::to_string(accel_noise_density));
-  if (!std::isfinite(tag_height))
-    throw ConfigError("tag_height: must be finite, got " + std::to_string(tag_height));
+  if (!std::isfinite(accel_noise_density) || accel_noise_density < 0.0 || accel_noise_density > 1e6)
+    throw ConfigError("accel_noise_density: must be in [0, 1e6], got " + std::to_string(accel_noise_density));
+  if (!std::isfinite(tag_height) || std::abs(tag_height) > 1e3)
+    throw ConfigError("tag_height: must be finite and within 1 km, got " + std::to_string(tag_height));
   if (!std::isfinite(gate_threshold) || gate_threshold < 0.0)
     throw ConfigError("gate_threshold: must be finite and >= 0 (0 disables the gate), got " +
                       std::to_string(gate_threshold));
@@ -198,7 +198,7 @@ void RangeEkf::OnPostIteration()
 void RangeEkf::keepCovarianceSymmetricPositiveDefinite()
 {
   Matrix4 P = m_pkk.asEigen();
-  P = 0.5 * (P + P.transpose()).eval();
+  P = (0.5 * P + 0.5 * P.transpose()).eval();  // halves first: no overflow near DBL_MAX
   if (P.allFinite() && P.llt().info() != Eigen::Success)
   {
     Eigen::SelfAdjointEigenSolver<Matrix4> eig(P);

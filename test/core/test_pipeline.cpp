@@ -251,6 +251,8 @@ TEST(Pipeline, ResetToPoseAndReset)
   EXPECT_NEAR(run.pipeline.covariance()(1, 1), 0.04, 1e-12);
   EXPECT_THROW(run.pipeline.resetToPose(run.t, {kNaN, 0.0}, Eigen::Matrix2d::Identity()), ConfigError);
   EXPECT_THROW(run.pipeline.resetToPose(run.t, {0.0, 0.0}, -Eigen::Matrix2d::Identity()), ConfigError);
+  EXPECT_THROW(run.pipeline.resetToPose(run.t, {-1.5e308, 0.0}, Eigen::Matrix2d::Identity()), ConfigError);
+  EXPECT_THROW(run.pipeline.resetToPose(run.t, {0.0, 0.0}, Eigen::Matrix2d::Identity() * 1e308), ConfigError);
   run.pipeline.reset();
   EXPECT_FALSE(run.pipeline.initialised());
 }

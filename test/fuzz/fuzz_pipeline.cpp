@@ -1,0 +1,131 @@
+// libFuzzer harness of the core pipeline's message entry point: arbitrary sequences of
+// messages (ids, ranges, stamps, sizes), parameter changes, pose resets and resets. The
+// state and covariance must stay finite and nothing may crash (ASan + UBSan on).
+// Built by test/sanitizers/CMakeLists.txt; run by scripts/dev/fuzz.
+#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/errors.h"
+
+#include <fuzzer/FuzzedDataProvider.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdint>
+#include <cstdlib>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace
+{
+using namespace uwb_novelty_ekf;
+
+NoveltyPipeline& pipeline()
+{
+  static std::unique_ptr<NoveltyPipeline> p = [] {
+    const Config c = loadConfigFile(std::string(UWB_MODELS_DIR) + "/lab_6_anchors_config.yaml");
+    return std::make_unique<NoveltyPipeline>(makePipeline(c));
+  }();
+  return *p;
+}
+
+const PipelineParams& defaults()
+{
+  static const PipelineParams p = pipeline().params();
+  return p;
+}
+
+double fuzzedDouble(FuzzedDataProvider& in)
+{
+  static const double specials[] = {std::numeric_limits<double>::quiet_NaN(),
+                                    std::numeric_limits<double>::infinity(),
+                                    -std::numeric_limits<double>::infinity(),
+                                    0.0,
+                                    -0.0,
+                                    std::numeric_limits<double>::denorm_min(),
+                                    std::numeric_limits<double>::max(),
+                                    std::numeric_limits<double>::lowest(),
+                                    1e-300,
+                                    3.0,
+                                    5.5};
+  if (in.ConsumeBool())
+    return specials[in.ConsumeIntegralInRange<std::size_t>(0, sizeof(specials) / sizeof(specials[0]) - 1)];
+  return in.ConsumeFloatingPoint<double>();
+}
+
+void checkFinite(const PipelineOutput& out)
+{
+  if (!out.state.allFinite() || !out.covariance.allFinite())
+  {
+    std::fprintf(stderr, "non-finite output: outcome %s initialised %d stamp %g\nstate %g %g %g %g\nP diag %g %g %g %g\n",
+                 toString(out.outcome), out.initialised, out.stamp, out.state[0], out.state[1], out.state[2],
+                 out.state[3], out.covariance(0, 0), out.covariance(1, 1), out.covariance(2, 2), out.covariance(3, 3));
+    std::abort();
+  }
+}
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size)
+{
+  FuzzedDataProvider in(data, size);
+  NoveltyPipeline& p = pipeline();
+  p.reset();
+  p.setParams(defaults());
+  static const char* ids[] = {"A0", "A1", "A2", "A3", "A4", "A5", "", "A9", "a0"};
+  std::vector<RangeInput> msg;
+  double stamp = 1000.0;
+  while (in.remaining_bytes() > 0)
+  {
+    const int op = in.ConsumeIntegralInRange(0, 12);
+    if (op <= 8)
+    {
+      stamp = in.ConsumeBool() ? stamp + in.ConsumeFloatingPointInRange(-2.0, 2.0) : fuzzedDouble(in);
+      msg.resize(in.ConsumeIntegralInRange<std::size_t>(0, 16));
+      for (RangeInput& r : msg)
+      {
+        r.anchor_id = in.ConsumeBool() ? std::string(ids[in.ConsumeIntegralInRange<std::size_t>(0, 8)])
+                                       : in.ConsumeRandomLengthString(12);
+        r.range = in.ConsumeBool() ? in.ConsumeFloatingPointInRange(0.0, 12.0) : fuzzedDouble(in);
+      }
+      checkFinite(p.process(stamp, msg));
+    }
+    else if (op == 9)
+    {
+      PipelineParams q = defaults();
+      q.mode = static_cast<FilterMode>(in.ConsumeIntegralInRange(0, 2));
+      q.ekf.gate_threshold = fuzzedDouble(in);
+      q.ekf.accel_noise_density = fuzzedDouble(in);
+      q.static_variance = fuzzedDouble(in);
+      q.static_bias = fuzzedDouble(in);
+      q.mapping.score_saturation = fuzzedDouble(in);
+      q.mapping.bias_slope = fuzzedDouble(in);
+      q.max_range = fuzzedDouble(in);
+      try
+      {
+        p.setParams(q);
+      }
+      catch (const ConfigError&)
+      {
+      }
+    }
+    else if (op == 10)
+    {
+      try
+      {
+        Eigen::Matrix2d cov;
+        cov << fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in);
+        p.resetToPose(fuzzedDouble(in), {fuzzedDouble(in), fuzzedDouble(in)}, cov);
+      }
+      catch (const ConfigError&)
+      {
+      }
+    }
+    else
+    {
+      p.reset();
+    }
+  }
+  if (p.counters().internal_errors != 0)
+    std::abort();
+  return 0;
+}
