@@ -149,6 +149,12 @@ public:
   /// next call. Not thread-safe: drivers serialise calls (and setParams) with a lock.
   const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges) noexcept;
 
+  /// The estimate predicted to `stamp` without a range (not committed to the filter): for
+  /// drivers that keep publishing while the input is silent, so that the covariance grows
+  /// honestly. A prediction whose covariance exceeds divergence_variance resets the filter.
+  /// Ignored before initialisation or for a stamp not after the last message. Never throws.
+  const PipelineOutput& predictTo(double stamp) noexcept;
+
   /// Forgets the state: the next messages re-initialise by trilateration.
   void reset();
   /// Sets the position (velocity zero) with the given position covariance, as at `stamp`.
@@ -178,6 +184,7 @@ private:
   bool tryInitialise(double stamp);
   void computeNovelty();
   void updateFilter();
+  void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void recordStatistics(double stamp);
   bool usesModel() const { return params_.mode != FilterMode::kStatic; }
 

@@ -164,6 +164,39 @@ const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<R
   return out_;
 }
 
+const PipelineOutput& NoveltyPipeline::predictTo(double stamp) noexcept
+{
+  out_.ranges.clear();
+  out_.stamp = stamp;
+  out_.reset_by_time_jump = false;
+  out_.reset_by_divergence = false;
+  out_.outcome = MessageOutcome::kEmpty;
+  if (initialised_ && std::isfinite(stamp) && stamp > last_stamp_)
+  {
+    // Not committed: the next message predicts from the last one itself, so a range
+    // stamped a little before `stamp` (driver latency) is still in order.
+    ekf_.beginEpoch(stamp - last_stamp_);
+    out_.outcome = MessageOutcome::kUpdated;
+    checkDivergence();
+  }
+  out_.initialised = initialised_;
+  out_.state = ekf_.state();
+  out_.covariance = ekf_.covariance();
+  ekf_.beginEpoch(0.0);
+  return out_;
+}
+
+void NoveltyPipeline::checkDivergence()
+{
+  const Eigen::Matrix4d P = ekf_.covariance();
+  if (!ekf_.state().allFinite() || !P.allFinite() || P(0, 0) + P(1, 1) > params_.divergence_variance)
+  {
+    ++counters_.divergence_resets;
+    out_.reset_by_divergence = true;
+    reset();
+  }
+}
+
 void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInput>& ranges)
 {
   ++counters_.messages;
@@ -205,13 +238,7 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
       computeNovelty();
       updateFilter();
       out_.outcome = MessageOutcome::kUpdated;
-      const Eigen::Matrix4d P = ekf_.covariance();
-      if (!ekf_.state().allFinite() || !P.allFinite() || P(0, 0) + P(1, 1) > params_.divergence_variance)
-      {
-        ++counters_.divergence_resets;
-        out_.reset_by_divergence = true;
-        reset();
-      }
+      checkDivergence();
     }
     else if (tryInitialise(stamp))
     {

@@ -195,6 +195,7 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   last_diagnostics_wall_ = ros::WallTime::now();
   last_message_wall_ = ros::WallTime::now();
   diagnostics_timer_ = nh_.createTimer(ros::Duration(0.5), [this](const ros::TimerEvent&) { diagnostics_.update(); });
+  silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
 
   // 1 s of a 1 kHz driver: bursts are buffered, not dropped.
   ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
@@ -229,6 +230,7 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     }
   any_message_ = true;
   last_message_wall_ = start;
+  last_range_stamp_ = msg->header.stamp;
   for (const RangeOutcome& r : out.ranges)
     if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
       if (const auto i = pipeline_->anchors().indexOf(r.anchor_id))
@@ -236,6 +238,26 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
   publish(msg->header, out);
   if (callback_us_.size() < 100000)  // bounded even if diagnostics stop
     callback_us_.push_back(1e6 * (ros::WallTime::now() - start).toSec());
+}
+
+void NoveltyEkfRos::onSilenceTimer()
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!any_message_ || (ros::WallTime::now() - last_message_wall_).toSec() < config_.node.input_timeout)
+    return;
+  // Keep publishing the prediction, with its growing covariance, while the ranges are
+  // silent, but only when ROS time and the ranges' stamps agree (not for a bag played
+  // without simulated time, whose stamps are far from now).
+  const ros::Time now = ros::Time::now();
+  const double ahead = (now - last_range_stamp_).toSec();
+  if (ahead <= 0.0 || ahead > 10.0 * config_.node.input_error_timeout)
+    return;
+  const PipelineOutput& out = pipeline_->predictTo(now.toSec());
+  if (out.outcome != MessageOutcome::kUpdated)
+    return;
+  std_msgs::Header header;
+  header.stamp = now;
+  publishEstimate(header, out);
 }
 
 void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput& out)
@@ -255,7 +277,24 @@ void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput
   novelty_pub_.publish(scores);
   if (!out.initialised)
     return;
+  publishEstimate(header, out);
 
+  if (config_.node.trail_length > 0)
+  {
+    trail_.push_back(point(out.state[0], out.state[1], 0.02));
+    while (static_cast<int>(trail_.size()) > config_.node.trail_length)
+      trail_.pop_front();
+  }
+  const ros::WallTime now = ros::WallTime::now();
+  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
+  {
+    last_markers_wall_ = now;
+    publishMarkers(header, out);
+  }
+}
+
+void NoveltyEkfRos::publishEstimate(const std_msgs::Header& header, const PipelineOutput& out)
+{
   const double x = out.state[0], y = out.state[1];
   nav_msgs::Odometry odom;
   odom.header.stamp = header.stamp;
@@ -318,19 +357,6 @@ void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput
       t.transform = tf2::toMsg(world_base);
       tf_broadcaster_.sendTransform(t);
     }
-  }
-
-  if (config_.node.trail_length > 0)
-  {
-    trail_.push_back(point(x, y, 0.02));
-    while (static_cast<int>(trail_.size()) > config_.node.trail_length)
-      trail_.pop_front();
-  }
-  const ros::WallTime now = ros::WallTime::now();
-  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
-  {
-    last_markers_wall_ = now;
-    publishMarkers(header, out);
   }
 }
 

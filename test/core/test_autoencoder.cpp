@@ -155,6 +155,14 @@ TEST(Autoencoder, InputSizeMismatchBetweenSidecarAndNetworkIsAnError)
   EXPECT_NE(e.find("5"), std::string::npos) << e;
 }
 
+TEST(Autoencoder, ANetworkSmallerThanItsSidecarIsAnError)
+{
+  // test/data/size_mismatch.onnx has 4 inputs; its sidecar lists 6 anchors.
+  const std::string e = loadError(test::dataPath("size_mismatch.onnx"), "");
+  EXPECT_NE(e.find("size_mismatch.onnx"), std::string::npos) << e;
+  EXPECT_NE(e.find("6"), std::string::npos) << e;
+}
+
 TEST(Autoencoder, AFileThatIsNotOnnxIsAnError)
 {
   const std::string fake = writeTemp("fake.onnx", "this is not a protobuf");

@@ -222,6 +222,26 @@ TEST(Pipeline, AllRangesInvalidMeansPredictionOnly)
   EXPECT_GT(out.covariance(0, 0), P0(0, 0));
 }
 
+TEST(Pipeline, PredictToGrowsTheCovarianceWithoutRanges)
+{
+  Tracking run(FilterMode::kNoveltyFull);
+  const double last = run.pipeline.state().size() ? run.t - 0.1 : 0.0;
+  const std::uint64_t messages = run.pipeline.counters().messages;
+  const double p0 = run.pipeline.covariance()(0, 0);
+  const auto& a = run.pipeline.predictTo(last + 1.0);
+  EXPECT_EQ(a.outcome, MessageOutcome::kUpdated);
+  const double p1 = a.covariance(0, 0);
+  const double p2 = run.pipeline.predictTo(last + 2.0).covariance(0, 0);
+  EXPECT_GT(p1, p0);
+  EXPECT_GT(p2, p1);
+  EXPECT_EQ(run.pipeline.predictTo(last - 0.5).outcome, MessageOutcome::kEmpty);  // not after the last message
+  EXPECT_EQ(run.pipeline.counters().messages, messages);  // predictions are not messages
+  // Ranges after the silence are fused normally, even if stamped before the last prediction.
+  EXPECT_EQ(run.pipeline.process(last + 1.9, test::rangesAt(run.cfg, test::figureEight(last + 1.9), run.rng, 0.02, 0.1))
+                .outcome,
+            MessageOutcome::kUpdated);
+}
+
 TEST(Pipeline, GateRejectsAGrossOutlierWhenEnabled)
 {
   Config cfg = test::testConfig();

@@ -67,6 +67,7 @@ class ModelErrors(unittest.TestCase):
         self.assertIn("/missing/uwb/odometry", published)
         self.assertNotIn("/required/uwb/odometry", published)
         self.assertNotIn("/invalid/uwb/odometry", published)
+        self.assertNotIn("/size/uwb/odometry", published)
         self.assertNotIn("required", filters)
         self.assertNotIn("invalid", filters)
 

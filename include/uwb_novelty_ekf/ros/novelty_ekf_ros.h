@@ -36,7 +36,9 @@ private:
   void onRanges(const UwbRanges::ConstPtr& msg);
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
+  void onSilenceTimer();
   void publish(const std_msgs::Header& header, const PipelineOutput& out);
+  void publishEstimate(const std_msgs::Header& header, const PipelineOutput& out);  // odometry, pose, tf
   void publishMarkers(const std_msgs::Header& header, const PipelineOutput& out);
   void diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat);
   void diagnoseAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
@@ -54,11 +56,12 @@ private:
   tf2_ros::TransformBroadcaster tf_broadcaster_;
   std::unique_ptr<dynamic_reconfigure::Server<NoveltyEkfConfig>> reconfigure_;
   diagnostic_updater::Updater diagnostics_;
-  ros::Timer diagnostics_timer_;
+  ros::Timer diagnostics_timer_, silence_timer_;
 
   // Statistics for diagnostics (under mutex_).
   ros::WallTime last_message_wall_;
   bool any_message_ = false;
+  ros::Time last_range_stamp_;
   std::vector<ros::WallTime> anchor_last_wall_;  // per anchor: last valid range received
   std::vector<AnchorStatistics> stats_at_last_diagnostics_;
   ros::WallTime last_diagnostics_wall_;
