@@ -118,7 +118,8 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame output_rates)
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame
+      output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()
 
