@@ -225,7 +225,7 @@ TEST(Pipeline, AllRangesInvalidMeansPredictionOnly)
 TEST(Pipeline, PredictToGrowsTheCovarianceWithoutRanges)
 {
   Tracking run(FilterMode::kNoveltyFull);
-  const double last = run.pipeline.state().size() ? run.t - 0.1 : 0.0;
+  const double last = run.t - 0.1;  // the last message of the run
   const std::uint64_t messages = run.pipeline.counters().messages;
   const double p0 = run.pipeline.covariance()(0, 0);
   const auto& a = run.pipeline.predictTo(last + 1.0);
