@@ -56,7 +56,4 @@ std::optional<Autoencoder> loadConfiguredModel(const Config& config);
 /// The pipeline of a configuration: validated anchors, parameters and model.
 /// Throws ConfigError or ModelError.
 NoveltyPipeline makePipeline(const Config& config);
-
-/// Every key the configuration file accepts, in documentation order.
-const std::vector<std::string>& configKeys();
 }  // namespace uwb_novelty_ekf

@@ -72,7 +72,6 @@ public:
 
   /// Replaces the parameters (validated by the caller); applies from the next iteration.
   void setParams(const EkfParams& params) { params_ = params; }
-  const EkfParams& params() const { return params_; }
 
   /// Sets state and covariance (covariance is symmetrised and repaired if not PD).
   void reset(const Vector4& x, const Matrix4& P);

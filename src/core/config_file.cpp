@@ -166,17 +166,6 @@ void NodeOptions::validate() const
     throw ConfigError("trail_length: must be >= 0, got " + std::to_string(trail_length));
 }
 
-const std::vector<std::string>& configKeys()
-{
-  static const std::vector<std::string> keys = [] {
-    std::vector<std::string> k;
-    for (const auto& entry : schema())
-      k.push_back(entry.first);
-    return k;
-  }();
-  return keys;
-}
-
 Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir)
 {
   cv::FileStorage fs = detail::openYamlText(yaml_text, origin);

@@ -92,7 +92,6 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
   EXPECT_DOUBLE_EQ(c.node.input_timeout, 0.5);
   EXPECT_DOUBLE_EQ(c.node.input_error_timeout, 4.0);
   EXPECT_EQ(c.node.trail_length, 10);
-  EXPECT_EQ(configKeys().size(), 30u);
 }
 
 TEST(ConfigFile, RelativeModelPathsResolveAgainstTheFilesFolder)

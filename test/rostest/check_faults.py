@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
-from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
+from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 TRUTH = np.array([2.0, 1.5])
 
@@ -26,10 +26,11 @@ class Faults(unittest.TestCase):
         cls.tag_height = cfg["tag_height"]
         cls.lock = threading.Lock()
         cls.silent, cls.running, cls.outlier = set(), True, {}
-        cls.odom, cls.loop_odom, cls.gt, cls.status = [], [], [], {}
+        cls.odom, cls.loop_odom, cls.gt, cls.status, cls.novelty = [], [], [], {}, []
         cls.rng = np.random.default_rng(3)
         cls.pub = rospy.Publisher("/fault/uwb/ranges", UwbRanges, queue_size=100)
         rospy.Subscriber("/fault/uwb/odometry", Odometry, lambda m: cls.store(cls.odom, m))
+        rospy.Subscriber("/fault/uwb/novelty", NoveltyScores, lambda m: cls.store(cls.novelty, m))
         rospy.Subscriber("/loop/uwb/odometry", Odometry, lambda m: cls.store(cls.loop_odom, m))
         rospy.Subscriber("/ground_truth/pose", PoseStamped, lambda m: cls.store(cls.gt, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, cls.on_diagnostics)
@@ -124,10 +125,12 @@ class Faults(unittest.TestCase):
         rospy.sleep(1.0)
         with self.lock:
             del self.odom[:]
+            del self.novelty[:]
         self.set_driver(outlier={"A0": 5.0, "A2": 4.0, "A4": 6.0})  # half of the anchors, for 1 s
         rospy.sleep(1.0)
         self.set_driver(outlier={})
         with self.lock:
+            novelty = list(self.novelty)
             during = [float(np.hypot(o.pose.pose.position.x - TRUTH[0], o.pose.pose.position.y - TRUTH[1]))
                       for o in self.odom]
         rospy.sleep(3.0)
@@ -135,9 +138,10 @@ class Faults(unittest.TestCase):
         self.assertGreater(len(during), 10)
         self.assertTrue(np.all(np.isfinite(during)))
         self.assertLess(max(during), 2.0)  # half the anchors off by 4-6 m: pulled, never lost (1.1 m seen)
-        with self.lock:
-            values = {kv.key: kv.value for kv in self.status["fault/novelty_ekf: anchor A0"].values}
-        self.assertGreater(float(values["last score"] if values["last score"] != "nan" else 0), 0.0)
+        # The autoencoder flags the corrupted ranges: their variance goes to the ceiling.
+        a0 = [v for m in novelty for a, v in zip(m.anchor_ids, m.variances) if a == "A0"]
+        self.assertGreater(len(a0), 10)
+        self.assertGreater(np.median(a0), 0.05)
         self.assertLess(self.error_now(), 0.1)
         with self.lock:
             values = {kv.key: kv.value for kv in self.status["fault/novelty_ekf: filter"].values}
