@@ -40,6 +40,7 @@ add_library(uwb_novelty_ekf_core
   src/core/anchors.cpp
   src/core/autoencoder.cpp
   src/core/config_file.cpp
+  src/core/least_squares_fix.cpp
   src/core/mrpt_1x1_instantiation.cpp
   src/core/novelty_mapping.cpp
   src/core/pipeline.cpp

@@ -12,6 +12,4 @@ anchors:                          # order = autoencoder input order
   - {id: "A5", position: [-0.450, 3.450, 1.900]}
 model: lab_5_anchors.onnx
 mode: novelty_full
-# Bias mapping fitted on the training runs (paper's lab: 0.885, 0.115).
-bias_slope: 3.8444
-bias_offset: 0.1444
+# Site calibration: in the model's sidecar (lab_5_anchors.yaml); paper_defaults: true restores the paper's constants.

@@ -13,6 +13,4 @@ anchors:                          # order = autoencoder input order
   - {id: "A5", position: [-0.450, 3.450, 1.900]}
 model: lab_6_anchors.onnx
 mode: novelty_full
-# Bias mapping fitted on the training runs (paper's lab: 0.885, 0.115).
-bias_slope: 2.6157
-bias_offset: 0.1357
+# Site calibration: in the model's sidecar (lab_6_anchors.yaml); paper_defaults: true restores the paper's constants.

@@ -4,19 +4,36 @@
 #include <opencv2/core/mat.hpp>
 #include <opencv2/dnn/dnn.hpp>
 
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace uwb_novelty_ekf
 {
 /// The sidecar YAML next to a model (MODEL.yaml for MODEL.onnx), written by
 /// train_autoencoder. Inputs are normalised per anchor: (r - range_min) / (range_max - range_min).
+/// What train_autoencoder calibrated from the site's nominal data (sidecar format 2):
+/// configuration values that replace the built-in defaults (the paper's lab constants)
+/// unless the configuration sets them itself.
+struct ModelCalibration
+{
+  std::string source;                                   ///< "ground_truth" or "innovations"
+  std::vector<std::pair<std::string, double>> values;   ///< configuration key -> value
+  std::vector<double> anchor_bias;                      ///< m, per input (may be empty)
+};
+
 struct AutoencoderMetadata
 {
+  int format_version = 1;
   std::vector<std::string> anchor_ids;  ///< input order
   std::vector<double> range_min;        ///< m, per input
   std::vector<double> range_max;        ///< m, per input
+  std::optional<ModelCalibration> calibration;  ///< absent in format 1 sidecars
 };
+
+/// The configuration keys a sidecar's `calibration` may set (besides anchor_bias).
+const std::vector<std::string>& calibratedKeys();
 
 /// Not thread-safe (cv::dnn::Net is not): one instance per filter, used under its lock.
 class Autoencoder
@@ -30,6 +47,10 @@ public:
 
   /// The sidecar path used for a model path when none is given.
   static std::string defaultSidecarPath(const std::string& onnx_path);
+
+  /// Reads and checks a sidecar alone (no network): normalisation and calibration.
+  /// Throws ModelError naming the file and what is wrong.
+  static AutoencoderMetadata readMetadata(const std::string& sidecar_path);
 
   /// Throws ModelError (naming the model file) unless the model's anchor ids equal
   /// `configured_ids`, in the same order.

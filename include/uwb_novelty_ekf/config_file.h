@@ -7,6 +7,7 @@
 #include "uwb_novelty_ekf/pipeline.h"
 
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -36,6 +37,10 @@ struct Config
   std::string model;               ///< resolved path of the ONNX model, empty for none
   PipelineParams params;           ///< mode, mapping, noise, gating, initialisation
   NodeOptions node;                ///< ROS drivers only
+  /// The paper's constants and behaviour (no robust weighting, no recovery, no site
+  /// calibration from the model's sidecar) for every key the configuration does not set.
+  bool paper_defaults = false;
+  std::set<std::string> explicit_keys;  ///< keys the file (or an override) set itself
 };
 
 /// Parses YAML text. Relative model paths are resolved against `base_dir`. Unknown keys,
@@ -53,7 +58,12 @@ void applyConfigOverride(Config& config, const std::string& key, const std::stri
 /// nullopt when `model` is empty. Throws ModelError.
 std::optional<Autoencoder> loadConfiguredModel(const Config& config);
 
-/// The pipeline of a configuration: validated anchors, parameters and model.
-/// Throws ConfigError or ModelError.
-NoveltyPipeline makePipeline(const Config& config);
+/// Applies a model's site calibration (sidecar format 2) to every calibrated key that the
+/// configuration does not set itself; nothing with paper_defaults or without a
+/// calibration. Returns the keys it set. Throws ConfigError if the result is invalid.
+std::vector<std::string> applyModelCalibration(Config& config, const AutoencoderMetadata& model);
+
+/// The pipeline of a configuration: validated anchors, parameters, the model and its
+/// calibration. Throws ConfigError or ModelError.
+NoveltyPipeline makePipeline(Config config);
 }  // namespace uwb_novelty_ekf

@@ -22,6 +22,14 @@ struct NoveltyMappingParams
   double bias_offset = 0.115;  ///< m, the bias at zero score (walls bias even LoS ranges)
   double bias_max = 0.5;       ///< m
 
+  /// s, time constant of each anchor's smoothed score, which the maps use instead of the
+  /// single score when > 0: NLoS from a blocked anchor persists, so its scores stay high
+  /// for seconds while a nominal anchor's scatter averages out; the maps then de-weight
+  /// every range of a blocked anchor, not only its worst. Scores are clipped at
+  /// score_saturation before smoothing, so that one gross outlier (which the gate takes)
+  /// does not mark an anchor. 0: the single score, as in the paper.
+  double score_smoothing = 1.0;
+
   /// Throws ConfigError naming the first invalid parameter.
   void validate() const;
 };

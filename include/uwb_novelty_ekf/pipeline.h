@@ -58,6 +58,16 @@ struct PipelineParams
   double init_window = 1.0;            ///< s, ranges of different messages combined for initialisation
   double init_velocity_stddev = 1.0;   ///< m/s, initial velocity uncertainty
   double divergence_variance = 1.0e4;  ///< m^2, position variance (trace) above which the filter re-initialises
+  /// s: when most ranges (a share decaying with this time constant, below one half) were
+  /// gated or down-weighted, the estimate disagrees with most anchors: the filter
+  /// re-initialises by trilateration of each anchor's latest range instead of waiting for
+  /// the covariance to grow (one blocked anchor of four or more never triggers it). Not
+  /// sooner than this long after an initialisation. 0 disables it (the paper).
+  double recovery_timeout = 2.0;
+  /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
+  /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
+  /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
+  std::vector<double> anchor_bias;
 
   /// Throws ConfigError naming the first invalid parameter.
   void validate() const;
@@ -78,9 +88,12 @@ struct RangeOutcome
   double range = 0.0;          ///< m, raw input
   double reconstructed = 0.0;  ///< m, autoencoder reconstruction
   double score = 0.0;          ///< normalised units
+  double effective_score = 0.0;  ///< the score the maps used (smoothed per anchor; = score without smoothing)
   double variance = 0.0;       ///< m^2 used in the update
   double bias = 0.0;           ///< m subtracted from the range
   double nis = 0.0;            ///< normalised innovation squared of the update (NaN if none)
+  double innovation = 0.0;     ///< m, corrected range minus predicted range (NaN if none)
+  bool down_weighted = false;  ///< the robust weighting inflated `variance` for this update
   bool used = false;           ///< applied in an update or in the initialisation
   RangeRejection rejection = RangeRejection::kNone;
 };
@@ -102,6 +115,7 @@ struct PipelineOutput
   MessageOutcome outcome = MessageOutcome::kEmpty;
   bool reset_by_time_jump = false;  ///< the filter was reset before this message (looping bag)
   bool reset_by_divergence = false; ///< the filter was reset after this message
+  bool reset_by_recovery = false;   ///< every range disagreed for recovery_timeout: re-initialised
   bool initialised = false;
   Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< [x, y, vx, vy]
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();
@@ -129,6 +143,7 @@ struct PipelineCounters
   std::uint64_t initialisations = 0;
   std::uint64_t time_jump_resets = 0;
   std::uint64_t divergence_resets = 0;
+  std::uint64_t recovery_resets = 0;  ///< re-initialisations by the recovery rule
   std::uint64_t internal_errors = 0;  ///< exceptions caught inside process() (should stay 0)
   std::array<std::uint64_t, kNumRangeRejections> rejected{};  ///< all anchors, known or not
 };
@@ -181,12 +196,15 @@ private:
   void processUnchecked(double stamp, const std::vector<RangeInput>& ranges);
   void validateRanges(const std::vector<RangeInput>& ranges);
   void rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause);
-  bool tryInitialise(double stamp);
+  void bufferRanges(double stamp);
+  bool tryInitialise();
+  void checkRecovery(double stamp);
   void computeNovelty();
   void updateFilter();
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void recordStatistics(double stamp);
   bool usesModel() const { return params_.mode != FilterMode::kStatic; }
+  double anchorBias(std::size_t a) const { return params_.anchor_bias.empty() ? 0.0 : params_.anchor_bias[a]; }
 
   AnchorSet anchors_;
   PipelineParams params_;
@@ -195,13 +213,24 @@ private:
   bool initialised_ = false;
   bool has_last_stamp_ = false;
   double last_stamp_ = 0.0;
+  // Decayed counts of ranges that agreed (neither gated nor down-weighted) and of all
+  // ranges, for the recovery rule; since_stamp_: the last (re)initialisation.
+  double agreeing_ = 0.0, ranges_seen_ = 0.0, recovery_stamp_ = 0.0, since_stamp_ = 0.0;
+  void restartRecovery(double stamp);
   PipelineOutput out_;
   PipelineCounters counters_;
   std::vector<AnchorStatistics> anchor_stats_;
-  std::vector<BufferedRange> init_buffer_;  // per anchor, while not initialised
+  std::vector<BufferedRange> init_buffer_;  // per anchor: its latest valid range within init_window
   // Per-message scratch, sized to the anchors once.
   std::vector<int> range_of_anchor_;        // index in out_.ranges of the valid range, or -1
   std::vector<std::size_t> anchor_of_range_;  // anchor index per out_.ranges entry (max: unknown id)
   std::vector<double> ae_input_, ae_reconstruction_, ae_scores_;
+  struct SmoothedScore
+  {
+    bool valid = false;
+    double value = 0.0, stamp = 0.0;
+  };
+  std::vector<SmoothedScore> smoothed_;  // per anchor (score_smoothing)
+  double effectiveScore(std::size_t anchor, double score, double stamp);
 };
 }  // namespace uwb_novelty_ekf

@@ -43,8 +43,14 @@ struct EkfParams
   /// z of the tag in the world frame (m): the robot moves in a plane.
   double tag_height = 0.0;
   /// Normalised innovation squared above which a range is rejected (1 degree of freedom;
-  /// 9 = 3 sigma). 0 disables the gate.
-  double gate_threshold = 0.0;
+  /// 16 = 4 sigma). 0 disables the gate (the paper). The default rejects gross outliers;
+  /// the recovery rule (PipelineParams::recovery_timeout) keeps it from locking out.
+  double gate_threshold = 16.0;
+  /// Huber threshold k in innovation standard deviations: a range whose innovation is
+  /// r > k standard deviations is down-weighted (its variance inflated) so that it moves
+  /// the estimate as far as an innovation of exactly k would. A single gross outlier then
+  /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
+  double robust_threshold = 2.0;
 
   void validate() const;
 };
@@ -52,9 +58,11 @@ struct EkfParams
 /// What happened to one range in update().
 struct RangeUpdate
 {
-  bool applied = false;      ///< false: rejected by the NIS gate
-  double innovation = 0.0;   ///< m, corrected range minus predicted range
-  double nis = 0.0;          ///< innovation^2 / S
+  bool applied = false;        ///< false: rejected by the NIS gate
+  bool down_weighted = false;  ///< the robust (Huber) weighting inflated the variance
+  double innovation = 0.0;     ///< m, corrected range minus predicted range
+  double nis = 0.0;            ///< innovation^2 / S, with S from the range's own variance
+  double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
 };
 
 /// State [x, y, vx, vy] in the world frame. One runOneKalmanIteration() per range, so that
@@ -115,10 +123,9 @@ private:
   Vector4 linearisation_point_ = Vector4::Zero();
   // Inputs of the current iteration, read by the MRPT callbacks.
   double obs_range_ = 0.0;
-  double obs_variance_ = 1.0;
+  double obs_variance_ = 1.0;        // after the robust weighting
   double h0_ = 0.0;                  // range at the linearisation point
   Eigen::Matrix<double, 1, 4> H0_ = Eigen::Matrix<double, 1, 4>::Zero();
   bool has_observation_ = false;
-  RangeUpdate last_update_;
 };
 }  // namespace uwb_novelty_ekf

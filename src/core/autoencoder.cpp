@@ -5,6 +5,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 
@@ -18,6 +19,36 @@ std::string joinIds(const std::vector<std::string>& ids)
   for (std::size_t i = 0; i < ids.size(); ++i)
     s += (i ? ", " : "") + ids[i];
   return s + "]";
+}
+
+ModelCalibration readCalibration(const cv::FileNode& node, const std::string& path, std::size_t n)
+{
+  if (!node.isMap())
+    throw ConfigError(path + ": calibration: expected a mapping");
+  ModelCalibration c;
+  for (const std::string& key : node.keys())
+  {
+    const std::string where = path + ": calibration." + key;
+    if (key == "source")
+      c.source = node[key].isString() ? node[key].string() : throw ConfigError(where + ": expected a string");
+    else if (key == "anchor_bias")
+    {
+      c.anchor_bias = detail::readNumbers(node[key], where);
+      if (c.anchor_bias.size() != n)
+        throw ConfigError(where + ": one value per anchor (" + std::to_string(n) + "), got " +
+                          std::to_string(c.anchor_bias.size()));
+    }
+    else if (std::find(calibratedKeys().begin(), calibratedKeys().end(), key) != calibratedKeys().end())
+    {
+      const std::vector<double> v = detail::readNumbers(node[key], where);
+      if (v.size() != 1 || !std::isfinite(v[0]))
+        throw ConfigError(where + ": expected one finite number");
+      c.values.emplace_back(key, v[0]);
+    }
+    else if (key != "report")  // free-form: what the trainer measured, for people
+      throw ConfigError(where + ": unknown calibration key");
+  }
+  return c;
 }
 
 AutoencoderMetadata readSidecar(const std::string& path)
@@ -46,6 +77,10 @@ AutoencoderMetadata readSidecar(const std::string& path)
       throw ConfigError(path + ": normalization needs range_min and range_max");
     meta.range_min = detail::readNumbers(norm["range_min"], path + ": normalization.range_min");
     meta.range_max = detail::readNumbers(norm["range_max"], path + ": normalization.range_max");
+    if (!root["format_version"].empty() && root["format_version"].isInt())
+      meta.format_version = static_cast<int>(root["format_version"]);
+    if (!root["calibration"].empty())
+      meta.calibration = readCalibration(root["calibration"], path, meta.anchor_ids.size());
   }
   catch (const ConfigError& e)
   {
@@ -70,6 +105,19 @@ AutoencoderMetadata readSidecar(const std::string& path)
   return meta;
 }
 }  // namespace
+
+const std::vector<std::string>& calibratedKeys()
+{
+  static const std::vector<std::string> keys = {"score_nominal", "score_saturation", "variance_min", "variance_max",
+                                                "bias_slope", "bias_offset", "bias_max", "static_variance",
+                                                "static_bias"};
+  return keys;
+}
+
+AutoencoderMetadata Autoencoder::readMetadata(const std::string& sidecar_path)
+{
+  return readSidecar(sidecar_path);
+}
 
 std::string Autoencoder::defaultSidecarPath(const std::string& onnx_path)
 {

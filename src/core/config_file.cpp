@@ -4,6 +4,7 @@
 #include "yaml_reader.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <functional>
 
@@ -130,6 +131,13 @@ const std::vector<std::pair<std::string, Setter>>& schema()
       {"init_window", number(&PipelineParams::init_window)},
       {"init_velocity_stddev", number(&PipelineParams::init_velocity_stddev)},
       {"divergence_variance", number(&PipelineParams::divergence_variance)},
+      {"robust_threshold", ekfNumber(&EkfParams::robust_threshold)},
+      {"score_smoothing", mappingNumber(&NoveltyMappingParams::score_smoothing)},
+      {"recovery_timeout", number(&PipelineParams::recovery_timeout)},
+      {"anchor_bias", [](Config& c, const cv::FileNode& n, const std::string& w) {
+         c.params.anchor_bias = detail::readNumbers(n, w);
+       }},
+      {"paper_defaults", [](Config& c, const cv::FileNode& n, const std::string& w) { c.paper_defaults = readBool(n, w); }},
       {"require_model", nodeFlag(&NodeOptions::require_model)},
       {"publish_tf", nodeFlag(&NodeOptions::publish_tf)},
       {"anchors_from_tf", nodeFlag(&NodeOptions::anchors_from_tf)},
@@ -143,6 +151,42 @@ const std::vector<std::pair<std::string, Setter>>& schema()
        }},
   };
   return table;
+}
+
+// The paper's constants (its lab) and behaviour: what paper_defaults restores.
+const std::vector<std::pair<std::string, std::string>>& paperConstants()
+{
+  static const std::vector<std::pair<std::string, std::string>> table = {
+      {"score_nominal", "0.025"}, {"score_saturation", "0.10"}, {"variance_min", "0.001"}, {"variance_max", "0.1"},
+      {"bias_slope", "0.885"},    {"bias_offset", "0.115"},     {"bias_max", "0.5"},      {"static_variance", "0.01"},
+      {"static_bias", "0.0"},     {"gate_threshold", "0"}, {"score_smoothing", "0"},      {"robust_threshold", "0"}, {"recovery_timeout", "0"},
+      {"anchor_bias", "[]"},
+  };
+  return table;
+}
+
+// Sets one key from YAML text as the file would; `mark_explicit`: as if the file had it.
+void setKey(Config& config, const std::string& key, const std::string& value, bool mark_explicit)
+{
+  const auto& table = schema();
+  const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
+  if (it == table.end())
+    throw ConfigError("unknown key '" + key + "' (see README.md, Configuration, for the keys)");
+  cv::FileStorage fs = detail::openYamlText(key + ": " + value + "\n", "value of " + key);
+  const cv::FileNode node = fs.root()[key];
+  if (key == "anchor_bias" && node.isSeq() && node.size() == 0)
+    config.params.anchor_bias.clear();
+  else
+    it->second(config, node, key);
+  if (mark_explicit)
+    config.explicit_keys.insert(key);
+}
+
+void applyPaperConstants(Config& config)
+{
+  for (const auto& [key, value] : paperConstants())
+    if (!config.explicit_keys.count(key))
+      setKey(config, key, value, false);
 }
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
@@ -180,12 +224,15 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
     try
     {
       it->second(config, root[key], key);
+      config.explicit_keys.insert(key);
     }
     catch (const ConfigError& e)
     {
       throw ConfigError(origin + ": " + e.what());
     }
   }
+  if (config.paper_defaults)
+    applyPaperConstants(config);
   if (config.anchors.empty())
     throw ConfigError(origin + ": anchors: missing (a list of {id: ..., position: [x, y, z]})");
   if (!config.model.empty() && !isAbsolute(config.model))
@@ -205,13 +252,10 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
 
 void applyConfigOverride(Config& config, const std::string& key, const std::string& value)
 {
-  const auto& table = schema();
-  const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
-  if (it == table.end())
-    throw ConfigError("unknown key '" + key + "' (see README.md, Configuration, for the keys)");
-  cv::FileStorage fs = detail::openYamlText(key + ": " + value + "\n", "override " + key);
   Config updated = config;
-  it->second(updated, fs.root()[key], key);
+  setKey(updated, key, value, true);
+  if (key == "paper_defaults" && updated.paper_defaults)
+    applyPaperConstants(updated);
   AnchorSet validated(updated.anchors);
   updated.params.validate();
   updated.node.validate();
@@ -235,8 +279,42 @@ std::optional<Autoencoder> loadConfiguredModel(const Config& config)
   return model;
 }
 
-NoveltyPipeline makePipeline(const Config& config)
+std::vector<std::string> applyModelCalibration(Config& config, const AutoencoderMetadata& model)
 {
-  return NoveltyPipeline(AnchorSet(config.anchors), config.params, loadConfiguredModel(config));
+  std::vector<std::string> applied;
+  if (config.paper_defaults || !model.calibration)
+    return applied;
+  Config updated = config;
+  for (const auto& [key, value] : model.calibration->values)
+    if (!updated.explicit_keys.count(key))
+    {
+      char text[32];
+      std::snprintf(text, sizeof text, "%.17g", value);
+      setKey(updated, key, text, false);
+      applied.push_back(key);
+    }
+  if (!model.calibration->anchor_bias.empty() && !updated.explicit_keys.count("anchor_bias"))
+  {
+    updated.params.anchor_bias = model.calibration->anchor_bias;
+    applied.push_back("anchor_bias");
+  }
+  try
+  {
+    updated.params.validate();
+  }
+  catch (const ConfigError& e)
+  {
+    throw ConfigError(std::string("the model's calibration with this configuration: ") + e.what());
+  }
+  config = updated;
+  return applied;
+}
+
+NoveltyPipeline makePipeline(Config config)
+{
+  std::optional<Autoencoder> model = loadConfiguredModel(config);
+  if (model)
+    applyModelCalibration(config, model->metadata());
+  return NoveltyPipeline(AnchorSet(config.anchors), config.params, std::move(model));
 }
 }  // namespace uwb_novelty_ekf

@@ -26,6 +26,9 @@ void NoveltyMappingParams::validate() const
   requireFinite("bias_slope", bias_slope);
   requireFinite("bias_offset", bias_offset);
   requireFinite("bias_max", bias_max);
+  requireFinite("score_smoothing", score_smoothing);
+  if (score_smoothing < 0.0 || score_smoothing > 1e4)
+    throw ConfigError("score_smoothing: must be in [0, 1e4] s (0 = off), got " + std::to_string(score_smoothing));
   if (score_nominal < 0.0)
     throw ConfigError("score_nominal: must be >= 0, got " + std::to_string(score_nominal));
   if (!(score_saturation > score_nominal))

@@ -87,6 +87,9 @@ void PipelineParams::validate() const
   requireInRange("init_window", init_window, 1e-6, 1e6);
   requireInRange("init_velocity_stddev", init_velocity_stddev, 1e-6, 1e3);
   requireInRange("divergence_variance", divergence_variance, 1e-6, 1e12);
+  requireInRange("recovery_timeout", recovery_timeout, 0.0, 1e6);
+  for (std::size_t i = 0; i < anchor_bias.size(); ++i)
+    requireInRange(("anchor_bias[" + std::to_string(i) + "]").c_str(), anchor_bias[i], -100.0, 100.0);
 }
 
 NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model)
@@ -104,11 +107,15 @@ NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params
   ae_input_.assign(n, 0.0);
   ae_reconstruction_.assign(n, 0.0);
   ae_scores_.assign(n, 0.0);
+  smoothed_.assign(n, SmoothedScore{});
 }
 
 void NoveltyPipeline::setParams(const PipelineParams& params)
 {
   params.validate();
+  if (!params.anchor_bias.empty() && params.anchor_bias.size() != anchors_.size())
+    throw ConfigError("anchor_bias: one value per anchor (" + std::to_string(anchors_.size()) + "), got " +
+                      std::to_string(params.anchor_bias.size()));
   if (params.mode != FilterMode::kStatic && !model_)
     throw ConfigError(std::string("mode: '") + toString(params.mode) +
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
@@ -145,6 +152,7 @@ void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position,
   initialised_ = true;
   has_last_stamp_ = true;
   last_stamp_ = stamp;
+  restartRecovery(stamp);
 }
 
 const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<RangeInput>& ranges) noexcept
@@ -170,6 +178,7 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp) noexcept
   out_.stamp = stamp;
   out_.reset_by_time_jump = false;
   out_.reset_by_divergence = false;
+  out_.reset_by_recovery = false;
   out_.outcome = MessageOutcome::kEmpty;
   if (initialised_ && std::isfinite(stamp) && stamp > last_stamp_)
   {
@@ -203,6 +212,7 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
   out_.stamp = stamp;
   out_.reset_by_time_jump = false;
   out_.reset_by_divergence = false;
+  out_.reset_by_recovery = false;
   out_.ranges.resize(ranges.size());
 
   if (!std::isfinite(stamp))
@@ -232,6 +242,7 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
       reset();
     }
     validateRanges(ranges);
+    bufferRanges(stamp);
     if (initialised_)
     {
       ekf_.beginEpoch(stamp - last_stamp_);
@@ -239,13 +250,16 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
       updateFilter();
       out_.outcome = MessageOutcome::kUpdated;
       checkDivergence();
+      if (initialised_)
+        checkRecovery(stamp);
     }
-    else if (tryInitialise(stamp))
+    else if (tryInitialise())
     {
       computeNovelty();  // scores for the output; the ranges were spent on the fix
       for (RangeOutcome& r : out_.ranges)
         r.used = r.rejection == RangeRejection::kNone;
       out_.outcome = MessageOutcome::kInitialised;
+      restartRecovery(stamp);
     }
     else
     {
@@ -265,7 +279,7 @@ void NoveltyPipeline::rejectAll(const std::vector<RangeInput>& ranges, RangeReje
   for (std::size_t i = 0; i < ranges.size(); ++i)
   {
     RangeOutcome& r = out_.ranges[i];
-    r = RangeOutcome{ranges[i].anchor_id, ranges[i].range, kNaN, kNaN, kNaN, kNaN, kNaN, false, cause};
+    r = RangeOutcome{ranges[i].anchor_id, ranges[i].range, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, false, false, cause};
     ++counters_.rejected[static_cast<std::size_t>(cause)];
     if (const auto a = anchors_.indexOf(ranges[i].anchor_id))
     {
@@ -283,7 +297,7 @@ void NoveltyPipeline::validateRanges(const std::vector<RangeInput>& ranges)
   {
     const RangeInput& in = ranges[i];
     RangeOutcome& r = out_.ranges[i];
-    r = RangeOutcome{in.anchor_id, in.range, kNaN, kNaN, kNaN, kNaN, kNaN, false, RangeRejection::kNone};
+    r = RangeOutcome{in.anchor_id, in.range, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, false, false, RangeRejection::kNone};
     const auto a = anchors_.indexOf(in.anchor_id);
     anchor_of_range_[i] = a ? *a : kUnknown;
     if (!a)
@@ -303,11 +317,11 @@ void NoveltyPipeline::validateRanges(const std::vector<RangeInput>& ranges)
   }
 }
 
-bool NoveltyPipeline::tryInitialise(double stamp)
+void NoveltyPipeline::bufferRanges(double stamp)
 {
   // Asynchronous (one anchor per message) drivers never deliver 3 ranges at once: keep
-  // the latest valid range per anchor for init_window seconds and trilaterate as soon as
-  // 3 anchors are covered.
+  // the latest valid range per anchor for init_window seconds, for the initial fix and
+  // for a re-initialisation by the recovery rule.
   for (std::size_t a = 0; a < anchors_.size(); ++a)
   {
     BufferedRange& b = init_buffer_[a];
@@ -316,6 +330,46 @@ bool NoveltyPipeline::tryInitialise(double stamp)
     else if (b.valid && stamp - b.stamp > params_.init_window)
       b.valid = false;
   }
+}
+
+void NoveltyPipeline::restartRecovery(double stamp)
+{
+  agreeing_ = ranges_seen_ = 0.0;
+  recovery_stamp_ = since_stamp_ = stamp;
+}
+
+void NoveltyPipeline::checkRecovery(double stamp)
+{
+  const double tau = params_.recovery_timeout;
+  if (!(tau > 0.0))
+    return;
+  const double decay = std::exp(-std::max(stamp - recovery_stamp_, 0.0) / tau);
+  recovery_stamp_ = stamp;
+  agreeing_ *= decay;
+  ranges_seen_ *= decay;
+  for (const RangeOutcome& r : out_.ranges)
+    if (std::isfinite(r.nis))
+    {
+      ranges_seen_ += 1.0;
+      agreeing_ += (r.used && !r.down_weighted) ? 1.0 : 0.0;
+    }
+  if (stamp - since_stamp_ < tau || !(ranges_seen_ > 0.0) || agreeing_ >= 0.5 * ranges_seen_)
+    return;
+  // Most anchors have disagreed with the estimate for a while: the estimate is wrong (a
+  // jump the gate cannot follow, a bad start), not most anchors at once.
+  initialised_ = false;
+  if (tryInitialise())
+  {
+    ++counters_.recovery_resets;
+    out_.reset_by_recovery = true;
+  }
+  else
+    initialised_ = true;  // too few recent anchors for a fix: keep tracking
+  restartRecovery(stamp);
+}
+
+bool NoveltyPipeline::tryInitialise()
+{
   // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
   // bias at score 0 (walls and furniture bias even line-of-sight ranges).
   const double nominal_bias = params_.mode == FilterMode::kNoveltyFull ? biasFromScore(params_.mapping, 0.0)
@@ -330,7 +384,7 @@ bool NoveltyPipeline::tryInitialise(double stamp)
     if (!init_buffer_[a].valid)
       continue;
     positions.push_back(anchors_[a].position);
-    ranges.push_back(std::max(init_buffer_[a].range - nominal_bias, 0.0));
+    ranges.push_back(std::max(init_buffer_[a].range - nominal_bias - anchorBias(a), 0.0));
     variances.push_back(params_.static_variance);
   }
   if (positions.size() < 3)
@@ -347,8 +401,6 @@ bool NoveltyPipeline::tryInitialise(double stamp)
   ekf_.reset(Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0), P);
   initialised_ = true;
   ++counters_.initialisations;
-  for (BufferedRange& b : init_buffer_)
-    b.valid = false;
   return true;
 }
 
@@ -375,6 +427,7 @@ void NoveltyPipeline::computeNovelty()
     {
       r.reconstructed = ae_reconstruction_[a];
       r.score = ae_scores_[a];
+      r.effective_score = effectiveScore(a, r.score, out_.stamp);
     }
     switch (params_.mode)
     {
@@ -383,15 +436,35 @@ void NoveltyPipeline::computeNovelty()
         r.bias = params_.static_bias;
         break;
       case FilterMode::kNoveltyCov:
-        r.variance = varianceFromScore(params_.mapping, r.score);
+        r.variance = varianceFromScore(params_.mapping, r.effective_score);
         r.bias = 0.0;
         break;
       case FilterMode::kNoveltyFull:
-        r.variance = varianceFromScore(params_.mapping, r.score);
-        r.bias = biasFromScore(params_.mapping, r.score);
+        r.variance = varianceFromScore(params_.mapping, r.effective_score);
+        r.bias = biasFromScore(params_.mapping, r.effective_score);
         break;
     }
+    r.bias += anchorBias(a);
   }
+}
+
+double NoveltyPipeline::effectiveScore(std::size_t anchor, double score, double stamp)
+{
+  const double tau = params_.mapping.score_smoothing;
+  if (!(tau > 0.0) || !std::isfinite(score))
+    return score;  // a non-finite score stays maximally novel
+  const double clipped = std::min(score, params_.mapping.score_saturation);
+  SmoothedScore& s = smoothed_[anchor];
+  const double dt = stamp - s.stamp;
+  if (!s.valid || !(dt >= 0.0) || dt > 10.0 * tau)
+    s = SmoothedScore{true, clipped, stamp};  // first score, a clock jump, or a long silence
+  else
+  {
+    s.value += (1.0 - std::exp(-dt / tau)) * (clipped - s.value);
+    s.stamp = stamp;
+  }
+  // A single high score still counts in full (an outlier the gate missed).
+  return std::max(s.value, score >= params_.mapping.score_saturation ? score : 0.0);
 }
 
 void NoveltyPipeline::updateFilter()
@@ -405,6 +478,9 @@ void NoveltyPipeline::updateFilter()
     const RangeUpdate u = ekf_.update(anchors_[anchor_of_range_[i]].position, r.range - r.bias, r.variance);
     any = true;
     r.nis = u.nis;
+    r.innovation = u.innovation;
+    r.variance = u.variance;
+    r.down_weighted = u.down_weighted;
     r.used = u.applied;
     if (!u.applied)
       r.rejection = RangeRejection::kGated;

@@ -41,9 +41,12 @@ void EkfParams::validate() const
     throw ConfigError("accel_noise_density: must be in [0, 1e6], got " + std::to_string(accel_noise_density));
   if (!std::isfinite(tag_height) || std::abs(tag_height) > 1e3)
     throw ConfigError("tag_height: must be finite and within 1 km, got " + std::to_string(tag_height));
-  if (!std::isfinite(gate_threshold) || gate_threshold < 0.0)
-    throw ConfigError("gate_threshold: must be finite and >= 0 (0 disables the gate), got " +
+  if (!std::isfinite(gate_threshold) || gate_threshold < 0.0 || gate_threshold > 1e6)
+    throw ConfigError("gate_threshold: must be in [0, 1e6] (0 disables the gate), got " +
                       std::to_string(gate_threshold));
+  if (!std::isfinite(robust_threshold) || robust_threshold < 0.0 || robust_threshold > 1e3)
+    throw ConfigError("robust_threshold: must be in [0, 1000] (0 disables the robust weighting), got " +
+                      std::to_string(robust_threshold));
 }
 
 RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
@@ -86,13 +89,32 @@ void RangeEkf::predictOnly()
 RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance)
 {
   linearise(anchor);
+  // The innovation and its variance at the predicted state, before MRPT runs: the gate
+  // and the robust weighting must decide R, which MRPT asks for first.
+  const Vector4 x = state();
+  const Matrix4 P = covariance();
+  const double hph = H0_ * P * H0_.transpose();
+  RangeUpdate u;
+  u.innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
+  const double S = hph + variance;
+  u.nis = u.innovation * u.innovation / S;
+  u.variance = variance;
+  u.applied = !(params_.gate_threshold > 0.0 && !(u.nis <= params_.gate_threshold));  // a NaN NIS is gated
+  const double k = params_.robust_threshold;
+  if (u.applied && k > 0.0 && u.nis > k * k)
+  {
+    // Huber: weight k / r on an innovation of r standard deviations. Inflating S by r / k
+    // makes the correction K * innovation equal to that of an innovation of k sigma.
+    const double r = std::sqrt(u.nis);
+    u.variance = S * (r / k) - hph;
+    u.down_weighted = true;
+  }
   obs_range_ = corrected_range;
-  obs_variance_ = variance;
-  has_observation_ = true;
-  last_update_ = RangeUpdate{};
-  runOneKalmanIteration();
+  obs_variance_ = u.variance;
+  has_observation_ = u.applied;
+  runOneKalmanIteration();  // without an observation: the pending prediction only
   pending_dt_ = 0.0;
-  return last_update_;
+  return u;
 }
 
 RangeEkf::Vector4 RangeEkf::state() const
@@ -154,21 +176,15 @@ void RangeEkf::OnGetObservationNoise(KFMatrix_OxO& out_R) const
 }
 
 void RangeEkf::OnGetObservationsAndDataAssociation(vector_KFArray_OBS& out_z, std::vector<int>& out_data_association,
-                                                   const vector_KFArray_OBS& in_all_predictions, const KFMatrix& in_S,
+                                                   const vector_KFArray_OBS& /*in_all_predictions*/,
+                                                   const KFMatrix& /*in_S*/,
                                                    const std::vector<size_t>& /*in_lm_indices_in_S*/,
                                                    const KFMatrix_OxO& /*in_R*/)
 {
   out_z.clear();
   out_data_association.clear();
   if (!has_observation_)
-    return;  // prediction only
-  const double innovation = obs_range_ - in_all_predictions[0][0];
-  const double S = in_S(0, 0);
-  last_update_.innovation = innovation;
-  last_update_.nis = innovation * innovation / S;
-  if (params_.gate_threshold > 0.0 && !(last_update_.nis <= params_.gate_threshold))
-    return;  // gated: no update (a NaN NIS is gated too)
-  last_update_.applied = true;
+    return;  // prediction only (no range, or gated in update())
   KFArray_OBS z;
   z[0] = obs_range_;
   out_z.push_back(z);

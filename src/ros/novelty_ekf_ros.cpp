@@ -144,6 +144,12 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
     try
     {
       model = loadConfiguredModel(config_);
+      std::string applied;
+      for (const std::string& key : applyModelCalibration(config_, model->metadata()))
+        applied += (applied.empty() ? "" : ", ") + key;
+      if (!applied.empty())
+        ROS_INFO("uwb_novelty_ekf: site calibration from the model's sidecar (%s): %s",
+                 model->metadata().calibration->source.c_str(), applied.c_str());
     }
     catch (const std::exception& e)
     {
@@ -184,6 +190,11 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   markers_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
 
   reconfigure_ = std::make_unique<dynamic_reconfigure::Server<NoveltyEkfConfig>>(pnh_);
+  // The server starts from the parameter server or the .cfg defaults; the values in force
+  // (the site calibration included) must be what it reports and what its first callback gets.
+  NoveltyEkfConfig in_force;
+  reportParams(in_force, pipeline_->params());
+  reconfigure_->updateConfig(in_force);
   reconfigure_->setCallback([this](NoveltyEkfConfig& cfg, uint32_t level) { onReconfigure(cfg, level); });
 
   diagnostics_.setHardwareID("uwb:" + config_.world_frame);
@@ -495,10 +506,13 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
     p.mapping.bias_slope = cfg.bias_slope;
     p.mapping.bias_offset = cfg.bias_offset;
     p.mapping.bias_max = cfg.bias_max;
+    p.mapping.score_smoothing = cfg.score_smoothing;
     p.static_variance = cfg.static_variance;
     p.static_bias = cfg.static_bias;
     p.ekf.accel_noise_density = cfg.accel_noise_density;
     p.ekf.gate_threshold = cfg.gate_threshold;
+    p.ekf.robust_threshold = cfg.robust_threshold;
+    p.recovery_timeout = cfg.recovery_timeout;
     pipeline_->setParams(p);
   }
   catch (const ConfigError& e)
@@ -506,7 +520,11 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
     ROS_ERROR("uwb_novelty_ekf: reconfiguration refused: %s", e.what());
   }
   // Report back what is in force (unchanged where the request was refused).
-  const PipelineParams& now = pipeline_->params();
+  reportParams(cfg, pipeline_->params());
+}
+
+void NoveltyEkfRos::reportParams(NoveltyEkfConfig& cfg, const PipelineParams& now)
+{
   cfg.mode = toString(now.mode);
   cfg.score_nominal = now.mapping.score_nominal;
   cfg.score_saturation = now.mapping.score_saturation;
@@ -515,10 +533,13 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
   cfg.bias_slope = now.mapping.bias_slope;
   cfg.bias_offset = now.mapping.bias_offset;
   cfg.bias_max = now.mapping.bias_max;
+  cfg.score_smoothing = now.mapping.score_smoothing;
   cfg.static_variance = now.static_variance;
   cfg.static_bias = now.static_bias;
   cfg.accel_noise_density = now.ekf.accel_noise_density;
   cfg.gate_threshold = now.ekf.gate_threshold;
+  cfg.robust_threshold = now.ekf.robust_threshold;
+  cfg.recovery_timeout = now.recovery_timeout;
 }
 
 void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat)
@@ -563,6 +584,7 @@ void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   stat.add("initialisations", c.initialisations);
   stat.add("time jump resets", c.time_jump_resets);
   stat.add("divergence resets", c.divergence_resets);
+  stat.add("recovery resets (re-initialised: every range disagreed for recovery_timeout)", c.recovery_resets);
   stat.add("internal errors", c.internal_errors);
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), c.rejected[i]);

@@ -3,8 +3,9 @@
 //
 //   replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]
 //              [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]
-//              [--set KEY=VALUE ...] [--topic /uwb/ranges] [--quiet]
+//              [--set KEY=VALUE ...] [--topic /uwb/ranges] [--least-squares] [--quiet]
 #include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/least_squares_fix.h"
 #include "uwb_novelty_ekf/errors.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
 
@@ -26,21 +27,25 @@ using namespace uwb_novelty_ekf;
 const char* kUsage =
     "usage: replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]\n"
     "                  [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]\n"
-    "                  [--set KEY=VALUE ...] [--topic /uwb/ranges] [--quiet]\n"
+    "                  [--set KEY=VALUE ...] [--topic /uwb/ranges] [--least-squares] [--quiet]\n"
     "\n"
     "Runs the nodelet's filter over every UwbRanges message of the bag (no real-time\n"
     "playback). OUT.csv: one row per message, after it was processed:\n"
-    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y   (NaN until the filter is initialised)\n"
+    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets   (NaN until the filter is initialised;\n"
+    "  resets: initialisations and resets so far, so a jump can be told from a reset)\n"
     "NOVELTY.csv: one row per range: stamp,anchor_id,range,reconstructed,score,variance,\n"
-    "  bias,nis,used,rejection\n"
+    "  bias,nis,used,rejection,innovation,down_weighted,effective_score\n"
     "--set overrides a configuration key (e.g. --set gate_threshold=9); --mode and --model\n"
-    "override those keys.\n";
+    "override those keys. The model's site calibration (its sidecar) applies in every mode\n"
+    "unless the configuration sets a key itself or paper_defaults is true.\n"
+    "--least-squares: no filter, a baseline: each row is the least-squares fix of every\n"
+    "  anchor's latest range within init_window, corrected as in static mode.\n";
 
 struct Options
 {
   std::string bag, config, mode, model, output, novelty_output, topic = "/uwb/ranges";
   std::vector<std::pair<std::string, std::string>> overrides;
-  bool quiet = false;
+  bool quiet = false, least_squares = false;
 };
 
 [[noreturn]] void fail(const std::string& why, int code = 2)
@@ -62,9 +67,9 @@ Options parse(int argc, char** argv)
       std::cout << kUsage;
       std::exit(0);
     }
-    if (a == "--quiet")
+    if (a == "--quiet" || a == "--least-squares")
     {
-      o.quiet = true;
+      (a == "--quiet" ? o.quiet : o.least_squares) = true;
       continue;
     }
     if (i + 1 >= argc)
@@ -111,6 +116,7 @@ int main(int argc, char** argv)
   cv::setNumThreads(1);
 
   std::unique_ptr<NoveltyPipeline> pipeline;
+  std::unique_ptr<LeastSquaresFix> least_squares;
   try
   {
     Config cfg = loadConfigFile(opt.config);
@@ -120,8 +126,22 @@ int main(int argc, char** argv)
       cfg.model = opt.model;
     for (const auto& [key, value] : opt.overrides)
       applyConfigOverride(cfg, key, value);
-    if (cfg.params.mode == FilterMode::kStatic && opt.model.empty())
-      cfg.model.clear();  // static mode runs no autoencoder: do not require the file
+    if ((cfg.params.mode == FilterMode::kStatic || opt.least_squares) && !cfg.model.empty())
+    {
+      // Static mode runs no autoencoder, but gets the same site calibration (the static
+      // baselines must be as well calibrated as the Nov-EKF); the file is optional.
+      try
+      {
+        applyModelCalibration(cfg, Autoencoder::readMetadata(Autoencoder::defaultSidecarPath(cfg.model)));
+      }
+      catch (const ModelError& e)
+      {
+        std::cerr << "replay_bag: static mode without the model's calibration: " << e.what() << "\n";
+      }
+      cfg.model.clear();
+    }
+    if (opt.least_squares)
+      least_squares = std::make_unique<LeastSquaresFix>(AnchorSet(cfg.anchors), cfg.params);
     pipeline = std::make_unique<NoveltyPipeline>(makePipeline(cfg));
   }
   catch (const std::exception& e)
@@ -143,12 +163,14 @@ int main(int argc, char** argv)
     fail(opt.bag + ": no messages on " + opt.topic, 1);
 
   File out(opt.output);
-  std::fputs("stamp,x,y,vx,vy,var_x,cov_xy,var_y\n", out.f);
+  std::fputs("stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets\n", out.f);
   std::unique_ptr<File> novelty;
   if (!opt.novelty_output.empty())
   {
     novelty = std::make_unique<File>(opt.novelty_output);
-    std::fputs("stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection\n", novelty->f);
+    std::fputs("stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection,innovation,down_weighted,"
+               "effective_score\n",
+               novelty->f);
   }
 
   std::vector<RangeInput> ranges;
@@ -167,16 +189,34 @@ int main(int argc, char** argv)
       ranges[i].anchor_id = msg->ranges[i].anchor_id;
       ranges[i].range = msg->ranges[i].range;
     }
+    if (least_squares)
+    {
+      const TrilaterationResult& f = least_squares->process(stamp, ranges);
+      if (f.ok)
+        std::fprintf(out.f, "%.6f,%.6f,%.6f,nan,nan,%.9g,%.9g,%.9g,0\n", stamp, f.position.x(), f.position.y(),
+                     f.covariance(0, 0), f.covariance(0, 1), f.covariance(1, 1));
+      else
+        std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,0\n", stamp);
+      ++messages;
+      last_stamp = stamp;
+      if (messages == 1)
+        first_stamp = stamp;
+      continue;
+    }
     const PipelineOutput& o = pipeline->process(stamp, ranges);
+    const PipelineCounters& c = pipeline->counters();
+    const unsigned long long resets =
+        c.initialisations + c.time_jump_resets + c.divergence_resets + c.recovery_resets + c.internal_errors;
     if (o.initialised)
-      std::fprintf(out.f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g\n", stamp, o.state[0], o.state[1], o.state[2],
-                   o.state[3], o.covariance(0, 0), o.covariance(0, 1), o.covariance(1, 1));
+      std::fprintf(out.f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%llu\n", stamp, o.state[0], o.state[1], o.state[2],
+                   o.state[3], o.covariance(0, 0), o.covariance(0, 1), o.covariance(1, 1), resets);
     else
-      std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan\n", stamp);
+      std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,%llu\n", stamp, resets);
     if (novelty)
       for (const RangeOutcome& r : o.ranges)
-        std::fprintf(novelty->f, "%.6f,%s,%.6f,%.6f,%.6g,%.6g,%.6f,%.6g,%d,%s\n", stamp, r.anchor_id.c_str(), r.range,
-                     r.reconstructed, r.score, r.variance, r.bias, r.nis, r.used ? 1 : 0, toString(r.rejection));
+        std::fprintf(novelty->f, "%.6f,%s,%.6f,%.6f,%.6g,%.6g,%.6f,%.6g,%d,%s,%.6g,%d,%.6g\n", stamp, r.anchor_id.c_str(),
+                     r.range, r.reconstructed, r.score, r.variance, r.bias, r.nis, r.used ? 1 : 0,
+                     toString(r.rejection), r.innovation, r.down_weighted ? 1 : 0, r.effective_score);
     if (messages == 0)
       first_stamp = stamp;
     last_stamp = stamp;
@@ -189,11 +229,12 @@ int main(int argc, char** argv)
     const double span = last_stamp - first_stamp;
     std::fprintf(stderr,
                  "replay_bag: %zu messages, %.1f s of bag in %.3f s (%.0fx real time, %.2f us per message); "
-                 "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence)\n",
+                 "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence) %llu (recovery)\n",
                  messages, span, wall, wall > 0 ? span / wall : 0.0, 1e6 * wall / std::max<std::size_t>(messages, 1),
                  toString(pipeline->params().mode), static_cast<unsigned long long>(c.initialisations),
                  static_cast<unsigned long long>(c.time_jump_resets),
-                 static_cast<unsigned long long>(c.divergence_resets));
+                 static_cast<unsigned long long>(c.divergence_resets),
+                 static_cast<unsigned long long>(c.recovery_resets));
     std::string rejected;
     for (std::size_t i = 1; i < kNumRangeRejections; ++i)
       if (c.rejected[i])

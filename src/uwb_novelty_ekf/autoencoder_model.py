@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from torch import nn
 
-SIDECAR_FORMAT_VERSION = 1
+SIDECAR_FORMAT_VERSION = 2  # 2: a `calibration` mapping (site calibration); 1 still loads
 ONNX_OPSET = 11
 
 

@@ -54,3 +54,20 @@ def range_vectors(messages, anchor_ids, hold=0.5):
             stamps.append(t)
             rows.append(latest.copy())
     return np.array(stamps), np.array(rows).reshape(-1, len(anchor_ids))
+
+
+def automatic_hold(messages, anchor_ids, factor=1.5):
+    """A sample-and-hold window for range_vectors from the data itself: `factor` times
+    the slowest anchor's median interval between ranges (0.15 s for a 10 Hz driver that
+    reports every anchor per message; ~0.8 s for four anchors in turn at 7.8 Hz)."""
+    last, gaps = {}, {a: [] for a in anchor_ids}
+    for t, ranges in messages:
+        for a, r in ranges:
+            if a in gaps and np.isfinite(r) and r > 0:
+                if a in last and t > last[a]:
+                    gaps[a].append(t - last[a])
+                last[a] = t
+    medians = [np.median(g) for g in gaps.values() if g]
+    if not medians:
+        raise ValueError("no anchor of %s has two ranges in the bags" % list(anchor_ids))
+    return float(factor * max(medians))

@@ -96,25 +96,30 @@ def estimate_clock_offset(uwb_t, ranges, mocap_t, tag, span=2.0):
     return float(grid[k]), grid, cost
 
 
+LABYRINTH_FULL_FILE = "Data_Indoor_UWB.txt"
+
+
 def read_labyrinth(folder):
     """Returns (ranges [(t, anchor_id, range, x, y)], odometry [(t, v_right, v_left,
-    wheelbase)], ground truth [N x 3: t, x, y])."""
+    wheelbase)], ground truth [N x 3: t, x, y]). Reads the 30 s excerpt (Indoor_UWB_Input.txt
+    + Indoor_UWB_GT.txt, `point2` lines) or the full 933 s recording (one file,
+    Data_Indoor_UWB.txt, `gt2` lines); range and odometry lines have the same columns."""
     ranges, odom, gt = [], [], []
-    with open(os.path.join(folder, "Indoor_UWB_Input.txt")) as f:
-        for line in f:
-            c = line.split()
-            if not c:
-                continue
-            if c[0] == "range2":
-                ranges.append((float(c[1]), c[6], float(c[2]), float(c[4]), float(c[5])))
-            elif c[0] == "odom2diff":
-                odom.append((float(c[1]), float(c[2]), float(c[3]), float(c[5])))
-    with open(os.path.join(folder, "Indoor_UWB_GT.txt")) as f:
-        for line in f:
-            c = line.split()
-            if c and c[0] == "point2":
-                gt.append((float(c[1]), float(c[2]), float(c[3])))
-    return ranges, odom, np.array(gt)
+    full = os.path.exists(os.path.join(folder, LABYRINTH_FULL_FILE))
+    files = [LABYRINTH_FULL_FILE] if full else ["Indoor_UWB_Input.txt", "Indoor_UWB_GT.txt"]
+    for name in files:
+        with open(os.path.join(folder, name)) as f:
+            for line in f:
+                c = line.split()
+                if not c:
+                    continue
+                if c[0] == "range2":
+                    ranges.append((float(c[1]), c[6], float(c[2]), float(c[4]), float(c[5])))
+                elif c[0] == "odom2diff":
+                    odom.append((float(c[1]), float(c[2]), float(c[3]), float(c[5])))
+                elif c[0] in ("point2", "gt2"):
+                    gt.append((float(c[1]), float(c[2]), float(c[3])))
+    return ranges, odom, np.array(gt).reshape(-1, 3)
 
 
 def write_config(path, anchors, tag_height, model=None, comment=""):
@@ -189,9 +194,10 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
             "range_messages": sum(1 for e in out if e[1] == "/uwb/ranges")}
 
 
-def write_labyrinth_bag(folder, bag_path, config_path=None, model=None):
+def write_labyrinth_bag(folder, bag_path, config_path=None, model=None, start=None, end=None):
     """Imports the Labyrinth run: one anchor per message, /odom from the wheel speeds
-    (dead reckoning), /ground_truth/pose."""
+    (dead reckoning), /ground_truth/pose. start/end (s from the recording's start): only
+    that part, e.g. a training part and a test part of the full recording."""
     import rosbag
     import rospy
     from nav_msgs.msg import Odometry
@@ -200,12 +206,21 @@ def write_labyrinth_bag(folder, bag_path, config_path=None, model=None):
     anchors = {}
     for _, a, _, x, y in ranges:
         anchors.setdefault(a, (x, y))
+    t_first = min(r[0] for r in ranges)
+    lo = -np.inf if start is None else t_first + start
+    hi = np.inf if end is None else t_first + end
+    ranges = [r for r in ranges if lo <= r[0] < hi]
+    if len(gt):
+        gt_all = gt
+        gt = gt[(gt[:, 0] >= lo) & (gt[:, 0] < hi)]
+        # Dead reckoning starts from the ground truth at the part's start.
+        gt_start = gt[0] if len(gt) else gt_all[0]
     out = [(t, "/uwb/ranges", _ranges_msg(t + 1.0, [(a, r)])) for t, a, r, _, _ in ranges]
     x = y = th = 0.0
     if len(gt):
-        x, y = gt[0, 1], gt[0, 2]
+        x, y = gt_start[1], gt_start[2]
     prev = None
-    for t, vr, vl, base in odom:
+    for t, vr, vl, base in [o for o in odom if lo <= o[0] < hi]:
         if prev is not None:
             dt = t - prev
             v, w = 0.5 * (vr + vl), (vr - vl) / base
@@ -232,5 +247,6 @@ def write_labyrinth_bag(folder, bag_path, config_path=None, model=None):
         write_config(config_path, [(a, (ax, ay, 0.0)) for a, (ax, ay) in sorted(anchors.items())], 0.0, model,
                      "TU Chemnitz Labyrinth dataset (libRSF, CC BY-SA 4.0); written by import_dataset.\n"
                      "2D anchor positions only: anchors and tag in one plane.")
-    return {"range_messages": len(ranges), "odometry": len(odom), "ground_truth": int(len(gt)),
-            "anchors": sorted(anchors)}
+    return {"range_messages": len(ranges), "odometry": sum(1 for e in out if e[1] == "/odom"),
+            "ground_truth": int(len(gt)), "anchors": sorted(anchors),
+            "span_s": [float(ranges[0][0] - t_first), float(ranges[-1][0] - t_first)] if ranges else []}

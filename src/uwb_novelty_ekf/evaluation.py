@@ -10,22 +10,30 @@ import numpy as np
 
 from . import bag_io
 
-# Methods compared: the paper's two, its ablation, and stronger baselines.
-#   name -> (replay mode, config overrides, label)
-# "@key" stands for that key's value in the configuration (its default if absent): the
-# tuned static EKF uses the Nov-EKF's own floor variance and fitted constant bias, so it
-# is tuned on the training data only, like the Nov-EKF.
+# Methods compared: the paper's filters (its constants: paper_defaults), the baselines,
+# and the default filter. name -> (replay mode, config overrides, label). Every method
+# except the paper's gets the site calibration from the model's sidecar (replay_bag
+# applies it in static mode too), so that a baseline is as well calibrated as the Nov-EKF
+# and the comparison isolates what novelty adds.
+PAPER = {"paper_defaults": "true"}
+PLAIN = {"robust_threshold": "0", "recovery_timeout": "0"}  # calibrated, no robust weighting
 METHODS = {
-    "static": ("static", {}, "static EKF (paper)"),
-    "static_gated": ("static", {"gate_threshold": "9"}, "static EKF + NIS gate (9)"),
-    "static_bias": ("static", {"static_bias": "@bias_offset"}, "static EKF - constant bias q"),
-    "static_tuned": ("static", {"static_variance": "@variance_min", "static_bias": "@bias_offset",
-                                "gate_threshold": "9"}, "tuned static EKF (var_min, - q, gate 9)"),
-    "novelty_cov": ("novelty_cov", {}, "Nov-EKF, covariance only"),
-    "novelty_full": ("novelty_full", {}, "Nov-EKF (covariance + bias)"),
-    "novelty_full_gated": ("novelty_full", {"gate_threshold": "9"}, "Nov-EKF + NIS gate (9)"),
+    "static": ("static", PAPER, "static EKF (paper)"),
+    "static_gated": ("static", dict(PAPER, gate_threshold="9", recovery_timeout="2"), "static EKF + gate (9)"),
+    "static_calibrated": ("static", PLAIN, "static EKF, calibrated biases + noise"),
+    "static_calibrated_gated": ("static", dict(PLAIN, gate_threshold="9", recovery_timeout="2"),
+                                "static EKF, calibrated + gate (9)"),
+    "static_robust": ("static", {}, "static EKF, calibrated + robust (defaults)"),
+    "least_squares": ("least_squares", {}, "per-epoch least squares (calibrated)"),
+    "novelty_cov": ("novelty_cov", PAPER, "Nov-EKF (paper), covariance only"),
+    "novelty_full_paper": ("novelty_full", PAPER, "Nov-EKF (paper)"),
+    "novelty_full": ("novelty_full", {}, "Nov-EKF (default: calibrated + robust)"),
 }
-CONFIG_DEFAULTS = {"bias_offset": 0.115, "variance_min": 0.001}
+# The baselines the default Nov-EKF must not lose to (issue: never worse than a simple
+# robust filter), and the calibrated static ones it must beat where novelty matters.
+BASELINES = ["static", "static_gated", "static_calibrated", "static_calibrated_gated", "static_robust", "least_squares"]
+CALIBRATED_STATIC = ["static_calibrated", "static_calibrated_gated", "static_robust"]
+CHI2_2DOF_95 = 5.991464547107979  # 95 % quantile of chi-square with 2 degrees of freedom
 
 
 def find_tool(name):
@@ -50,12 +58,11 @@ def replay(bag, config, method, work_dir, novelty=False):
     None, replay_bag's summary line)."""
     mode, overrides, _ = METHODS[method]
     base = os.path.join(work_dir, "%s__%s" % (os.path.splitext(os.path.basename(bag))[0], method))
-    cmd = [find_tool("replay_bag"), "--bag", bag, "--config", config, "--mode", mode, "--output", base + ".csv"]
+    cmd = [find_tool("replay_bag"), "--bag", bag, "--config", config, "--output", base + ".csv"]
+    cmd += ["--least-squares", "--mode", "static"] if mode == "least_squares" else ["--mode", mode]
     for key, value in overrides.items():
-        if value.startswith("@"):
-            value = str(config_value(config, value[1:], CONFIG_DEFAULTS[value[1:]]))
         cmd += ["--set", "%s=%s" % (key, value)]
-    if novelty:
+    if novelty and mode != "least_squares":
         cmd += ["--novelty-output", base + "_novelty.csv"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -78,13 +85,38 @@ def read_novelty(path):
 
 
 def errors(estimates, gt):
-    """Per estimate (after initialisation, inside the ground truth's span): stamp, ex, ey."""
+    """Per estimate (after initialisation, inside the ground truth's span): stamp, ex, ey,
+    var_x, cov_xy, var_y."""
     ok = np.isfinite(estimates["x"]) & np.isfinite(estimates["y"])
     stamps = estimates["stamp"][ok]
     xy = bag_io.interpolate_ground_truth(gt, stamps)
     inside = np.isfinite(xy[:, 0])
     return np.column_stack([stamps[inside], estimates["x"][ok][inside] - xy[inside, 0],
-                            estimates["y"][ok][inside] - xy[inside, 1]])
+                            estimates["y"][ok][inside] - xy[inside, 1], estimates["var_x"][ok][inside],
+                            estimates["cov_xy"][ok][inside], estimates["var_y"][ok][inside]])
+
+
+def consistency(err):
+    """Whether the reported covariance contains the error: the share of estimates whose
+    error lies inside their own 95 % ellipse (ideal 0.95) and the mean NEES (ideal 2)."""
+    ex, ey, sxx, sxy, syy = err[:, 1], err[:, 2], err[:, 3], err[:, 4], err[:, 5]
+    det = sxx * syy - sxy ** 2
+    ok = np.isfinite(det) & (det > 0)
+    nees = np.full(len(ex), np.inf)
+    nees[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
+    return {"inside_95": float(np.mean(nees <= CHI2_2DOF_95)), "mean_nees": float(np.mean(nees[ok])) if ok.any()
+            else float("nan")}
+
+
+def largest_jump(estimates):
+    """Largest position change (m) between consecutive estimates of one message each,
+    where the filter reported no reset in between (the `resets` column)."""
+    x, y = estimates["x"], estimates["y"]
+    resets = estimates["resets"] if "resets" in estimates.dtype.names else np.zeros(len(x))
+    ok = np.isfinite(x[1:]) & np.isfinite(x[:-1]) & (resets[1:] == resets[:-1])
+    if not ok.any():
+        return 0.0
+    return float(np.max(np.hypot(np.diff(x), np.diff(y))[ok]))
 
 
 def metrics(err):
@@ -126,8 +158,12 @@ def evaluate_bag(job):
     if len(gt) < 2:
         out["metrics"] = None  # no ground truth: estimates only
     else:
-        err = errors(read_estimates(est_csv), gt)
+        estimates = read_estimates(est_csv)
+        err = errors(estimates, gt)
         out["metrics"] = metrics(err) if len(err) else None
+        if out["metrics"]:
+            out["metrics"].update(consistency(err))
+            out["metrics"]["max_jump"] = 100.0 * largest_jump(estimates)
     if nov_csv:
         out["novelty_summary"] = novelty_summary(read_novelty(nov_csv))
     return out

@@ -4,14 +4,13 @@ import os
 import numpy as np
 
 from . import bag_io
-from .evaluation import errors, read_estimates, read_novelty
+from .evaluation import METHODS, errors, read_estimates, read_novelty
 
 COLOURS = {"ground_truth": "tab:red", "static": "tab:blue", "static_gated": "tab:purple",
-           "static_bias": "tab:gray", "static_tuned": "tab:brown", "novelty_cov": "tab:orange",
-           "novelty_full": "tab:green", "novelty_full_gated": "tab:olive"}
-NAMES = {"static": "static EKF", "static_gated": "static EKF + gate", "static_bias": "static EKF - q",
-         "static_tuned": "tuned static EKF", "novelty_cov": "Nov-EKF (cov.)", "novelty_full": "Nov-EKF",
-         "novelty_full_gated": "Nov-EKF + gate"}
+           "static_calibrated": "tab:gray", "static_calibrated_gated": "tab:brown", "static_robust": "tab:cyan",
+           "least_squares": "tab:pink", "novelty_cov": "tab:orange", "novelty_full_paper": "tab:olive",
+           "novelty_full": "tab:green"}
+NAMES = {k: v[2] for k, v in METHODS.items()}
 
 
 def _plt():
@@ -156,7 +155,7 @@ def novelty_per_anchor(runs, path):
     return _save(fig, path)
 
 
-def ablation(table, path, methods=("static", "novelty_cov", "novelty_full")):
+def ablation(table, path, methods=("static", "novelty_cov", "novelty_full_paper", "static_robust", "novelty_full")):
     """table[scenario][n_anchors][method] = RMSE_tot (cm): one panel per scenario."""
     plt = _plt()
     scenarios = sorted(table)

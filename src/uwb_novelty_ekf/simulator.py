@@ -51,12 +51,41 @@ def load_yaml(path):
         return yaml.safe_load(f)
 
 
-def load_scenario(path):
-    """A scenario with its lab, obstacles resolved to polygons."""
+def scale_scenario(scenario, lab, factor):
+    """The same scenario in a site `factor` times larger in x and y: walls, area, anchors
+    (heights kept), obstacles (footprints, plate distances) and trajectories; the robot
+    keeps its speed, so durations and the obstacles' timing scale too. For checking that
+    the calibration, not the size of the site, sets the filter's scale."""
+    f = float(factor)
+    xy = lambda p: [p[0] * f, p[1] * f] + list(p[2:])
+    lab["walls"] = [xy(w) for w in lab["walls"]]
+    lab["area"] = [v * f for v in lab["area"]]
+    for a in lab["anchors"]:
+        a["position"] = xy(a["position"])
+    lab["name"] = "%s_x%g" % (lab["name"], f)
+    scenario["trajectory"]["duration"] = scenario["trajectory"]["duration"] * f
+    for o in scenario.get("obstacles", []):
+        for key in ("center", "size"):
+            if key in o:
+                o[key] = [v * f for v in o[key]]
+        for key in ("distance", "width"):
+            if key in o:
+                o[key] = o[key] * f
+        if "polygon" in o:
+            o["polygon"] = [xy(p) for p in o["polygon"]]
+        if o.get("active"):
+            o["active"] = [t * f for t in o["active"]]
+
+
+def load_scenario(path, scale=1.0):
+    """A scenario with its lab, obstacles resolved to polygons; `scale` != 1: the same
+    scenario in a larger (or smaller) site (scale_scenario)."""
     scenario = load_yaml(path)
     lab_path = os.path.join(os.path.dirname(os.path.abspath(path)), scenario["lab"])
     scenario["lab"] = load_yaml(lab_path)
     scenario["lab_path"] = lab_path
+    if scale != 1.0:
+        scale_scenario(scenario, scenario["lab"], scale)
     anchors = {a["id"]: np.array(a["position"], float) for a in scenario["lab"]["anchors"]}
     scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"]) for o in scenario.get("obstacles", [])]
     return scenario

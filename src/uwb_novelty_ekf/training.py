@@ -19,12 +19,18 @@ PAPER_GRID = {"e1": [15, 20], "e2": [20, 30, 40], "batch": [16, 32, 64], "lr": [
 ONNX_TOLERANCE = 1e-5
 
 
-def load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold=0.5):
+def load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold=None, with_stamps=False):
     """Samples of all bags: ranges [M x N] and, where the bag has ground truth, the true
-    3D distances [M x N] (NaN rows without)."""
-    all_ranges, all_truth, per_bag = [], [], []
-    for path in bag_paths:
-        stamps, ranges = bag_io.range_vectors(bag_io.read_range_messages(path), anchor_ids, hold)
+    3D distances [M x N] (NaN rows without); with_stamps: also each sample's (bag index,
+    stamp) [M x 2]. hold None: bag_io.automatic_hold per bag."""
+    all_ranges, all_truth, per_bag, all_stamps = [], [], [], []
+    for bag_index, path in enumerate(bag_paths):
+        messages = bag_io.read_range_messages(path)
+        try:
+            bag_hold = bag_io.automatic_hold(messages, anchor_ids) if hold is None else hold
+        except ValueError:
+            bag_hold = 0.0  # none of the anchors in this bag: no vectors (reported below)
+        stamps, ranges = bag_io.range_vectors(messages, anchor_ids, bag_hold)
         gt = bag_io.read_ground_truth(path)
         truth = np.full_like(ranges, np.nan)
         if len(gt) >= 2 and len(stamps):
@@ -33,11 +39,54 @@ def load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold
             truth = np.linalg.norm(tag[:, None, :] - anchor_positions[None, :, :], axis=2)
         all_ranges.append(ranges)
         all_truth.append(truth)
+        all_stamps.append(np.column_stack([np.full(len(stamps), bag_index), stamps]).reshape(-1, 2))
         per_bag.append((path, len(ranges), len(gt) >= 2))
+    if with_stamps:
+        return np.vstack(all_ranges), np.vstack(all_truth), per_bag, np.vstack(all_stamps)
     return np.vstack(all_ranges), np.vstack(all_truth), per_bag
 
 
-def _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, progress=None):
+VALIDATION_BLOCK = 5.0  # s
+
+
+def blocked_split(stamps, val_fraction, rng, block=VALIDATION_BLOCK):
+    """Validation = a random val_fraction of VALIDATION_BLOCK-second blocks of each bag.
+    Neighbouring samples are nearly equal, so a split by single samples validates on
+    what the network has seen and hides over-fitting; whole blocks do not. Returns
+    (train_idx, val_idx, validation intervals [(bag index, t0, t1)])."""
+    bag, t = stamps[:, 0].astype(int), stamps[:, 1]
+    keys = np.column_stack([bag, np.floor((t - np.array([t[bag == b].min() for b in bag])) / block)]).astype(int)
+    blocks, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
+    n_val = max(1, int(round(val_fraction * len(blocks))))
+    chosen = np.zeros(len(blocks), bool)
+    chosen[rng.permutation(len(blocks))[:n_val]] = True
+    val = chosen[inverse]
+    intervals = []
+    for b, k in blocks[chosen]:
+        t0 = t[bag == b].min() + k * block
+        intervals.append((int(b), float(t0), float(t0 + block)))
+    return np.flatnonzero(~val), np.flatnonzero(val), intervals
+
+
+def corrupt(xb, spans, max_error, fraction, gen):
+    """Denoising targets: in `fraction` of the rows, one random anchor's range is made
+    longer by U(0, max_error) metres (what a blocked or reflected first path does), in
+    normalised units of that anchor. The network learns to reconstruct the nominal
+    vector anyway, so a corrupted anchor's score shows its error instead of being copied
+    through (an overcomplete autoencoder trained on clean data alone tends to the
+    identity). Only nominal data is needed."""
+    n, d = xb.shape
+    rows = torch.rand(n, generator=gen) < fraction
+    anchor = torch.randint(0, d, (n,), generator=gen)
+    err = torch.rand(n, generator=gen) * max_error / spans[anchor]
+    out = xb.clone()
+    out[rows, anchor[rows]] += err[rows]
+    return out
+
+
+def _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, progress=None, spans=None, corruption=0.0,
+           corruption_fraction=0.5):
     torch.manual_seed(seed)
     model = NoveltyAutoencoder(x_train.shape[1], e1=e1, e2=e2, d1=e1)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
@@ -51,7 +100,8 @@ def _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, progress=None):
         for i in range(0, len(x_train), batch):
             xb = x_train[perm[i:i + batch]]
             opt.zero_grad()
-            loss = loss_fn(model(xb), xb)
+            xin = corrupt(xb, spans, corruption, corruption_fraction, gen) if corruption > 0 else xb
+            loss = loss_fn(model(xin), xb)
             loss.backward()
             opt.step()
             total += loss.item() * len(xb)
@@ -114,13 +164,15 @@ def save_loss_curve(path, history, title):
     plt.close(fig)
 
 
-def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=10, batch=32, lr=1e-3,
-          e1=15, e2=30, val_fraction=0.2, seed=0, grid_search=False, normalization="per-anchor", hold=0.5,
-          log=print):
+def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=200, batch=32, lr=3e-3,
+          e1=20, e2=40, val_fraction=0.2, seed=0, grid_search=False, normalization="per-anchor", hold=None,
+          log=print, config=None, calibrate=True, use_ground_truth=True, slope_bags=(), corruption=1.0,
+          corruption_fraction=0.5):
     """Trains, exports OUTPUT (.onnx) and its sidecar, checks the export; returns a summary."""
     from tqdm import tqdm
 
-    ranges, truth, per_bag = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold)
+    ranges, truth, per_bag, stamps = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold,
+                                                        with_stamps=True)
     if len(ranges) < 20:
         raise ValueError("only %d complete range vectors in the bags (need >= 20); is /uwb/ranges there and "
                          "are the anchor ids %s?" % (len(ranges), anchor_ids))
@@ -136,29 +188,34 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=10
     inside = np.all((ranges >= range_min) & (ranges <= range_max), axis=1)
     log("dropped %d of %d vectors with a range outside the robust span (gross outliers)"
         % ((~inside).sum(), len(ranges)))
-    ranges, truth = ranges[inside], truth[inside]
+    ranges, truth, stamps = ranges[inside], truth[inside], stamps[inside]
     x_all = torch.tensor(normalise(ranges, range_min, range_max), dtype=torch.float32)
     rng = np.random.default_rng(seed)
-    order = rng.permutation(len(x_all))
-    n_val = max(1, int(round(val_fraction * len(x_all))))
-    val_idx, train_idx = np.sort(order[:n_val]), np.sort(order[n_val:])
+    train_idx, val_idx, val_intervals = blocked_split(stamps, val_fraction, rng)
+    if len(train_idx) < 10 or len(val_idx) < 2:
+        raise ValueError("too little data for a blocked validation split (%d training, %d validation vectors)"
+                         % (len(train_idx), len(val_idx)))
     x_train, x_val = x_all[train_idx], x_all[val_idx]
-    log("training data: %d vectors from %d bags (%d training, %d validation), %d anchors"
-        % (len(x_all), len(bag_paths), len(train_idx), len(val_idx), len(anchor_ids)))
+    spans_t = torch.tensor(range_max - range_min, dtype=torch.float32)
+    log("training data: %d vectors from %d bags (%d training, %d validation in %d blocks of %.0f s), %d anchors"
+        % (len(x_all), len(bag_paths), len(train_idx), len(val_idx), len(val_intervals), VALIDATION_BLOCK,
+           len(anchor_ids)))
 
     grid_results = []
     if grid_search:
         combos = list(itertools.product(PAPER_GRID["e1"], PAPER_GRID["e2"], PAPER_GRID["batch"], PAPER_GRID["lr"]))
         with tqdm(total=len(combos) * epochs, desc="grid search", unit="epoch") as bar:
             for c_e1, c_e2, c_batch, c_lr in combos:
-                _, hist = _train(x_train, x_val, c_e1, c_e2, c_batch, c_lr, epochs, seed, bar)
+                _, hist = _train(x_train, x_val, c_e1, c_e2, c_batch, c_lr, epochs, seed, bar, spans_t, corruption,
+                                 corruption_fraction)
                 grid_results.append({"e1": c_e1, "e2": c_e2, "batch": c_batch, "lr": c_lr, "val_loss": hist[-1][1]})
         best = min(grid_results, key=lambda r: r["val_loss"])
         e1, e2, batch, lr = best["e1"], best["e2"], best["batch"], best["lr"]
         log("grid search: best E1=D1=%d E2=%d batch=%d lr=%g (validation MSE %.3e)" % (e1, e2, batch, lr, best["val_loss"]))
 
     with tqdm(total=epochs, desc="training", unit="epoch") as bar:
-        model, history = _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, bar)
+        model, history = _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, bar, spans_t, corruption,
+                                corruption_fraction)
     model.eval()
 
     with torch.no_grad():
@@ -183,6 +240,7 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=10
         "samples": int(len(x_all)), "training_samples": int(len(train_idx)), "validation_samples": int(len(val_idx)),
         "architecture": [len(anchor_ids), e1, e2, e1, len(anchor_ids)],
         "epochs": epochs, "batch": batch, "lr": lr, "seed": seed, "normalization": normalization,
+        "denoising_max_error_m": corruption, "denoising_fraction": corruption_fraction if corruption > 0 else 0.0,
         "final_training_mse": float(history[-1][0]), "final_validation_mse": float(history[-1][1]),
         "opencv_max_abs_diff": worst, "torch_version": str(torch.__version__),
     }
@@ -192,14 +250,26 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=10
     if grid_results:
         extra["grid_search"] = grid_results
     write_sidecar(sidecar_path, anchor_ids, range_min, range_max, extra)
+    if calibrate:
+        # Replays the bags through the C++ filter with the model just written.
+        from . import calibration, evaluation
+
+        cfg = dict(config or {})
+        cfg.setdefault("anchors", [{"id": str(a), "position": [float(v) for v in p]}
+                                   for a, p in zip(anchor_ids, anchor_positions)])
+        cfg.setdefault("tag_height", float(tag_height))
+        extra["calibration"] = calibration.calibrate(
+            bag_paths, cfg, output, anchor_ids, np.asarray(anchor_positions, float), tag_height,
+            np.asarray(range_max) - np.asarray(range_min), evaluation.find_tool("replay_bag"),
+            use_ground_truth=use_ground_truth, slope_bags=slope_bags, held_out=val_intervals, log=log)
+        write_sidecar(sidecar_path, anchor_ids, range_min, range_max, extra)
     save_loss_curve(loss_png, history, "autoencoder %s" % os.path.basename(output))
     log("exported %s (OpenCV dnn matches PyTorch to %.1e), sidecar %s, loss curve %s"
         % (output, worst, sidecar_path, loss_png))
     log("novelty scores on the training data: mean %.4f, p50 %.4f, p95 %.4f, p99 %.4f"
         % (percentiles["mean"], percentiles["p50"], percentiles["p95"], percentiles["p99"]))
     if bias is not None:
-        log("bias mapping fitted on ground truth (paper: m = 0.885, q = 0.115 m): m = %.3f, q = %.3f m" % bias[:2])
-    else:
-        log("no /ground_truth/pose in the bags: bias mapping not fitted")
-    return {"sidecar": sidecar_path, "loss_png": loss_png, "history": history, "bias_fit": bias,
+        log("paper-style bias fit on ground truth, for reference (paper: m = 0.885, q = 0.115 m): m = %.3f, q = %.3f m;"
+            " not used: the calibration above replaces it" % bias[:2])
+    return {"sidecar": sidecar_path, "calibration": extra.get("calibration"), "loss_png": loss_png, "history": history, "bias_fit": bias,
             "percentiles": percentiles, "opencv_max_abs_diff": worst, "model": model}

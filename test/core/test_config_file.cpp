@@ -204,3 +204,117 @@ TEST(ConfigFile, OverridesUseTheSameSchemaAndValidation)
   EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, 9.0);  // unchanged on error
   EXPECT_THROW(applyConfigOverride(c, "no_such_key", "1"), ConfigError);
 }
+
+namespace
+{
+AutoencoderMetadata calibratedMetadata()
+{
+  AutoencoderMetadata m;
+  m.format_version = 2;
+  m.anchor_ids = {"A0", "A1", "A2"};
+  m.calibration = ModelCalibration{"ground_truth", {{"variance_min", 0.004}, {"score_nominal", 0.03}}, {0.1, 0.2, 0.3}};
+  return m;
+}
+
+std::string writeTemp(const std::string& name, const std::string& text)
+{
+  const std::string path = ::testing::TempDir() + name;
+  std::FILE* f = std::fopen(path.c_str(), "w");
+  std::fputs(text.c_str(), f);
+  std::fclose(f);
+  return path;
+}
+}  // namespace
+
+TEST(ConfigFile, PaperDefaultsRestoreThePapersConstantsForKeysNotSet)
+{
+  const Config robust = parseConfig(kAnchors, "cfg.yaml", "/base");
+  EXPECT_GT(robust.params.ekf.robust_threshold, 0.0);
+  EXPECT_GT(robust.params.ekf.gate_threshold, 0.0);
+  EXPECT_GT(robust.params.recovery_timeout, 0.0);
+  EXPECT_GT(robust.params.mapping.score_smoothing, 0.0);
+  const Config paper = parseConfig(kAnchors + "paper_defaults: true\ngate_threshold: 9\n", "cfg.yaml", "/base");
+  EXPECT_TRUE(paper.paper_defaults);
+  EXPECT_EQ(paper.params.ekf.robust_threshold, 0.0);
+  EXPECT_EQ(paper.params.recovery_timeout, 0.0);
+  EXPECT_EQ(paper.params.mapping.score_smoothing, 0.0);
+  EXPECT_DOUBLE_EQ(paper.params.mapping.bias_slope, 0.885);
+  EXPECT_DOUBLE_EQ(paper.params.static_variance, 0.01);
+  EXPECT_EQ(paper.params.ekf.gate_threshold, 9.0);  // set by the file: kept
+  // The same as an override (replay_bag --set paper_defaults=true).
+  Config c = parseConfig(kAnchors + "gate_threshold: 4\n", "cfg.yaml", "/base");
+  applyConfigOverride(c, "paper_defaults", "true");
+  EXPECT_EQ(c.params.ekf.robust_threshold, 0.0);
+  EXPECT_EQ(c.params.ekf.gate_threshold, 4.0);
+}
+
+TEST(ConfigFile, TheModelsCalibrationFillsOnlyKeysTheConfigurationDoesNotSet)
+{
+  Config c = parseConfig(kAnchors + "score_nominal: 0.05\n", "cfg.yaml", "/base");
+  const std::vector<std::string> applied = applyModelCalibration(c, calibratedMetadata());
+  EXPECT_EQ(applied, (std::vector<std::string>{"variance_min", "anchor_bias"}));
+  EXPECT_DOUBLE_EQ(c.params.mapping.variance_min, 0.004);
+  EXPECT_DOUBLE_EQ(c.params.mapping.score_nominal, 0.05);  // the configuration's own value wins
+  EXPECT_EQ(c.params.anchor_bias, (std::vector<double>{0.1, 0.2, 0.3}));
+  // ... and an explicit anchor_bias (or an override) wins too.
+  Config d = parseConfig(kAnchors + "anchor_bias: [0, 0, 0.5]\n", "cfg.yaml", "/base");
+  applyModelCalibration(d, calibratedMetadata());
+  EXPECT_EQ(d.params.anchor_bias, (std::vector<double>{0.0, 0.0, 0.5}));
+  // paper_defaults ignores the calibration; a format 1 sidecar has none.
+  Config p = parseConfig(kAnchors + "paper_defaults: true\n", "cfg.yaml", "/base");
+  EXPECT_TRUE(applyModelCalibration(p, calibratedMetadata()).empty());
+  EXPECT_DOUBLE_EQ(p.params.mapping.variance_min, 0.001);
+  AutoencoderMetadata old = calibratedMetadata();
+  old.calibration.reset();
+  Config q = parseConfig(kAnchors, "cfg.yaml", "/base");
+  EXPECT_TRUE(applyModelCalibration(q, old).empty());
+  EXPECT_DOUBLE_EQ(q.params.mapping.variance_min, 0.001);
+}
+
+TEST(ConfigFile, AnInvalidCalibrationIsRefusedNamingIt)
+{
+  AutoencoderMetadata m = calibratedMetadata();
+  m.calibration->values = {{"variance_min", 0.5}};  // above variance_max 0.1
+  Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  try
+  {
+    applyModelCalibration(c, m);
+    FAIL() << "no error";
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("calibration"), std::string::npos) << e.what();
+  }
+  EXPECT_DOUBLE_EQ(c.params.mapping.variance_min, 0.001);  // unchanged
+}
+
+TEST(ConfigFile, SidecarFormat2CarriesTheCalibrationAndFormat1StillLoads)
+{
+  const std::string base = "%YAML 1.0\n---\nanchor_ids: [A0, A1, A2]\nnormalization:\n"
+                           "  range_min: [0, 0, 0]\n  range_max: [8, 8, 8]\n";
+  const AutoencoderMetadata v1 = Autoencoder::readMetadata(writeTemp("v1.yaml", base + "format_version: 1\n"));
+  EXPECT_EQ(v1.format_version, 1);
+  EXPECT_FALSE(v1.calibration.has_value());
+  const AutoencoderMetadata v2 = Autoencoder::readMetadata(writeTemp(
+      "v2.yaml", base + "format_version: 2\ncalibration:\n  source: innovations\n  variance_min: 0.004\n"
+                        "  anchor_bias: [0.1, 0.2, 0.3]\n  report: {note: free text}\n"));
+  EXPECT_EQ(v2.format_version, 2);
+  ASSERT_TRUE(v2.calibration.has_value());
+  EXPECT_EQ(v2.calibration->source, "innovations");
+  ASSERT_EQ(v2.calibration->values.size(), 1u);
+  EXPECT_EQ(v2.calibration->values[0].first, "variance_min");
+  EXPECT_EQ(v2.calibration->anchor_bias, (std::vector<double>{0.1, 0.2, 0.3}));
+  for (const std::string& bad : {"calibration:\n  colour: 3\n", "calibration:\n  anchor_bias: [0.1]\n",
+                                 "calibration:\n  variance_min: [1, 2]\n"})
+  {
+    try
+    {
+      Autoencoder::readMetadata(writeTemp("bad.yaml", base + bad));
+      FAIL() << "accepted: " << bad;
+    }
+    catch (const ModelError& e)
+    {
+      EXPECT_NE(std::string(e.what()).find("bad.yaml: calibration"), std::string::npos) << e.what();
+    }
+  }
+}

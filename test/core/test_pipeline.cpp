@@ -361,3 +361,165 @@ TEST(Pipeline, SurvivesRandomGarbage)
     run.pipeline.process(t_good, test::rangesAt(run.cfg, test::figureEight(t_good), run.rng, 0.02, 0.1));
   EXPECT_LT((run.pipeline.state().head<2>() - test::figureEight(t_good - 0.1)).norm(), 0.1);
 }
+
+namespace
+{
+/// The test configuration with the shipped defaults instead of the paper's.
+Config defaultsConfig(FilterMode mode)
+{
+  Config cfg = test::testConfig();
+  cfg.params.mode = mode;
+  cfg.params.ekf.gate_threshold = 16.0;
+  cfg.params.ekf.robust_threshold = 2.0;
+  cfg.params.recovery_timeout = 2.0;
+  return cfg;
+}
+}  // namespace
+
+// A per-anchor constant offset (antenna delay) the configuration knows is removed in every
+// mode: with offsets of -0.1..+0.25 m in the ranges and anchor_bias set to them, tracking
+// is as good as without offsets; without anchor_bias it is clearly worse.
+TEST(Pipeline, AnchorBiasRemovesEachAnchorsOwnOffsetInEveryMode)
+{
+  const std::vector<double> offsets = {0.25, -0.1, 0.15, 0.0, 0.2, -0.05};
+  for (FilterMode mode : {FilterMode::kStatic, FilterMode::kNoveltyCov, FilterMode::kNoveltyFull})
+  {
+    double rmse[2];
+    for (int with = 0; with < 2; ++with)
+    {
+      Config cfg = test::testConfig();
+      cfg.params.mode = mode;
+      cfg.params.mapping.bias_offset = 0.0;
+      cfg.params.mapping.bias_slope = 0.0;
+      if (with)
+        cfg.params.anchor_bias = offsets;
+      NoveltyPipeline p = makePipeline(cfg);
+      std::mt19937 rng(3);
+      double sum = 0.0;
+      int n = 0;
+      for (double t = 0.0; t < 20.0; t += 0.1)
+      {
+        auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.02);
+        for (std::size_t i = 0; i < ranges.size(); ++i)
+          ranges[i].range += offsets[i];
+        const auto& out = p.process(t, ranges);
+        if (t > 3.0)
+        {
+          sum += (out.state.head<2>() - test::figureEight(t)).squaredNorm();
+          ++n;
+        }
+        if (with && t > 3.0)
+          for (std::size_t i = 0; i < ranges.size(); ++i)
+            ASSERT_NEAR(out.ranges[i].bias - (mode == FilterMode::kStatic ? cfg.params.static_bias : 0.0), offsets[i],
+                        mode == FilterMode::kNoveltyFull ? 1e-9 + cfg.params.mapping.bias_slope : 1e-9);
+      }
+      rmse[with] = std::sqrt(sum / n);
+    }
+    EXPECT_LT(rmse[1], 0.03) << toString(mode);
+    EXPECT_GT(rmse[0], 2.0 * rmse[1]) << toString(mode);
+  }
+}
+
+TEST(Pipeline, AnchorBiasNeedsOneValuePerAnchor)
+{
+  Config cfg = test::testConfig();
+  cfg.params.anchor_bias = {0.1, 0.2};
+  EXPECT_THROW(makePipeline(cfg), ConfigError);
+  cfg.params.anchor_bias = {0.1, 0.2, 0.1, 0.2, 0.1, kNaN};
+  EXPECT_THROW(makePipeline(cfg), ConfigError);
+}
+
+// The recovery rule: a filter confidently 3 m off (a wrong reset pose, a jump the gate
+// cannot follow) gates every range. Without the rule it stays locked out; with it, it
+// re-initialises by trilateration after recovery_timeout, counts it and reports it once.
+TEST(Pipeline, RecoveryReinitialisesAFilterThatEveryAnchorDisagreesWith)
+{
+  for (double timeout : {0.0, 2.0})
+  {
+    Config cfg = defaultsConfig(FilterMode::kStatic);
+    cfg.params.recovery_timeout = timeout;
+    NoveltyPipeline p = makePipeline(cfg);
+    std::mt19937 rng(9);
+    for (double t = 0.0; t < 3.0; t += 0.1)
+      p.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.02));
+    p.resetToPose(3.0, test::figureEight(3.0) + Eigen::Vector2d(3.0, 0.0), Eigen::Matrix2d::Identity() * 1e-4);
+    int reported = 0;
+    double recovered_at = -1.0;
+    for (double t = 3.1; t < 9.0; t += 0.1)
+    {
+      const auto& out = p.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.02));
+      reported += out.reset_by_recovery;
+      if (out.reset_by_recovery)
+        recovered_at = t;
+    }
+    const double error = (p.state().head<2>() - test::figureEight(8.9)).norm();
+    if (timeout > 0.0)
+    {
+      EXPECT_EQ(p.counters().recovery_resets, 1u);
+      EXPECT_EQ(reported, 1);
+      EXPECT_GT(recovered_at, 3.0 + timeout);
+      EXPECT_LT(recovered_at, 3.0 + timeout + 0.5);
+      EXPECT_LT(error, 0.05);
+    }
+    else
+    {
+      EXPECT_EQ(p.counters().recovery_resets, 0u);
+      EXPECT_GT(error, 1.0);  // locked out: the gate rejects every range
+    }
+  }
+}
+
+// One anchor blocked (NLoS, +0.3..0.6 m) for a while must not trigger the recovery: the
+// other anchors agree with the estimate.
+TEST(Pipeline, RecoveryIgnoresOneBlockedAnchor)
+{
+  Config cfg = defaultsConfig(FilterMode::kStatic);
+  NoveltyPipeline p = makePipeline(cfg);
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> nlos(0.3, 0.6);
+  for (double t = 0.0; t < 20.0; t += 0.1)
+  {
+    auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.02);
+    if (t > 5.0 && t < 15.0)
+      ranges[2].range += nlos(rng);
+    p.process(t, ranges);
+  }
+  EXPECT_EQ(p.counters().recovery_resets, 0u);
+  EXPECT_LT((p.state().head<2>() - test::figureEight(19.9)).norm(), 0.05);
+}
+
+// With score_smoothing the maps read each anchor's smoothed score: a constant score s
+// gives an effective score that converges to s (clipped at score_saturation), and a single
+// isolated high score below saturation barely moves it.
+TEST(Pipeline, SmoothedScoreFollowsAPersistentScoreAndIgnoresASingleSpike)
+{
+  Config cfg = test::testConfig();
+  cfg.params.mapping.score_smoothing = 1.0;
+  NoveltyPipeline p = makePipeline(cfg);
+  std::mt19937 rng(2);
+  for (double t = 0.0; t < 10.0; t += 0.1)
+  {
+    const auto& out = p.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.01));
+    if (t > 3.0 && out.outcome == MessageOutcome::kUpdated)
+      for (const RangeOutcome& r : out.ranges)
+      {
+        ASSERT_LE(r.effective_score, std::max(cfg.params.mapping.score_saturation, r.score) + 1e-12);
+        ASSERT_DOUBLE_EQ(r.variance, varianceFromScore(cfg.params.mapping, r.effective_score));
+      }
+  }
+  // The smoothed score of a nominal anchor is less spread than its single scores.
+  std::vector<double> single, smooth;
+  for (double t = 10.0; t < 30.0; t += 0.1)
+  {
+    const auto& out = p.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.01));
+    single.push_back(out.ranges[0].score);
+    smooth.push_back(out.ranges[0].effective_score);
+  }
+  auto spread = [](std::vector<double> v) {
+    double m = 0.0, s = 0.0;
+    for (double x : v) m += x / v.size();
+    for (double x : v) s += (x - m) * (x - m) / v.size();
+    return std::sqrt(s);
+  };
+  EXPECT_LT(spread(smooth), 0.7 * spread(single));
+}

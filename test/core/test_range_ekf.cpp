@@ -1,10 +1,12 @@
 #include "uwb_novelty_ekf/range_ekf.h"
+#include "uwb_novelty_ekf/errors.h"
 
 #include "test_helpers.h"
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 using namespace uwb_novelty_ekf;
@@ -14,12 +16,13 @@ namespace
 const std::vector<Eigen::Vector3d> kAnchors = {{0, 0, 1.5}, {3, -1, 2.0}, {6, 0, 1.6},
                                                {6, 3, 1.5}, {3, 4, 2.1},  {0, 3, 1.7}};
 
-EkfParams params(double gate = 0.0)
+EkfParams params(double gate = 0.0, double robust = 0.0)
 {
   EkfParams p;
   p.tag_height = 0.3;
   p.accel_noise_density = 0.5;
   p.gate_threshold = gate;
+  p.robust_threshold = robust;
   return p;
 }
 
@@ -164,4 +167,78 @@ TEST(RangeEkf, ResetRepairsANonPositiveDefiniteCovariance)
   bad(0, 1) = bad(1, 0) = 2.0;  // indefinite
   ekf.reset(Eigen::Vector4d::Zero(), bad);
   EXPECT_EQ(ekf.covariance().llt().info(), Eigen::Success);
+}
+
+// Huber weighting: a 4 m outlier on a converged filter. Without it the estimate is pulled
+// by decimetres; with k = 2 the correction equals that of a 2-sigma innovation: bounded by
+// k * sqrt(S) * |K| (here a few millimetres), and the range is reported down-weighted with
+// the variance that was used.
+TEST(RangeEkf, RobustWeightingBoundsTheCorrectionOfAGrossOutlier)
+{
+  const Eigen::Vector2d truth(3.0, 1.5);
+  auto converged = [&](double robust) {
+    RangeEkf ekf(params(0.0, robust));
+    ekf.reset(Eigen::Vector4d(truth.x(), truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 0.01);
+    for (int k = 0; k < 50; ++k)
+    {
+      ekf.beginEpoch(0.1);
+      for (const auto& a : kAnchors)
+        ekf.update(a, trueRange(truth, a), 0.01);
+    }
+    return ekf;
+  };
+  RangeEkf plain = converged(0.0), robust = converged(2.0);
+  const Eigen::Vector3d& a = kAnchors[0];
+  const double outlier = trueRange(truth, a) + 4.0;
+  plain.beginEpoch(0.0);
+  robust.beginEpoch(0.0);
+  const Eigen::Matrix4d P = robust.covariance();
+  const RangeUpdate up = plain.update(a, outlier, 0.01);
+  const RangeUpdate ur = robust.update(a, outlier, 0.01);
+  EXPECT_FALSE(up.down_weighted);
+  EXPECT_TRUE(ur.down_weighted);
+  EXPECT_TRUE(ur.applied);
+  EXPECT_NEAR(ur.innovation, 4.0, 1e-6);
+  const double pulled_plain = (plain.state().head<2>() - truth).norm();
+  const double pulled_robust = (robust.state().head<2>() - truth).norm();
+  EXPECT_GT(pulled_plain, 0.1);
+  // Bound: |K| * k * sqrt(S) with the gain of the range's own variance (the largest gain).
+  const Eigen::Vector3d d(truth.x() - a.x(), truth.y() - a.y(), 0.3 - a.z());
+  Eigen::Matrix<double, 1, 4> H;
+  H << d.x() / d.norm(), d.y() / d.norm(), 0, 0;
+  const double S = (H * P * H.transpose())(0, 0) + 0.01;
+  const double bound = (P * H.transpose()).head<2>().norm() / S * 2.0 * std::sqrt(S);
+  EXPECT_LE(pulled_robust, bound * 1.0001);
+  EXPECT_LT(pulled_robust, 0.25 * pulled_plain);
+  // The variance used: S * r / k - H P H^T, with r the innovation in standard deviations.
+  const double r = 4.0 / std::sqrt(S);
+  EXPECT_NEAR(ur.variance, S * r / 2.0 - (S - 0.01), 1e-9);
+  // The reported NIS is that of the range's own variance.
+  EXPECT_NEAR(ur.nis, 16.0 / S, 1e-6 * ur.nis);
+}
+
+// Below the Huber threshold nothing changes: the update equals the plain one exactly.
+TEST(RangeEkf, RobustWeightingLeavesConsistentRangesAlone)
+{
+  const Eigen::Vector2d truth(2.0, 1.0);
+  RangeEkf plain(params(0.0, 0.0)), robust(params(0.0, 2.0));
+  for (RangeEkf* e : {&plain, &robust})
+    e->reset(Eigen::Vector4d(truth.x() + 0.01, truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 0.01);
+  for (RangeEkf* e : {&plain, &robust})
+  {
+    e->beginEpoch(0.1);
+    for (const auto& a : kAnchors)
+      EXPECT_FALSE(e->update(a, trueRange(truth, a), 0.01).down_weighted);
+  }
+  EXPECT_LT((plain.state() - robust.state()).norm(), 1e-12);
+  EXPECT_LT((plain.covariance() - robust.covariance()).norm(), 1e-12);
+}
+
+TEST(RangeEkf, RobustThresholdIsValidated)
+{
+  EkfParams p = params();
+  p.robust_threshold = -1.0;
+  EXPECT_THROW(p.validate(), ConfigError);
+  p.robust_threshold = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THROW(p.validate(), ConfigError);
 }

@@ -1,4 +1,6 @@
 #include "uwb_novelty_ekf/trilateration.h"
+#include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/least_squares_fix.h"
 
 #include <Eigen/LU>
 
@@ -64,4 +66,36 @@ TEST(Trilateration, RefusesUnderdeterminedInput)
 {
   EXPECT_FALSE(trilaterate({kAnchors[0], kAnchors[1]}, {1.0, 2.0}, {0.01, 0.01}, kTagHeight, {3, 1}).ok);
   EXPECT_FALSE(trilaterate(kAnchors, {1.0, 2.0, 3.0}, {0.01, 0.01, 0.01, 0.01}, kTagHeight, {3, 1}).ok);
+}
+
+
+// The per-epoch least-squares baseline: one anchor per message (asynchronous driver), the
+// latest range of each anchor within the window, corrected by anchor_bias.
+TEST(LeastSquaresFix, SolvesFromEachAnchorsLatestRangeWithItsBiasRemoved)
+{
+  using namespace uwb_novelty_ekf;
+  const std::vector<Anchor> anchors = {{"A", {0, 0, 1}}, {"B", {5, 0, 1}}, {"C", {5, 4, 1}}, {"D", {0, 4, 1}}};
+  PipelineParams params;
+  params.ekf.tag_height = 0.2;
+  params.anchor_bias = {0.1, 0.2, 0.0, -0.1};
+  LeastSquaresFix fix(AnchorSet(anchors), params);
+  const Eigen::Vector3d tag(2.0, 1.5, 0.2);
+  int solved = 0;
+  for (int k = 0; k < 12; ++k)
+  {
+    const std::size_t i = k % 4;
+    const double r = (tag - anchors[i].position).norm() + params.anchor_bias[i];
+    const TrilaterationResult& out = fix.process(0.1 * k, {{anchors[i].id, r}});
+    EXPECT_EQ(out.ok, k >= 2) << k;
+    if (k >= 3)
+    {
+      EXPECT_LT((out.position - tag.head<2>()).norm(), 1e-6);
+      ++solved;
+    }
+  }
+  EXPECT_EQ(solved, 9);
+  // Stale ranges fall out of the window.
+  EXPECT_FALSE(fix.process(100.0, {{"A", 2.0}}).ok);
+  params.anchor_bias = {0.1};
+  EXPECT_THROW(LeastSquaresFix(AnchorSet(anchors), params), ConfigError);
 }

@@ -12,3 +12,6 @@ anchors:
   - {id: "A5", position: [0.0, 3.0, 1.7]}
 model: test_autoencoder.onnx
 mode: novelty_full
+# The core tests were written against the paper's filter; tests of the robust defaults,
+# the calibration and the smoothing set those keys themselves.
+paper_defaults: true

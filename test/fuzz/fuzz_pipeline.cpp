@@ -100,6 +100,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       q.mapping.score_saturation = fuzzedDouble(in);
       q.mapping.bias_slope = fuzzedDouble(in);
       q.max_range = fuzzedDouble(in);
+      q.ekf.robust_threshold = fuzzedDouble(in);
+      q.recovery_timeout = fuzzedDouble(in);
+      q.mapping.score_smoothing = fuzzedDouble(in);
+      if (in.ConsumeBool())
+        q.anchor_bias.assign(in.ConsumeIntegralInRange<std::size_t>(0, 8), fuzzedDouble(in));
       try
       {
         p.setParams(q);

@@ -52,3 +52,14 @@ def test_labyrinth_bag(tmp_path):
     import yaml
     c = yaml.safe_load(open(cfg))
     assert [a["id"] for a in c["anchors"]] == ["105", "107", "108", "109"] and c["mode"] == "static"
+
+
+@needs_data
+def test_labyrinth_full_splits_into_a_training_and_a_test_part(tmp_path):
+    folder = os.path.join(DATA, "labyrinth_full")
+    train = datasets.write_labyrinth_bag(folder, str(tmp_path / "train.bag"), str(tmp_path / "site.yaml"), end=300)
+    test = datasets.write_labyrinth_bag(folder, str(tmp_path / "test.bag"), start=300)
+    assert train["range_messages"] + test["range_messages"] == 7273  # the recording's ranges, none lost
+    assert train["span_s"][1] < 300 <= test["span_s"][0] and test["span_s"][1] > 900
+    gt = bag_io.read_ground_truth(str(tmp_path / "test.bag"))
+    assert len(gt) == test["ground_truth"] and gt[0, 0] >= 300

@@ -27,12 +27,33 @@ def test_metrics_match_hand_computed_values():
 
 def test_errors_interpolate_the_ground_truth_and_skip_uninitialised_rows():
     gt = np.array([[0.0, 0.0, 1.0], [1.0, 1.0, 1.0], [2.0, 2.0, 3.0]])
-    est = np.array([(0.5, 0.6, 1.0), (1.5, np.nan, np.nan), (1.5, 1.5, 2.5), (5.0, 0.0, 0.0)],
-                   dtype=[("stamp", float), ("x", float), ("y", float)])
+    est = np.array([(0.5, 0.6, 1.0, 1, 0, 1), (1.5, np.nan, np.nan, 1, 0, 1), (1.5, 1.5, 2.5, 1, 0, 1),
+                    (5.0, 0.0, 0.0, 1, 0, 1)],
+                   dtype=[("stamp", float), ("x", float), ("y", float), ("var_x", float), ("cov_xy", float),
+                          ("var_y", float)])
     e = evaluation.errors(est, gt)
-    assert e.shape == (2, 3)  # NaN row and the row beyond the ground truth are dropped
+    assert e.shape == (2, 6)  # NaN row and the row beyond the ground truth are dropped
     assert e[0, 1] == pytest.approx(0.1) and e[0, 2] == pytest.approx(0.0)
     assert e[1, 1] == pytest.approx(0.0) and e[1, 2] == pytest.approx(0.5)
+
+
+def test_consistency_counts_errors_inside_their_own_95_percent_ellipse():
+    # Diagonal covariances: NEES = ex^2 / sxx + ey^2 / syy; the 95 % bound is 5.991.
+    err = np.array([[0, 0.1, 0.0, 0.01, 0.0, 0.01],    # NEES 1
+                    [0, 0.0, 0.3, 0.01, 0.0, 0.01],    # NEES 9: outside
+                    [0, 0.2, 0.2, 0.04, 0.0, 0.01],    # 1 + 4 = 5: inside
+                    [0, 0.1, 0.1, 0.01, 0.005, 0.01]])  # correlated: hand-computed below
+    c = evaluation.consistency(err)
+    det = 0.01 * 0.01 - 0.005 ** 2
+    nees4 = (0.01 * 0.01 - 2 * 0.005 * 0.01 + 0.01 * 0.01) / det
+    assert c["inside_95"] == pytest.approx(0.75)
+    assert c["mean_nees"] == pytest.approx((1 + 9 + 5 + nees4) / 4)
+
+
+def test_largest_jump_ignores_steps_across_a_reported_reset():
+    est = np.array([(0, 0.0, 0.0, 1), (1, 0.1, 0.0, 1), (2, 3.0, 0.0, 2), (3, 3.2, 0.0, 2), (4, np.nan, np.nan, 2)],
+                   dtype=[("stamp", float), ("x", float), ("y", float), ("resets", float)])
+    assert evaluation.largest_jump(est) == pytest.approx(0.2)
 
 
 def test_pcrb_at_rest_equals_the_accumulated_information():

@@ -164,3 +164,24 @@ def test_bag_contents_follow_the_interfaces(tmp_path, round_robin):
     assert n_ranges == sum(len(r) for _, r in epochs)
     stamps, vectors = bag_io.range_vectors(bag_io.read_range_messages(path), ["A0", "A1", "A2", "A3", "A4", "A5"])
     assert len(vectors) > 0.8 * len(epochs)
+
+
+
+def test_a_scaled_site_scales_anchors_obstacles_and_trajectories():
+    from uwb_novelty_ekf import simulator
+
+    path = os.path.join(REPO, "cfg", "scenarios", "s5_rectangle_plate_a2.yaml")
+    normal, big = simulator.load_scenario(path), simulator.load_scenario(path, scale=5.0)
+    for a, b in zip(normal["lab"]["anchors"], big["lab"]["anchors"]):
+        assert b["position"][:2] == pytest.approx([5 * v for v in a["position"][:2]])
+        assert b["position"][2] == a["position"][2]  # heights kept
+    assert big["lab"]["area"] == pytest.approx([5 * v for v in normal["lab"]["area"]])
+    assert big["trajectory"]["duration"] == pytest.approx(5 * normal["trajectory"]["duration"])
+    assert big["obstacles"][0]["active"] == pytest.approx([5 * t for t in normal["obstacles"][0]["active"]])
+    area = lambda o: geometry_area(np.array(o["polygon"]))
+    assert area(big["obstacles"][0]) == pytest.approx(5 * area(normal["obstacles"][0]), rel=1e-6)  # width x5
+
+
+def geometry_area(poly):
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))

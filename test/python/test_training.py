@@ -33,10 +33,10 @@ def test_training_writes_model_sidecar_and_loss_curve(tiny_model):
     assert side["anchor_ids"] == ids
     assert len(side["normalization"]["range_min"]) == len(ids)
     assert all(lo < hi for lo, hi in zip(side["normalization"]["range_min"], side["normalization"]["range_max"]))
-    assert side["training"]["epochs"] == 1 and side["training"]["architecture"] == [6, 15, 30, 15, 6]
+    assert side["training"]["epochs"] == 1 and side["training"]["architecture"] == [6, 20, 40, 20, 6]
+    assert side["format_version"] == 2
     assert set(side["score_percentiles"]) >= {"p50", "p95", "p99", "mean"}
-    assert "m" in side["bias_fit"] and "q" in side["bias_fit"]
-    assert 0.0 < side["bias_fit"]["q"] < 0.5  # the simulated antenna delays are ~0.1 m
+    assert "m" in side["bias_fit"] and "q" in side["bias_fit"]  # the paper-style fit, for reference
     assert os.path.getsize(result["loss_png"]) > 1000
     assert result["opencv_max_abs_diff"] <= 1e-5
 
@@ -76,3 +76,68 @@ def test_too_little_data_is_a_clear_error(tmp_path):
     bag, _, _ = simulated_bag(tmp_path, "train_random_1.yaml", 12.0)
     with pytest.raises(ValueError, match="complete range vectors"):
         training.train([bag], ["X0", "X1", "X2"], np.zeros((3, 3)), 0.3, str(tmp_path / "m.onnx"), log=lambda *_: None)
+
+
+def test_calibration_is_derived_from_the_sites_own_data(tiny_model):
+    """The sidecar's calibration: per-anchor biases near the simulated antenna delays (plus
+    the multipath the simulator adds, a few cm), the range noise near the simulator's
+    3.5 cm, score thresholds from the held-out scores, no slope without NLoS data."""
+    out, result, ids, _ = tiny_model
+    cal = yaml.safe_load(open(result["sidecar"]))["calibration"]
+    lab = {a["id"]: a for a in yaml.safe_load(open(os.path.join(REPO, "cfg", "scenarios", "lab.yaml")))["anchors"]}
+    assert cal["source"] == "ground_truth"
+    for a, b in zip(ids, cal["anchor_bias"]):
+        assert lab[a]["bias"] - 0.03 < b < lab[a]["bias"] + 0.12, (a, b)
+    sigma = np.array(cal["report"]["range_sigma_per_anchor"])
+    assert np.all((sigma > 0.02) & (sigma < 0.06))
+    assert cal["variance_min"] >= np.median(sigma) ** 2
+    assert cal["variance_max"] == pytest.approx(100 * cal["variance_min"])
+    assert cal["static_variance"] == pytest.approx(cal["variance_min"])
+    assert 0.0 < cal["score_nominal"] < cal["score_saturation"]
+    assert cal["bias_slope"] == 0.0 and cal["bias_offset"] == 0.0
+
+
+def test_calibration_without_ground_truth_uses_the_filters_innovations(tmp_path):
+    """Without ground truth the biases and the noise come from a static EKF's innovations
+    over the training bag: close to the ground-truth calibration of the same data."""
+    bag, s, _ = simulated_bag(tmp_path, "train_random_2.yaml", 30.0, "nominal.bag")
+    ids = [a["id"] for a in s["lab"]["anchors"]]
+    pos = np.array([a["position"] for a in s["lab"]["anchors"]], float)
+    cal = {}
+    for use_gt in (True, False):
+        r = training.train([bag], ids, pos, s["lab"]["tag_height"], str(tmp_path / ("m%d.onnx" % use_gt)), epochs=2,
+                           use_ground_truth=use_gt, log=lambda *_: None)
+        cal[use_gt] = r["calibration"]
+    assert cal[False]["source"] == "innovations"
+    gt_bias, inn_bias = np.array(cal[True]["anchor_bias"]), np.array(cal[False]["anchor_bias"])
+    # A common offset of all anchors is partly absorbed by the position; differences between
+    # anchors and the mean level are recovered.
+    assert np.max(np.abs(inn_bias - gt_bias)) < 0.05
+    assert 0.3 < cal[False]["variance_min"] / cal[True]["variance_min"] < 3.0
+
+
+def test_a_slope_is_fitted_only_where_the_data_support_it():
+    from uwb_novelty_ekf import calibration
+
+    rng = np.random.default_rng(0)
+    scores = rng.uniform(0.0, 0.2, 500)
+    spans = np.full(6, 5.0)
+    logs = []
+    fitted = calibration.fit_novelty_slope(scores, 2.0 * scores + rng.normal(0, 0.01, 500), spans, logs.append)
+    assert fitted == pytest.approx(2.0, abs=0.1)
+    assert calibration.fit_novelty_slope(scores, -1.0 * scores, spans, logs.append) is None
+    assert "not positive" in logs[-1]
+    assert calibration.fit_novelty_slope(scores, 50.0 * scores, spans, logs.append) is None
+    assert "implausibly large" in logs[-1]
+    assert calibration.fit_novelty_slope(scores[:5], scores[:5], spans, logs.append) is None
+
+
+def test_correlation_inflation_is_one_for_white_residuals_and_large_for_correlated_ones():
+    from uwb_novelty_ekf import calibration
+
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 60, 0.1)
+    white = rng.normal(0, 0.05, len(t))
+    assert calibration.correlation_inflation(t, white) == pytest.approx(1.0, abs=0.6)
+    slow = np.repeat(rng.normal(0, 0.05, 60), 10)  # constant within each second
+    assert calibration.correlation_inflation(t, slow) > 5.0

@@ -137,11 +137,15 @@ class Faults(unittest.TestCase):
         rospy.loginfo("outlier burst: max error %.2f m during, %.3f m 3 s after", max(during), self.error_now())
         self.assertGreater(len(during), 10)
         self.assertTrue(np.all(np.isfinite(during)))
-        self.assertLess(max(during), 2.0)  # half the anchors off by 4-6 m: pulled, never lost (1.1 m seen)
-        # The autoencoder flags the corrupted ranges: their variance goes to the ceiling.
-        a0 = [v for m in novelty for a, v in zip(m.anchor_ids, m.variances) if a == "A0"]
+        # Half the anchors off by 4-6 m: the gate (and the Huber weighting) take the burst.
+        # (0.06 m seen; the paper's filter, without them, was pulled by 1.1 m.)
+        self.assertLess(max(during), 0.3)
+        # The corrupted ranges were rejected by the gate or de-weighted (NoveltyScores:
+        # used = false, or a variance far above the calibrated floor).
+        a0 = [(u, v) for m in novelty for a, u, v in zip(m.anchor_ids, m.used, m.variances) if a == "A0"]
         self.assertGreater(len(a0), 10)
-        self.assertGreater(np.median(a0), 0.05)
+        floor = min(v for m in novelty for v in m.variances)
+        self.assertGreater(np.mean([(not u) or v > 10 * floor for u, v in a0]), 0.8)
         self.assertLess(self.error_now(), 0.1)
         with self.lock:
             values = {kv.key: kv.value for kv in self.status["fault/novelty_ekf: filter"].values}

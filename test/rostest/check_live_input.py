@@ -2,11 +2,13 @@
 """rostest: bad input published live to a real nodelet, then a mode change by
 dynamic_reconfigure. See live_input.test."""
 import math
+import os
 import threading
 import unittest
 
 import dynamic_reconfigure.client
 import numpy as np
+import rospkg
 import rospy
 import rostest
 import yaml
@@ -109,7 +111,15 @@ class LiveInput(unittest.TestCase):
 
         # dynamic_reconfigure: static mode takes effect from the next message.
         client = dynamic_reconfigure.client.Client(NS + "/novelty_ekf", timeout=10)
-        client.update_configuration({"mode": "static", "static_variance": 0.02})
+        # The server starts from the values in force: the model's site calibration.
+        doc = yaml.safe_load(open(os.path.join(rospkg.RosPack().get_path("uwb_novelty_ekf"), "models",
+                                               "lab_6_anchors.yaml")))
+        sidecar = doc["calibration"]
+        in_force = client.get_configuration()
+        self.assertAlmostEqual(in_force["score_saturation"], sidecar["score_saturation"], places=6)
+        self.assertAlmostEqual(in_force["variance_min"], sidecar["variance_min"], places=6)
+        anchor_bias = dict(zip(doc["anchor_ids"], sidecar["anchor_bias"]))
+        client.update_configuration({"mode": "static", "static_variance": 0.02, "robust_threshold": 0.0})
         with self.lock:
             del self.novelty[:]
         self.good(1.0, 0, clock_offset=100.0)
@@ -118,7 +128,9 @@ class LiveInput(unittest.TestCase):
         self.assertGreater(len(after), 5)
         for m in after[1:]:
             self.assertTrue(all(v == 0.02 for v in m.variances), m.variances)
-            self.assertTrue(all(b == 0.0 for b in m.biases))
+            # static_bias 0 plus each anchor's calibrated range bias
+            for a, b in zip(m.anchor_ids, m.biases):
+                self.assertAlmostEqual(b, anchor_bias[a], places=6)
             self.assertTrue(all(math.isnan(s) for s in m.scores))
         client.update_configuration({"mode": "novelty_full"})
         with self.lock:
@@ -129,8 +141,8 @@ class LiveInput(unittest.TestCase):
         self.assertTrue(all(math.isfinite(s) for s in back[-1].scores))
         self.assertTrue(any(b > 0.1 for b in back[-1].biases))
         # An invalid request is refused and reported back unchanged.
-        result = client.update_configuration({"score_saturation": 0.01})
-        self.assertAlmostEqual(result["score_saturation"], 0.10)
+        result = client.update_configuration({"score_saturation": 0.001})
+        self.assertAlmostEqual(result["score_saturation"], sidecar["score_saturation"], places=6)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ public:
 private:
   void onRanges(const UwbRanges::ConstPtr& msg);
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
+  static void reportParams(NoveltyEkfConfig& cfg, const PipelineParams& now);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
   void onSilenceTimer();
   void publish(const std_msgs::Header& header, const PipelineOutput& out);

@@ -1,0 +1,274 @@
+"""Site calibration from nominal data: everything the paper hand-set for its lab.
+
+train_autoencoder calls calibrate() after exporting the model. It replays the training
+bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and derives:
+
+- the score scale (score_nominal, score_saturation) from the distribution of the novelty
+  scores the filter computes on the site's own nominal ranges;
+- each anchor's constant range bias (anchor_bias) and the nominal range variance
+  (variance_min, = static_variance; variance_max = VARIANCE_RANGE x variance_min, the
+  paper's ratio 0.1 / 0.001) from range residuals: against the ground truth when every
+  bag has it, otherwise from the innovations of a static EKF run over the bags
+  (iterated: biases and variance re-estimated from the filter they configure);
+- the variance is inflated for the residuals' correlation in time (a filter averages its
+  ranges as if they were independent; multipath errors are not), measured as the variance
+  of block means over CORRELATION_WINDOW seconds;
+- the novelty bias slope, only when the data support it: a fit on bags with NLoS ranges
+  and ground truth (--slope-bag), with a positive and plausible slope; otherwise zero
+  (no novelty bias: the paper's 0.885 m per unit was fitted in its lab for its
+  normalisation and does not transfer; nominal data cannot show how NLoS biases ranges).
+
+Robust statistics throughout (medians, MAD), so the few gross outliers of nominal data
+do not set the site's noise.
+"""
+import os
+import subprocess
+import tempfile
+
+import numpy as np
+
+from . import bag_io
+from .autoencoder_model import write_opencv_yaml
+
+PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
+UNFITTED_SLOPE = 0.0           # without evidence, no novelty bias (the paper's slope does not transfer)
+NOMINAL_QUANTILE = 0.99        # score_nominal: 99 % of nominal smoothed scores get the floor variance
+SATURATION_QUANTILE = 0.995    # score_saturation: of the single scores (the clip of the smoothing)
+DEFAULT_SCORE_SMOOTHING = 1.0  # s, the configuration's default (novelty_mapping.h)
+VARIANCE_RANGE = 100.0         # variance_max / variance_min (paper: 0.1 / 0.001)
+CORRELATION_WINDOW = 1.0       # s, block length of the correlation inflation (~ the filter's memory)
+MAX_INFLATION = 50.0
+MIN_NOVEL_RANGES = 30          # a bias slope needs at least this many ranges above score_saturation
+MAD_TO_SIGMA = 1.4826
+INNOVATION_ITERATIONS = 8
+
+
+def robust_sigma(x):
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
+
+
+def replay(tool, bag, config, mode, overrides, work_dir):
+    """replay_bag's per-range output for one bag: dict of arrays (stamp, anchor, range,
+    score, variance, bias, nis, used, innovation)."""
+    base = os.path.join(work_dir, "%s_%s" % (os.path.splitext(os.path.basename(bag))[0], mode))
+    cmd = [tool, "--bag", bag, "--config", config, "--mode", mode, "--output", base + ".csv",
+           "--novelty-output", base + "_ranges.csv", "--quiet"]
+    for k, v in overrides.items():
+        cmd += ["--set", "%s=%s" % (k, v)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError("calibration replay of %s failed: %s" % (bag, proc.stderr.strip()))
+    d = np.genfromtxt(base + "_ranges.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    d = np.atleast_1d(d)
+    out = {k: d[k] for k in d.dtype.names}
+    out["anchor_id"] = np.array([str(a) for a in out["anchor_id"]])  # numeric ids ("105") parse as numbers
+    return out
+
+
+def _yaml_list(values):
+    return "[" + ",".join("%.6f" % v for v in values) + "]"
+
+
+def correlation_inflation(stamps, residuals, window=CORRELATION_WINDOW):
+    """n * Var(block mean) / Var(sample) over blocks of `window` seconds: 1 for white
+    residuals, larger when they are correlated over the window."""
+    ok = np.isfinite(residuals)
+    t, r = stamps[ok], residuals[ok] - np.median(residuals[ok])
+    if len(t) < 20:
+        return 1.0
+    block = np.floor((t - t[0]) / window).astype(int)
+    counts = np.bincount(block)
+    sums = np.bincount(block, weights=r)
+    full = counts >= max(2, int(0.5 * np.median(counts[counts > 0])))
+    if full.sum() < 5:
+        return 1.0
+    means = sums[full] / counts[full]
+    n = float(np.median(counts[full]))
+    var = robust_sigma(r) ** 2
+    return float(np.clip(n * robust_sigma(means) ** 2 / var, 1.0, MAX_INFLATION)) if var > 0 else 1.0
+
+
+def _residual_statistics(rows_by_bag, residual_key, anchor_ids, nominal):
+    """Per anchor: median residual, robust sigma and correlation inflation of the ranges
+    whose score is nominal."""
+    bias, sigma, inflation = [], [], []
+    for a in anchor_ids:
+        res, infl_parts, weights = [], [], []
+        for rows in rows_by_bag:
+            sel = (rows["anchor_id"] == a) & np.isfinite(rows[residual_key]) & nominal(rows)
+            if sel.sum() == 0:
+                continue
+            res.append(rows[residual_key][sel])
+            infl_parts.append(correlation_inflation(rows["stamp"][sel], rows[residual_key][sel]))
+            weights.append(sel.sum())
+        if not res:
+            raise ValueError("no nominal range of anchor %s in the training bags" % a)
+        r = np.concatenate(res)
+        bias.append(float(np.median(r)))
+        sigma.append(robust_sigma(r))
+        inflation.append(float(np.average(infl_parts, weights=weights)))
+    return np.array(bias), np.array(sigma), np.array(inflation)
+
+
+def fit_novelty_slope(scores, residuals, spans, log):
+    """The bias slope from ranges of bags with novel (NLoS) ranges and ground truth, or
+    None with the reason logged. Plausible: 0 < slope <= 1.5 x the anchors' median
+    normalisation span (a slope of one span means the bias equals the reconstruction error
+    in metres). Nominal training data cannot support a slope: its few high scores are
+    noise and gross outliers, not the NLoS that the slope is for."""
+    ok = np.isfinite(scores) & np.isfinite(residuals)
+    if ok.sum() < MIN_NOVEL_RANGES:
+        log("bias slope: only %d ranges with ground truth in the NLoS bags (need %d); keeping %.3f"
+            % (ok.sum(), MIN_NOVEL_RANGES, UNFITTED_SLOPE))
+        return None
+    m, _ = np.polyfit(scores[ok], residuals[ok], 1)
+    limit = 1.5 * float(np.median(spans))
+    if not (0.0 < m <= limit):
+        log("bias slope: fitted %.3f m per unit score is %s (plausible: (0, %.2f]); refused, keeping %.3f"
+            % (m, "not positive" if m <= 0 else "implausibly large", limit, UNFITTED_SLOPE))
+        return None
+    log("bias slope: %.3f m per unit score, fitted on %d ranges of the NLoS bags" % (m, ok.sum()))
+    return float(m)
+
+
+def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
+    """Raw range minus the distance from the ground truth's tag position, per row."""
+    xy = bag_io.interpolate_ground_truth(gt, rows["stamp"])
+    idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+    tag = np.column_stack([xy, np.full(len(xy), tag_height)])
+    dist = np.linalg.norm(tag - anchor_positions[np.maximum(idx, 0)], axis=1)
+    return np.where(idx >= 0, rows["range"] - dist, np.nan), idx
+
+
+def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height, spans, tool,
+              use_ground_truth=True, slope_bags=(), held_out=(), log=print):
+    """Returns the sidecar's `calibration` mapping (see the module docstring)."""
+    work = tempfile.mkdtemp(prefix="uwb_calibration_")
+    cfg = dict(config)
+    cfg["model"] = os.path.abspath(model_path)
+    for key in ("anchor_bias", "paper_defaults"):
+        cfg.pop(key, None)
+    cfg_path = os.path.join(work, "config.yaml")
+    write_opencv_yaml(cfg_path, cfg)
+    anchor_ids = [str(a) for a in anchor_ids]
+    index = {a: i for i, a in enumerate(anchor_ids)}
+
+    # 1. The score scale, from the scores the filter itself computes on nominal ranges the
+    # network was not trained on (the held-out validation blocks): scores on training
+    # samples are lower than on new runs, and the scale would then flag nominal ranges.
+    def held_out_mask(bag_index, stamps):
+        m = np.zeros(len(stamps), bool)
+        for b, t0, t1 in held_out:
+            if b == bag_index:
+                m |= (stamps >= t0) & (stamps < t1)
+        return m if m.sum() >= 50 else np.ones(len(stamps), bool)
+
+    smoothing = float(config.get("score_smoothing", DEFAULT_SCORE_SMOOTHING))
+    plain = [replay(tool, b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work) for b in bags]
+    single = np.concatenate([r["score"][held_out_mask(i, r["stamp"])] for i, r in enumerate(plain)])
+    single = single[np.isfinite(single)]
+    score_saturation = float(np.quantile(single, SATURATION_QUANTILE))
+    # The maps read each anchor's smoothed score, clipped at score_saturation: its scale.
+    scored = [replay(tool, b, cfg_path, "novelty_full",
+                     {"paper_defaults": "true", "score_nominal": "0", "score_smoothing": str(smoothing),
+                      "score_saturation": "%.8f" % score_saturation}, work) for b in bags]  # in this order: each
+    # override is validated on its own (score_nominal < score_saturation)
+    effective = np.concatenate([r["effective_score"][held_out_mask(i, r["stamp"])] for i, r in enumerate(scored)])
+    effective = effective[np.isfinite(effective)]
+    score_nominal = float(min(np.quantile(effective, NOMINAL_QUANTILE), score_saturation / 1.5))
+    log("score scale (held-out nominal ranges, %d): single scores p50 %.4f p99 %.4f; smoothed (%.1f s) p50 %.4f "
+        "p%g %.4f -> score_nominal %.4f, score_saturation %.4f (single p%g)"
+        % (len(single), np.median(single), np.quantile(single, 0.99), smoothing, np.median(effective),
+           100 * NOMINAL_QUANTILE, np.quantile(effective, NOMINAL_QUANTILE), score_nominal, score_saturation,
+           100 * SATURATION_QUANTILE))
+    for r in scored:
+        r["score"] = r["effective_score"]
+    is_nominal = lambda rows: np.isfinite(rows["score"]) & (rows["score"] <= score_saturation)
+
+    # 2. Range residuals: against the ground truth, or the filter's own innovations.
+    gts = [bag_io.read_ground_truth(b) for b in bags]
+    if use_ground_truth and all(len(g) >= 2 for g in gts):
+        source = "ground_truth"
+        for rows, gt in zip(scored, gts):
+            rows["residual"], _ = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
+        bias, sigma, inflation = _residual_statistics(scored, "residual", anchor_ids, is_nominal)
+    else:
+        source = "innovations"
+        log("residuals: %s; calibrating from the innovations of a static EKF over the training bags"
+            % ("ground truth not used (--no-ground-truth)" if not use_ground_truth else "no ground truth in every bag"))
+        bias, variance = np.zeros(len(anchor_ids)), 0.01
+        for _ in range(INNOVATION_ITERATIONS):
+            rows_by_bag = []
+            for b, sc in zip(bags, scored):
+                rows = replay(tool, b, cfg_path, "static",
+                              {"paper_defaults": "true", "static_variance": "%.8f" % variance,
+                               "anchor_bias": _yaml_list(bias), "robust_threshold": "2", "gate_threshold": "16",
+                               "recovery_timeout": "2"},
+                              work)
+                rows["score"] = sc["score"] if len(sc["score"]) == len(rows["stamp"]) else np.full(len(rows["stamp"]), 0.0)
+                rows_by_bag.append(rows)
+            step, sig, inflation = _residual_statistics(rows_by_bag, "innovation", anchor_ids, is_nominal)
+            bias = bias + step
+            # innovation variance = H P H^T + R; S = innovation^2 / NIS recovers H P H^T.
+            hph = np.concatenate([np.where((r["nis"] > 1e-12) & (r["down_weighted"] == 0),
+                                           r["innovation"] ** 2 / np.maximum(r["nis"], 1e-12) - r["variance"], np.nan)
+                                  for r in rows_by_bag])
+            # The innovation variance minus the filter's own H P H^T estimates R only for a
+            # consistent P, which a wrong R does not give: the plain fixed point oscillates.
+            # Damped: the geometric mean of the old value and the estimate, within x10.
+            estimate = float(np.median(sig ** 2)) - max(float(np.nanmedian(hph)), 0.0)
+            estimate = float(np.clip(estimate, variance / 10.0, variance * 10.0))
+            variance = max(float(np.sqrt(variance * estimate)), 1e-6)
+            log("innovations: bias step [%s], innovation sigma %.4f, H P H^T %.5f -> variance %.6f"
+                % (", ".join("%.3f" % v for v in step), float(np.median(sig)), float(np.nanmedian(hph)), variance))
+        sigma = np.full(len(anchor_ids), np.sqrt(variance))
+    slope = None
+    if slope_bags:
+        scores_nlos, residuals_nlos = [], []
+        for b in slope_bags:
+            gt = bag_io.read_ground_truth(b)
+            if len(gt) < 2:
+                log("bias slope: %s has no ground truth, skipped" % b)
+                continue
+            rows = replay(tool, b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work)
+            res, idx = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
+            scores_nlos.append(rows["score"])
+            residuals_nlos.append(np.where(idx >= 0, res - bias[np.maximum(idx, 0)], np.nan))
+        if scores_nlos:
+            slope = fit_novelty_slope(np.concatenate(scores_nlos), np.concatenate(residuals_nlos), spans, log)
+    else:
+        log("bias slope: not fitted (no --slope-bag with NLoS ranges and ground truth: nominal training data "
+            "cannot show how novel ranges are biased); %.3f, no novelty bias (the paper's %.3f was fitted in its "
+            "lab, for its normalisation)" % (UNFITTED_SLOPE, PAPER_SLOPE))
+    slope = UNFITTED_SLOPE if slope is None else slope
+
+    # Nominal ranges' share of the slope term is part of each anchor's constant bias.
+    median_score = np.array([np.median(np.concatenate([r["score"][(r["anchor_id"] == a) & is_nominal(r)]
+                                                       for r in scored])) for a in anchor_ids])
+    anchor_bias = bias - slope * median_score
+    inflation_all = float(np.median(inflation))
+    variance_min = float(np.median(sigma ** 2)) * inflation_all
+    calibration = {
+        "source": source,
+        "score_nominal": score_nominal,
+        "score_saturation": score_saturation,
+        "variance_min": variance_min,
+        "variance_max": VARIANCE_RANGE * variance_min,
+        "static_variance": variance_min,
+        "bias_slope": slope,
+        "bias_offset": 0.0,
+        "anchor_bias": [float(v) for v in anchor_bias],
+        "report": {
+            "range_sigma_per_anchor": [float(v) for v in sigma],
+            "correlation_inflation_per_anchor": [float(v) for v in inflation],
+            "correlation_inflation": inflation_all,
+            "held_out_nominal_ranges": int(len(single)),
+        },
+    }
+    log("calibrated from %s: anchor_bias [%s] m; range sigma [%s] m, correlation inflation x%.1f -> "
+        "variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
+        % (source.replace("_", " "), ", ".join("%.3f" % v for v in anchor_bias), ", ".join("%.3f" % v for v in sigma),
+           inflation_all, variance_min, VARIANCE_RANGE * variance_min))
+    return calibration
