@@ -43,14 +43,15 @@ struct EkfParams
   /// z of the tag in the world frame (m): the robot moves in a plane.
   double tag_height = 0.0;
   /// Normalised innovation squared above which a range is rejected (1 degree of freedom;
-  /// 16 = 4 sigma). 0 disables the gate (the paper). The default rejects gross outliers;
-  /// the recovery rule (PipelineParams::recovery_timeout) keeps it from locking out.
-  double gate_threshold = 16.0;
+  /// 25 = 5 sigma). 0 disables the gate (the paper). The default rejects gross outliers;
+  /// the Huber weighting handles the rest, and the recovery rule
+  /// (PipelineParams::recovery_timeout) keeps the gate from locking the filter out.
+  double gate_threshold = 25.0;
   /// Huber threshold k in innovation standard deviations: a range whose innovation is
   /// r > k standard deviations is down-weighted (its variance inflated) so that it moves
   /// the estimate as far as an innovation of exactly k would. A single gross outlier then
   /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
-  double robust_threshold = 2.0;
+  double robust_threshold = 1.5;
 
   void validate() const;
 };

@@ -204,7 +204,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             for b, sc in zip(bags, scored):
                 rows = replay(tool, b, cfg_path, "static",
                               {"paper_defaults": "true", "static_variance": "%.8f" % variance,
-                               "anchor_bias": _yaml_list(bias), "robust_threshold": "2", "gate_threshold": "16",
+                               "anchor_bias": _yaml_list(bias), "robust_threshold": "1.5", "gate_threshold": "25",
                                "recovery_timeout": "2"},
                               work)
                 rows["score"] = sc["score"] if len(sc["score"]) == len(rows["stamp"]) else np.full(len(rows["stamp"]), 0.0)

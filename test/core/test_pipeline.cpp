@@ -369,8 +369,8 @@ Config defaultsConfig(FilterMode mode)
 {
   Config cfg = test::testConfig();
   cfg.params.mode = mode;
-  cfg.params.ekf.gate_threshold = 16.0;
-  cfg.params.ekf.robust_threshold = 2.0;
+  cfg.params.ekf.gate_threshold = 25.0;
+  cfg.params.ekf.robust_threshold = 1.5;
   cfg.params.recovery_timeout = 2.0;
   return cfg;
 }
