@@ -1,5 +1,5 @@
 // The configuration file (YAML) shared by the nodelet, the launch files and the tools.
-// Schema: interfaces.md; every key and its default: README.md "Configuration".
+// Schema: doc/interfaces.md; every key and its default: README.md "Configuration".
 #pragma once
 
 #include "uwb_novelty_ekf/anchors.h"

@@ -137,6 +137,12 @@ const std::vector<std::pair<std::string, Setter>>& schema()
       {"anchor_bias", [](Config& c, const cv::FileNode& n, const std::string& w) {
          c.params.anchor_bias = detail::readNumbers(n, w);
        }},
+      // doc/interfaces.md names the key; the odometry model is not implemented yet.
+      {"motion_model", [](Config&, const cv::FileNode& n, const std::string& w) {
+         const std::string v = readString(n, w);
+         if (v != "constant_velocity")
+           throw ConfigError(w + ": '" + v + "' is not available in this version (only constant_velocity)");
+       }},
       {"paper_defaults", [](Config& c, const cv::FileNode& n, const std::string& w) { c.paper_defaults = readBool(n, w); }},
       {"require_model", nodeFlag(&NodeOptions::require_model)},
       {"publish_tf", nodeFlag(&NodeOptions::publish_tf)},

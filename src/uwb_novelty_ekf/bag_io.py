@@ -1,4 +1,4 @@
-"""Reading interfaces.md bags from Python (training and evaluation)."""
+"""Reading doc/interfaces.md bags from Python (training and evaluation)."""
 import numpy as np
 
 

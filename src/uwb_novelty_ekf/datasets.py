@@ -1,4 +1,4 @@
-"""Importers of public UWB datasets into interfaces.md bags (and matching configurations).
+"""Importers of public UWB datasets into doc/interfaces.md bags (and matching configurations).
 
 * LIAS-CUHKSZ planar dynamic dataset (Jiang et al., ICRA 2023; MIT licence): a trolley with
   3 tags, 8 anchors, motion capture. We use tag 0. Its position is the rigid body's

@@ -330,7 +330,7 @@ BAG_START = 1000.0  # s: stamps of simulated bags start here (any positive time 
 
 def write_bag(path, gt, epochs, world_frame="map", tag_frame="uwb_tag", round_robin=False, rate=10.0):
     """/uwb/ranges (UwbRanges) and /ground_truth/pose (PoseStamped, tag position on the
-    ground plane) per interfaces.md. With round_robin, one anchor per message, spread
+    ground plane) per doc/interfaces.md. With round_robin, one anchor per message, spread
     evenly over the epoch, like TWR drivers that poll the anchors in turn."""
     import rosbag
     import rospy

@@ -226,6 +226,13 @@ std::string writeTemp(const std::string& name, const std::string& text)
 }
 }  // namespace
 
+TEST(ConfigFile, MotionModelAcceptsOnlyTheConstantVelocityModelSoFar)
+{
+  EXPECT_NO_THROW(parseConfig(kAnchors + "motion_model: constant_velocity\n", "cfg.yaml", "/base"));
+  const std::string e = errorOf(kAnchors + "motion_model: odometry\n");
+  EXPECT_NE(e.find("motion_model: 'odometry' is not available"), std::string::npos) << e;
+}
+
 TEST(ConfigFile, PaperDefaultsRestoreThePapersConstantsForKeysNotSet)
 {
   const Config robust = parseConfig(kAnchors, "cfg.yaml", "/base");

@@ -1,5 +1,5 @@
 # Configuration of the C++ tests and the benchmark: the paper's lab, ~6 m x 3 m inside
-# 6 anchors in a hexagon (see interfaces.md for the schema).
+# 6 anchors in a hexagon (see doc/interfaces.md for the schema).
 world_frame: map
 base_frame: base_link
 tag_height: 0.30
