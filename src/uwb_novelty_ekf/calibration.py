@@ -40,7 +40,7 @@ CORRELATION_WINDOW = 1.0       # s, block length of the correlation inflation (~
 MAX_INFLATION = 50.0
 MIN_NOVEL_RANGES = 30          # a bias slope needs at least this many ranges above score_saturation
 MAD_TO_SIGMA = 1.4826
-INNOVATION_ITERATIONS = 8
+INNOVATION_ITERATIONS = 16
 
 
 def robust_sigma(x):
@@ -210,7 +210,10 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
                 rows["score"] = sc["score"] if len(sc["score"]) == len(rows["stamp"]) else np.full(len(rows["stamp"]), 0.0)
                 rows_by_bag.append(rows)
             step, sig, inflation = _residual_statistics(rows_by_bag, "innovation", anchor_ids, is_nominal)
-            bias = bias + step
+            # Half steps: the position absorbs part of a bias change (fully so with one
+            # anchor per message), and full steps then alternate around the fixed point.
+            previous_bias, previous_variance = bias, variance
+            bias = bias + 0.5 * step
             # innovation variance = H P H^T + R; S = innovation^2 / NIS recovers H P H^T.
             hph = np.concatenate([np.where((r["nis"] > 1e-12) & (r["down_weighted"] == 0),
                                            r["innovation"] ** 2 / np.maximum(r["nis"], 1e-12) - r["variance"], np.nan)
@@ -223,6 +226,9 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             variance = max(float(np.sqrt(variance * estimate)), 1e-6)
             log("innovations: bias step [%s], innovation sigma %.4f, H P H^T %.5f -> variance %.6f"
                 % (", ".join("%.3f" % v for v in step), float(np.median(sig)), float(np.nanmedian(hph)), variance))
+        # The mean of the last two iterates: what is left of an alternation averages out.
+        bias = 0.5 * (bias + previous_bias)
+        variance = float(np.sqrt(variance * previous_variance))
         sigma = np.full(len(anchor_ids), np.sqrt(variance))
     slope = None
     if slope_bags:
