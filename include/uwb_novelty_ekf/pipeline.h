@@ -71,6 +71,10 @@ struct PipelineParams
 
   /// Throws ConfigError naming the first invalid parameter.
   void validate() const;
+  /// validate(), and anchor_bias empty or one value per anchor.
+  void validateFor(std::size_t anchor_count) const;
+  /// anchor_bias[a], 0 when anchor_bias is empty.
+  double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
 };
 
 struct RangeInput
@@ -115,7 +119,7 @@ struct PipelineOutput
   MessageOutcome outcome = MessageOutcome::kEmpty;
   bool reset_by_time_jump = false;  ///< the filter was reset before this message (looping bag)
   bool reset_by_divergence = false; ///< the filter was reset after this message
-  bool reset_by_recovery = false;   ///< every range disagreed for recovery_timeout: re-initialised
+  bool reset_by_recovery = false;   ///< most ranges disagreed (recovery_timeout): re-initialised
   bool initialised = false;
   Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< [x, y, vx, vy]
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();
@@ -204,7 +208,6 @@ private:
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void recordStatistics(double stamp);
   bool usesModel() const { return params_.mode != FilterMode::kStatic; }
-  double anchorBias(std::size_t a) const { return params_.anchor_bias.empty() ? 0.0 : params_.anchor_bias[a]; }
 
   AnchorSet anchors_;
   PipelineParams params_;

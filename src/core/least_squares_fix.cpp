@@ -1,7 +1,5 @@
 #include "uwb_novelty_ekf/least_squares_fix.h"
 
-#include "uwb_novelty_ekf/errors.h"
-
 #include <cmath>
 
 namespace uwb_novelty_ekf
@@ -9,9 +7,7 @@ namespace uwb_novelty_ekf
 LeastSquaresFix::LeastSquaresFix(AnchorSet anchors, const PipelineParams& params)
   : anchors_(std::move(anchors)), params_(params), latest_(anchors_.size())
 {
-  params_.validate();
-  if (!params_.anchor_bias.empty() && params_.anchor_bias.size() != anchors_.size())
-    throw ConfigError("anchor_bias: one value per anchor (" + std::to_string(anchors_.size()) + ")");
+  params_.validateFor(anchors_.size());
   for (std::size_t a = 0; a < anchors_.size(); ++a)
     guess_ += anchors_[a].position.head<2>() / static_cast<double>(anchors_.size());
 }
@@ -36,7 +32,7 @@ const TrilaterationResult& LeastSquaresFix::process(double stamp, const std::vec
       l.valid = false;
     if (!l.valid)
       continue;
-    const double bias = params_.static_bias + (params_.anchor_bias.empty() ? 0.0 : params_.anchor_bias[a]);
+    const double bias = params_.static_bias + params_.anchorBias(a);
     positions.push_back(anchors_[a].position);
     corrected.push_back(std::max(l.range - bias, 0.0));
     variances.push_back(params_.static_variance);

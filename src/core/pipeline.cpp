@@ -92,6 +92,14 @@ void PipelineParams::validate() const
     requireInRange(("anchor_bias[" + std::to_string(i) + "]").c_str(), anchor_bias[i], -100.0, 100.0);
 }
 
+void PipelineParams::validateFor(std::size_t anchor_count) const
+{
+  validate();
+  if (!anchor_bias.empty() && anchor_bias.size() != anchor_count)
+    throw ConfigError("anchor_bias: one value per anchor (" + std::to_string(anchor_count) + "), got " +
+                      std::to_string(anchor_bias.size()));
+}
+
 NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model)
   : anchors_(std::move(anchors)), model_(std::move(model)), ekf_(params.ekf)
 {
@@ -112,10 +120,7 @@ NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params
 
 void NoveltyPipeline::setParams(const PipelineParams& params)
 {
-  params.validate();
-  if (!params.anchor_bias.empty() && params.anchor_bias.size() != anchors_.size())
-    throw ConfigError("anchor_bias: one value per anchor (" + std::to_string(anchors_.size()) + "), got " +
-                      std::to_string(params.anchor_bias.size()));
+  params.validateFor(anchors_.size());
   if (params.mode != FilterMode::kStatic && !model_)
     throw ConfigError(std::string("mode: '") + toString(params.mode) +
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
@@ -384,7 +389,7 @@ bool NoveltyPipeline::tryInitialise()
     if (!init_buffer_[a].valid)
       continue;
     positions.push_back(anchors_[a].position);
-    ranges.push_back(std::max(init_buffer_[a].range - nominal_bias - anchorBias(a), 0.0));
+    ranges.push_back(std::max(init_buffer_[a].range - nominal_bias - params_.anchorBias(a), 0.0));
     variances.push_back(params_.static_variance);
   }
   if (positions.size() < 3)
@@ -444,7 +449,7 @@ void NoveltyPipeline::computeNovelty()
         r.bias = biasFromScore(params_.mapping, r.effective_score);
         break;
     }
-    r.bias += anchorBias(a);
+    r.bias += params_.anchorBias(a);
   }
 }
 

@@ -91,20 +91,18 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
   linearise(anchor);
   // The innovation and its variance at the predicted state, before MRPT runs: the gate
   // and the robust weighting must decide R, which MRPT asks for first.
-  // H P_pred H^T = (F^T H^T)^T P (F^T H^T) + H Q H^T: vectors only, no 4x4 product.
+  // H P_pred H^T = (F^T H^T)^T P (F^T H^T) + H Q H^T: matrix-vector products only.
   const Vector4 x = state();
   const Vector4 ht = H0_.transpose();
-  Vector4 fth = ht;
-  double hqh = 0.0;
-  if (pending_dt_ != 0.0)
-  {
-    fth[2] += pending_dt_ * ht[0];
-    fth[3] += pending_dt_ * ht[1];
-    const double q = params_.accel_noise_density, dt = pending_dt_;
-    hqh = q * dt * dt * dt / 3.0 * (ht[0] * ht[0] + ht[1] * ht[1]);  // H has no velocity terms
-  }
   const Matrix4 P = m_pkk.asEigen();  // fixed size: no allocation
-  const double hph = fth.dot(P * fth) + hqh;
+  double hph = 0.0;
+  if (pending_dt_ == 0.0)
+    hph = ht.dot(P * ht);
+  else
+  {
+    const Vector4 fth = transition(pending_dt_).transpose() * ht;
+    hph = fth.dot(P * fth) + ht.dot(processNoise(params_.accel_noise_density, pending_dt_) * ht);
+  }
   RangeUpdate u;
   u.innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
   const double S = hph + variance;

@@ -22,12 +22,11 @@ Robust statistics throughout (medians, MAD), so the few gross outliers of nomina
 do not set the site's noise.
 """
 import os
-import subprocess
 import tempfile
 
 import numpy as np
 
-from . import bag_io
+from . import bag_io, evaluation
 from .autoencoder_model import write_opencv_yaml
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
@@ -49,22 +48,11 @@ def robust_sigma(x):
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
 
-def replay(tool, bag, config, mode, overrides, work_dir):
-    """replay_bag's per-range output for one bag: dict of arrays (stamp, anchor, range,
-    score, variance, bias, nis, used, innovation)."""
+def replay(bag, config, mode, overrides, work_dir):
+    """replay_bag's per-range output for one bag (evaluation.read_ranges)."""
     base = os.path.join(work_dir, "%s_%s" % (os.path.splitext(os.path.basename(bag))[0], mode))
-    cmd = [tool, "--bag", bag, "--config", config, "--mode", mode, "--output", base + ".csv",
-           "--novelty-output", base + "_ranges.csv", "--quiet"]
-    for k, v in overrides.items():
-        cmd += ["--set", "%s=%s" % (k, v)]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError("calibration replay of %s failed: %s" % (bag, proc.stderr.strip()))
-    d = np.genfromtxt(base + "_ranges.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
-    d = np.atleast_1d(d)
-    out = {k: d[k] for k in d.dtype.names}
-    out["anchor_id"] = np.array([str(a) for a in out["anchor_id"]])  # numeric ids ("105") parse as numbers
-    return out
+    _, ranges_csv, _ = evaluation.run_replay_bag(bag, config, mode, overrides, base, novelty=True)
+    return evaluation.read_ranges(ranges_csv)
 
 
 def _yaml_list(values):
@@ -142,7 +130,7 @@ def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
     return np.where(idx >= 0, rows["range"] - dist, np.nan), idx
 
 
-def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height, spans, tool,
+def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height, spans,
               use_ground_truth=True, slope_bags=(), held_out=(), log=print):
     """Returns the sidecar's `calibration` mapping (see the module docstring)."""
     work = tempfile.mkdtemp(prefix="uwb_calibration_")
@@ -166,12 +154,12 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         return m if m.sum() >= 50 else np.ones(len(stamps), bool)
 
     smoothing = float(config.get("score_smoothing", DEFAULT_SCORE_SMOOTHING))
-    plain = [replay(tool, b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work) for b in bags]
+    plain = [replay(b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work) for b in bags]
     single = np.concatenate([r["score"][held_out_mask(i, r["stamp"])] for i, r in enumerate(plain)])
     single = single[np.isfinite(single)]
     score_saturation = float(np.quantile(single, SATURATION_QUANTILE))
     # The maps read each anchor's smoothed score, clipped at score_saturation: its scale.
-    scored = [replay(tool, b, cfg_path, "novelty_full",
+    scored = [replay(b, cfg_path, "novelty_full",
                      {"paper_defaults": "true", "score_nominal": "0", "score_smoothing": str(smoothing),
                       "score_saturation": "%.8f" % score_saturation}, work) for b in bags]  # in this order: each
     # override is validated on its own (score_nominal < score_saturation)
@@ -202,12 +190,10 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         for _ in range(INNOVATION_ITERATIONS):
             rows_by_bag = []
             for b, sc in zip(bags, scored):
-                rows = replay(tool, b, cfg_path, "static",
-                              {"paper_defaults": "true", "static_variance": "%.8f" % variance,
-                               "anchor_bias": _yaml_list(bias), "robust_threshold": "1.5", "gate_threshold": "25",
-                               "recovery_timeout": "2"},
-                              work)
-                rows["score"] = sc["score"] if len(sc["score"]) == len(rows["stamp"]) else np.full(len(rows["stamp"]), 0.0)
+                # The configuration's own robust defaults (the sidecar has no calibration yet).
+                rows = replay(b, cfg_path, "static",
+                              {"static_variance": "%.8f" % variance, "anchor_bias": _yaml_list(bias)}, work)
+                rows["score"] = sc["score"]  # the same bag: one row per range in both
                 rows_by_bag.append(rows)
             step, sig, inflation = _residual_statistics(rows_by_bag, "innovation", anchor_ids, is_nominal)
             # Half steps: the position absorbs part of a bias change (fully so with one
@@ -238,7 +224,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             if len(gt) < 2:
                 log("bias slope: %s has no ground truth, skipped" % b)
                 continue
-            rows = replay(tool, b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work)
+            rows = replay(b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work)
             res, idx = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
             scores_nlos.append(rows["score"])
             residuals_nlos.append(np.where(idx >= 0, res - bias[np.maximum(idx, 0)], np.nan))

@@ -53,22 +53,37 @@ def config_value(config_path, key, default):
         return yaml.safe_load(f).get(key, default)
 
 
-def replay(bag, config, method, work_dir, novelty=False):
-    """Runs replay_bag for one method; returns (estimates CSV path, novelty CSV path or
-    None, replay_bag's summary line)."""
-    mode, overrides, _ = METHODS[method]
-    base = os.path.join(work_dir, "%s__%s" % (os.path.splitext(os.path.basename(bag))[0], method))
+def run_replay_bag(bag, config, mode, overrides, base, novelty=False):
+    """Runs replay_bag (mode "least_squares": its --least-squares baseline) with
+    `overrides` as --set KEY=VALUE, writing base.csv and, with novelty, base_novelty.csv.
+    Returns (estimates CSV path, novelty CSV path or None, replay_bag's summary line)."""
     cmd = [find_tool("replay_bag"), "--bag", bag, "--config", config, "--output", base + ".csv"]
     cmd += ["--least-squares", "--mode", "static"] if mode == "least_squares" else ["--mode", mode]
     for key, value in overrides.items():
         cmd += ["--set", "%s=%s" % (key, value)]
-    if novelty and mode != "least_squares":
+    novelty = novelty and mode != "least_squares"
+    if novelty:
         cmd += ["--novelty-output", base + "_novelty.csv"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        raise RuntimeError("replay_bag failed on %s (%s): %s" % (bag, method, proc.stderr.strip()))
+        raise RuntimeError("replay_bag failed on %s (%s): %s" % (bag, mode, proc.stderr.strip()))
     summary = [l for l in proc.stderr.splitlines() if "real time" in l]
     return base + ".csv", (base + "_novelty.csv" if novelty else None), (summary[0] if summary else "")
+
+
+def replay(bag, config, method, work_dir, novelty=False):
+    """run_replay_bag for one of METHODS."""
+    mode, overrides, _ = METHODS[method]
+    base = os.path.join(work_dir, "%s__%s" % (os.path.splitext(os.path.basename(bag))[0], method))
+    return run_replay_bag(bag, config, mode, overrides, base, novelty)
+
+
+def read_ranges(path):
+    """replay_bag's --novelty-output as a dict of column arrays (anchor ids as strings)."""
+    d = np.atleast_1d(np.genfromtxt(path, delimiter=",", names=True, dtype=None, encoding="utf-8"))
+    out = {k: d[k] for k in d.dtype.names}
+    out["anchor_id"] = np.array([str(a) for a in out["anchor_id"]])  # numeric ids ("105") parse as numbers
+    return out
 
 
 def read_estimates(path):

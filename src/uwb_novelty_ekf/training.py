@@ -252,7 +252,7 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
     write_sidecar(sidecar_path, anchor_ids, range_min, range_max, extra)
     if calibrate:
         # Replays the bags through the C++ filter with the model just written.
-        from . import calibration, evaluation
+        from . import calibration
 
         cfg = dict(config or {})
         cfg.setdefault("anchors", [{"id": str(a), "position": [float(v) for v in p]}
@@ -260,8 +260,8 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
         cfg.setdefault("tag_height", float(tag_height))
         extra["calibration"] = calibration.calibrate(
             bag_paths, cfg, output, anchor_ids, np.asarray(anchor_positions, float), tag_height,
-            np.asarray(range_max) - np.asarray(range_min), evaluation.find_tool("replay_bag"),
-            use_ground_truth=use_ground_truth, slope_bags=slope_bags, held_out=val_intervals, log=log)
+            np.asarray(range_max) - np.asarray(range_min), use_ground_truth=use_ground_truth,
+            slope_bags=slope_bags, held_out=val_intervals, log=log)
         write_sidecar(sidecar_path, anchor_ids, range_min, range_max, extra)
     save_loss_curve(loss_png, history, "autoencoder %s" % os.path.basename(output))
     log("exported %s (OpenCV dnn matches PyTorch to %.1e), sidecar %s, loss curve %s"
