@@ -10,8 +10,8 @@ endif()
 add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
 
 find_package(catkin REQUIRED COMPONENTS
-  diagnostic_updater dynamic_reconfigure geometry_msgs message_generation nav_msgs nodelet pluginlib
-  rosbag_storage roscpp std_msgs tf2 tf2_geometry_msgs tf2_ros visualization_msgs)
+  diagnostic_msgs diagnostic_updater dynamic_reconfigure geometry_msgs message_generation nav_msgs nodelet pluginlib
+  rosbag_storage roscpp roslib sensor_msgs std_msgs tf2 tf2_geometry_msgs tf2_ros visualization_msgs)
 catkin_python_setup()
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core dnn)
@@ -27,8 +27,8 @@ generate_dynamic_reconfigure_options(cfg/NoveltyEkf.cfg)
 catkin_package(
   INCLUDE_DIRS include
   LIBRARIES uwb_novelty_ekf_core uwb_novelty_ekf_ros
-  CATKIN_DEPENDS diagnostic_updater dynamic_reconfigure geometry_msgs message_runtime nav_msgs nodelet roscpp
-    std_msgs tf2_ros visualization_msgs
+  CATKIN_DEPENDS diagnostic_msgs diagnostic_updater dynamic_reconfigure geometry_msgs message_runtime nav_msgs nodelet roscpp
+    roslib sensor_msgs std_msgs tf2 tf2_ros visualization_msgs
   DEPENDS EIGEN3 OpenCV
 )
 
@@ -39,6 +39,7 @@ catkin_package(
 add_library(uwb_novelty_ekf_core
   src/core/anchors.cpp
   src/core/autoencoder.cpp
+  src/core/base_frame.cpp
   src/core/config_file.cpp
   src/core/least_squares_fix.cpp
   src/core/mrpt_1x1_instantiation.cpp
@@ -54,7 +55,7 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 # ---------------------------------------------------------------------------
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node
 # ---------------------------------------------------------------------------
-add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp)
+add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/parameters.cpp)
 target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
 
@@ -106,7 +107,7 @@ endif()
 if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf
-    test_autoencoder test_pipeline test_config_file)
+    test_autoencoder test_pipeline test_config_file test_base_frame)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)
@@ -114,12 +115,16 @@ if(CATKIN_ENABLE_TESTING)
       UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   endforeach()
 
+  # The ROS layer's parameter adapter (no master needed).
+  catkin_add_gtest(test_ros_parameters test/ros/test_parameters.cpp test/core/gtest_main.cpp)
+  target_link_libraries(test_ros_parameters uwb_novelty_ekf_ros)
+
   # rostests: real nodelet manager / node, bag playback, live bad input, reconfiguration.
   find_package(rostest REQUIRED)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame parameters range_input robot_chain
       output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()

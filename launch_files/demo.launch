@@ -6,7 +6,10 @@
   <arg name="rate" default="1.0"/>
   <arg name="rviz" default="true"/>
 
-  <include file="$(find uwb_novelty_ekf)/launch_files/novelty_ekf_nodelet.launch"/>
+  <!-- The bag has no odometry: tf map -> base_link directly (a robot without odometry). -->
+  <include file="$(find uwb_novelty_ekf)/launch_files/novelty_ekf_nodelet.launch">
+    <arg name="odom_frame" value=""/>
+  </include>
   <node pkg="rosbag" type="play" name="player" args="--loop --rate $(arg rate) $(arg bag)"/>
   <node if="$(arg rviz)" pkg="rviz" type="rviz" name="rviz"
         args="-d $(find uwb_novelty_ekf)/launch_files/rviz/novelty_ekf.rviz"/>

@@ -3,7 +3,8 @@
   <arg name="config" default="$(find uwb_novelty_ekf)/models/lab_6_anchors_config.yaml"/>
   <arg name="model" default="$(find uwb_novelty_ekf)/models/lab_6_anchors.onnx"/>
   <arg name="ns" default="/"/>
-  <arg name="odom_frame" default=""/>
+  <arg name="odom_frame" default="odom"
+       doc="REP-105: tf is world -> odom, from the robot's own odom -> base; empty for a robot without odometry (tf world -> base)"/>
   <arg name="ranges_topic" default="uwb/ranges"/>
   <arg name="node_name" default="novelty_ekf"/>
 
@@ -11,7 +12,7 @@
     <node pkg="uwb_novelty_ekf" type="novelty_ekf_node" name="$(arg node_name)" output="screen">
       <rosparam command="load" file="$(arg config)"/>
       <param if="$(eval model != '')" name="model" value="$(arg model)"/>
-      <param if="$(eval odom_frame != '')" name="odom_frame" value="$(arg odom_frame)"/>
+      <param name="odom_frame" value="$(arg odom_frame)"/>
       <remap from="uwb/ranges" to="$(arg ranges_topic)"/>
     </node>
   </group>

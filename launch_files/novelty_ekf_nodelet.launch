@@ -4,10 +4,11 @@
   <arg name="config" default="$(find uwb_novelty_ekf)/models/lab_6_anchors_config.yaml"
        doc="configuration file (README.md, Configuration)"/>
   <arg name="model" default="$(find uwb_novelty_ekf)/models/lab_6_anchors.onnx"
-       doc="ONNX model (absolute path; overrides the file's 'model'); empty: the file's, which must then be absolute"/>
+       doc="ONNX model, absolute or package://PKG/PATH (overrides the file's 'model'); empty: the file's, which must then be absolute or package://"/>
   <arg name="ns" default="/" doc="namespace of the topics"/>
   <arg name="manager" default="" doc="existing nodelet manager to load into; empty: start one"/>
-  <arg name="odom_frame" default="" doc="when set, tf is world -> odom (REP-105) instead of world -> base"/>
+  <arg name="odom_frame" default="odom"
+       doc="REP-105: tf is world -> odom, from the robot's own odom -> base; empty for a robot without odometry (tf world -> base)"/>
   <arg name="ranges_topic" default="uwb/ranges" doc="the UWB driver's UwbRanges topic"/>
   <arg name="nodelet_name" default="novelty_ekf"/>
   <arg name="manager_name" value="$(eval manager if manager != '' else 'uwb_nodelet_manager')"/>
@@ -19,7 +20,7 @@
           args="load uwb_novelty_ekf/NoveltyEkfNodelet $(arg manager_name)">
       <rosparam command="load" file="$(arg config)"/>
       <param if="$(eval model != '')" name="model" value="$(arg model)"/>
-      <param if="$(eval odom_frame != '')" name="odom_frame" value="$(arg odom_frame)"/>
+      <param name="odom_frame" value="$(arg odom_frame)"/>
       <remap from="uwb/ranges" to="$(arg ranges_topic)"/>
     </node>
   </group>

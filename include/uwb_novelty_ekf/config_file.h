@@ -4,6 +4,7 @@
 
 #include "uwb_novelty_ekf/anchors.h"
 #include "uwb_novelty_ekf/autoencoder.h"
+#include "uwb_novelty_ekf/base_frame.h"
 #include "uwb_novelty_ekf/pipeline.h"
 
 #include <optional>
@@ -18,12 +19,19 @@ namespace uwb_novelty_ekf
 struct NodeOptions
 {
   bool require_model = false;       ///< refuse to start without a usable model (else: static mode + ERROR)
-  bool publish_tf = true;           ///< broadcast world -> base (or world -> odom)
+  bool publish_tf = true;           ///< broadcast world -> odom (REP-105), or world -> base without odom_frame
   bool anchors_from_tf = false;     ///< read anchor positions from tf (world_frame -> anchor id frame)
   double anchor_timeout = 2.0;      ///< s without a range from an anchor: stale (WARN)
   double input_timeout = 1.0;       ///< s without any range message: WARN
   double input_error_timeout = 5.0; ///< s without any range message: ERROR
   int trail_length = 300;           ///< estimates kept in the rviz trail
+  /// Which driver message the ranges arrive as: "uwb_ranges" (UwbRanges on uwb/ranges,
+  /// one epoch per message) or "range" (sensor_msgs/Range on uwb/range, one range per
+  /// message, anchor id = header.frame_id).
+  std::string input_type = "uwb_ranges";
+  /// s: when odom -> base is not yet known at the ranges' stamp, the latest one is used
+  /// if it is at most this much older (the estimate is moved back to its stamp).
+  double odom_max_age = 0.2;
 
   void validate() const;
 };
@@ -32,10 +40,13 @@ struct Config
 {
   std::string world_frame = "map";
   std::string base_frame = "base_link";
-  std::string odom_frame;          ///< empty: publish world -> base directly
+  /// REP-105: the robot's odometry frame; tf is world -> odom, computed from the robot's
+  /// odom -> base. Empty: a robot without odometry, tf is world -> base directly.
+  std::string odom_frame = "odom";
   std::vector<Anchor> anchors;     ///< order = autoencoder input order
   std::string model;               ///< resolved path of the ONNX model, empty for none
   PipelineParams params;           ///< mode, mapping, noise, gating, initialisation
+  BaseFrameParams base;            ///< tag_offset (lever arm), the odom heading fit
   NodeOptions node;                ///< ROS drivers only
   /// The paper's constants and behaviour (no robust weighting, no recovery, no site
   /// calibration from the model's sidecar) for every key the configuration does not set.

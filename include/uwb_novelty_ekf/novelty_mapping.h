@@ -29,9 +29,7 @@ struct NoveltyMappingParams
   /// score_saturation before smoothing, so that one gross outlier (which the gate takes)
   /// does not mark an anchor. 0: the single score, as in the paper.
   double score_smoothing = 1.0;
-
-  /// Throws ConfigError naming the first invalid parameter.
-  void validate() const;
+  // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 
 /// Measurement variance for a score: variance_min up to score_nominal, a straight line up

@@ -69,13 +69,30 @@ struct PipelineParams
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
   std::vector<double> anchor_bias;
 
-  /// Throws ConfigError naming the first invalid parameter.
+  /// Throws ConfigError naming the first invalid parameter: outside its bounds
+  /// (scalarParameters()), or score_saturation <= score_nominal, variance_max < variance_min.
   void validate() const;
   /// validate(), and anchor_bias empty or one value per anchor.
   void validateFor(std::size_t anchor_count) const;
   /// anchor_bias[a], 0 when anchor_bias is empty.
   double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
 };
+
+/// One scalar (real-valued) parameter of PipelineParams: its configuration key, its
+/// valid closed range and where it lives. The one table of them serves validate(), the
+/// configuration's key-by-key access, and dynamic_reconfigure's ranges in the ROS layer.
+/// The bounds keep every product of the filter far from overflow and underflow; they are
+/// orders of magnitude beyond any sensible value.
+struct ScalarParameter
+{
+  const char* key;
+  double min, max;
+  double& (*field)(PipelineParams&);
+  double get(const PipelineParams& p) const { return field(const_cast<PipelineParams&>(p)); }
+};
+const std::vector<ScalarParameter>& scalarParameters();
+/// The entry of `key`, nullptr if `key` is not a scalar parameter of PipelineParams.
+const ScalarParameter* findScalarParameter(const std::string& key);
 
 struct RangeInput
 {

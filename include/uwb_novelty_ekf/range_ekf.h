@@ -52,8 +52,7 @@ struct EkfParams
   /// the estimate as far as an innovation of exactly k would. A single gross outlier then
   /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
   double robust_threshold = 1.5;
-
-  void validate() const;
+  // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 
 /// What happened to one range in update().

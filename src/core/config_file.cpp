@@ -53,18 +53,6 @@ Setter nodeNumber(double NodeOptions::*field)
   return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.node.*field = readNumber(n, w); };
 }
 
-Setter number(double PipelineParams::*field)
-{
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.*field = readNumber(n, w); };
-}
-Setter mappingNumber(double NoveltyMappingParams::*field)
-{
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.mapping.*field = readNumber(n, w); };
-}
-Setter ekfNumber(double EkfParams::*field)
-{
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.params.ekf.*field = readNumber(n, w); };
-}
 Setter text(std::string Config::*field)
 {
   return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.*field = readString(n, w); };
@@ -103,37 +91,24 @@ std::vector<Anchor> readAnchors(const cv::FileNode& node, const std::string& whe
   return anchors;
 }
 
-const std::vector<std::pair<std::string, Setter>>& schema()
+// Every key but the pipeline's scalar parameters, which findSetter() adds from their table.
+std::vector<std::pair<std::string, Setter>> schema()
 {
-  static const std::vector<std::pair<std::string, Setter>> table = {
+  return {
       {"world_frame", text(&Config::world_frame)},
       {"base_frame", text(&Config::base_frame)},
       {"odom_frame", text(&Config::odom_frame)},
-      {"tag_height", ekfNumber(&EkfParams::tag_height)},
       {"anchors", [](Config& c, const cv::FileNode& n, const std::string& w) { c.anchors = readAnchors(n, w); }},
       {"model", text(&Config::model)},
       {"mode", [](Config& c, const cv::FileNode& n, const std::string& w) {
          c.params.mode = parseFilterMode(readString(n, w));
        }},
-      {"score_nominal", mappingNumber(&NoveltyMappingParams::score_nominal)},
-      {"score_saturation", mappingNumber(&NoveltyMappingParams::score_saturation)},
-      {"variance_min", mappingNumber(&NoveltyMappingParams::variance_min)},
-      {"variance_max", mappingNumber(&NoveltyMappingParams::variance_max)},
-      {"bias_slope", mappingNumber(&NoveltyMappingParams::bias_slope)},
-      {"bias_offset", mappingNumber(&NoveltyMappingParams::bias_offset)},
-      {"bias_max", mappingNumber(&NoveltyMappingParams::bias_max)},
-      {"static_variance", number(&PipelineParams::static_variance)},
-      {"static_bias", number(&PipelineParams::static_bias)},
-      {"accel_noise_density", ekfNumber(&EkfParams::accel_noise_density)},
-      {"gate_threshold", ekfNumber(&EkfParams::gate_threshold)},
-      {"max_range", number(&PipelineParams::max_range)},
-      {"time_jump_reset", number(&PipelineParams::time_jump_reset)},
-      {"init_window", number(&PipelineParams::init_window)},
-      {"init_velocity_stddev", number(&PipelineParams::init_velocity_stddev)},
-      {"divergence_variance", number(&PipelineParams::divergence_variance)},
-      {"robust_threshold", ekfNumber(&EkfParams::robust_threshold)},
-      {"score_smoothing", mappingNumber(&NoveltyMappingParams::score_smoothing)},
-      {"recovery_timeout", number(&PipelineParams::recovery_timeout)},
+      {"tag_offset", [](Config& c, const cv::FileNode& n, const std::string& w) {
+         const std::vector<double> v = detail::readNumbers(n, w);
+         if (v.size() != 2 && v.size() != 3)
+           throw ConfigError(w + ": expected [x, y] or [x, y, z] (m, the tag in the base frame)");
+         c.base.tag_offset = Eigen::Vector2d(v[0], v[1]);
+       }},
       {"anchor_bias", [](Config& c, const cv::FileNode& n, const std::string& w) {
          c.params.anchor_bias = detail::readNumbers(n, w);
        }},
@@ -150,13 +125,29 @@ const std::vector<std::pair<std::string, Setter>>& schema()
       {"anchor_timeout", nodeNumber(&NodeOptions::anchor_timeout)},
       {"input_timeout", nodeNumber(&NodeOptions::input_timeout)},
       {"input_error_timeout", nodeNumber(&NodeOptions::input_error_timeout)},
+      {"odom_max_age", nodeNumber(&NodeOptions::odom_max_age)},
+      {"input_type", [](Config& c, const cv::FileNode& n, const std::string& w) { c.node.input_type = readString(n, w); }},
       {"trail_length", [](Config& c, const cv::FileNode& n, const std::string& w) {
          if (!n.isInt())
            throw ConfigError(w + ": expected an integer");
          c.node.trail_length = static_cast<int>(n);
        }},
   };
-  return table;
+}
+
+// The entry of `key`: the schema's own, or a scalar parameter of the pipeline.
+const Setter* findSetter(const std::string& key)
+{
+  static const std::vector<std::pair<std::string, Setter>> table = [] {
+    auto all = schema();
+    for (const ScalarParameter& p : scalarParameters())
+      all.emplace_back(p.key, [&p](Config& c, const cv::FileNode& n, const std::string& w) {
+        p.field(c.params) = readNumber(n, w);
+      });
+    return all;
+  }();
+  const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
+  return it == table.end() ? nullptr : &it->second;
 }
 
 // The paper's constants (its lab) and behaviour: what paper_defaults restores.
@@ -174,16 +165,15 @@ const std::vector<std::pair<std::string, std::string>>& paperConstants()
 // Sets one key from YAML text as the file would; `mark_explicit`: as if the file had it.
 void setKey(Config& config, const std::string& key, const std::string& value, bool mark_explicit)
 {
-  const auto& table = schema();
-  const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
-  if (it == table.end())
+  const Setter* setter = findSetter(key);
+  if (!setter)
     throw ConfigError("unknown key '" + key + "' (see README.md, Configuration, for the keys)");
   cv::FileStorage fs = detail::openYamlText(key + ": " + value + "\n", "value of " + key);
   const cv::FileNode node = fs.root()[key];
   if (key == "anchor_bias" && node.isSeq() && node.size() == 0)
     config.params.anchor_bias.clear();
   else
-    it->second(config, node, key);
+    (*setter)(config, node, key);
   if (mark_explicit)
     config.explicit_keys.insert(key);
 }
@@ -214,6 +204,10 @@ void NodeOptions::validate() const
     throw ConfigError("input_error_timeout: must be >= input_timeout (" + std::to_string(input_timeout) + ")");
   if (trail_length < 0)
     throw ConfigError("trail_length: must be >= 0, got " + std::to_string(trail_length));
+  if (input_type != "uwb_ranges" && input_type != "range")
+    throw ConfigError("input_type: '" + input_type + "' is not one of uwb_ranges, range");
+  if (!std::isfinite(odom_max_age) || odom_max_age < 0.0)
+    throw ConfigError("odom_max_age: must be finite and >= 0, got " + std::to_string(odom_max_age));
 }
 
 Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir)
@@ -221,15 +215,14 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
   cv::FileStorage fs = detail::openYamlText(yaml_text, origin);
   const cv::FileNode root = fs.root();
   Config config;
-  const auto& table = schema();
   for (const std::string& key : root.keys())
   {
-    const auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
-    if (it == table.end())
+    const Setter* setter = findSetter(key);
+    if (!setter)
       throw ConfigError(origin + ": unknown key '" + key + "' (see README.md, Configuration, for the keys)");
     try
     {
-      it->second(config, root[key], key);
+      (*setter)(config, root[key], key);
       config.explicit_keys.insert(key);
     }
     catch (const ConfigError& e)
@@ -247,6 +240,7 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
   {
     AnchorSet validated(config.anchors);
     config.params.validate();
+    config.base.validate();
     config.node.validate();
   }
   catch (const ConfigError& e)
@@ -264,6 +258,7 @@ void applyConfigOverride(Config& config, const std::string& key, const std::stri
     applyPaperConstants(updated);
   AnchorSet validated(updated.anchors);
   updated.params.validate();
+  updated.base.validate();
   updated.node.validate();
   config = updated;
 }

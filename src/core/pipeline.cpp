@@ -6,6 +6,7 @@
 #include <Eigen/Cholesky>
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 namespace uwb_novelty_ekf
@@ -15,15 +16,58 @@ namespace
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kUnknown = std::numeric_limits<std::size_t>::max();
 
-// Bounds keep every product of the filter far from overflow and underflow; they are
-// orders of magnitude beyond any sensible value.
-void requireInRange(const char* name, double v, double lo, double hi)
+std::string number(double v)
+{
+  char text[32];
+  std::snprintf(text, sizeof text, "%.6g", v);
+  return text;
+}
+
+void requireInRange(const std::string& name, double v, double lo, double hi)
 {
   if (!std::isfinite(v) || !(v >= lo) || !(v <= hi))
-    throw ConfigError(std::string(name) + ": must be in [" + std::to_string(lo) + ", " + std::to_string(hi) +
-                      "], got " + std::to_string(v));
+    throw ConfigError(name + ": must be in [" + number(lo) + ", " + number(hi) + "], got " + number(v));
 }
+
+#define UWB_FIELD(expr) [](PipelineParams& p) -> double& { return p.expr; }
 }  // namespace
+
+const std::vector<ScalarParameter>& scalarParameters()
+{
+  // 0 disables: gate_threshold, robust_threshold, recovery_timeout, score_smoothing.
+  static const std::vector<ScalarParameter> table = {
+      {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal)},
+      {"score_saturation", 0.0, 1e6, UWB_FIELD(mapping.score_saturation)},
+      {"variance_min", 1e-9, 1e6, UWB_FIELD(mapping.variance_min)},
+      {"variance_max", 1e-9, 1e6, UWB_FIELD(mapping.variance_max)},
+      {"bias_slope", -1e6, 1e6, UWB_FIELD(mapping.bias_slope)},
+      {"bias_offset", -100.0, 100.0, UWB_FIELD(mapping.bias_offset)},
+      {"bias_max", 0.0, 100.0, UWB_FIELD(mapping.bias_max)},
+      {"score_smoothing", 0.0, 1e4, UWB_FIELD(mapping.score_smoothing)},
+      {"static_variance", 1e-9, 1e6, UWB_FIELD(static_variance)},
+      {"static_bias", -100.0, 100.0, UWB_FIELD(static_bias)},
+      {"accel_noise_density", 0.0, 1e6, UWB_FIELD(ekf.accel_noise_density)},
+      {"tag_height", -1e3, 1e3, UWB_FIELD(ekf.tag_height)},
+      {"gate_threshold", 0.0, 1e6, UWB_FIELD(ekf.gate_threshold)},
+      {"robust_threshold", 0.0, 1e3, UWB_FIELD(ekf.robust_threshold)},
+      {"recovery_timeout", 0.0, 1e6, UWB_FIELD(recovery_timeout)},
+      {"max_range", 1e-3, 1e6, UWB_FIELD(max_range)},
+      {"time_jump_reset", 1e-6, 1e9, UWB_FIELD(time_jump_reset)},
+      {"init_window", 1e-6, 1e6, UWB_FIELD(init_window)},
+      {"init_velocity_stddev", 1e-6, 1e3, UWB_FIELD(init_velocity_stddev)},
+      {"divergence_variance", 1e-6, 1e12, UWB_FIELD(divergence_variance)},
+  };
+  return table;
+}
+#undef UWB_FIELD
+
+const ScalarParameter* findScalarParameter(const std::string& key)
+{
+  for (const ScalarParameter& p : scalarParameters())
+    if (key == p.key)
+      return &p;
+  return nullptr;
+}
 
 const char* toString(FilterMode mode)
 {
@@ -78,18 +122,16 @@ const char* toString(MessageOutcome outcome)
 
 void PipelineParams::validate() const
 {
-  ekf.validate();
-  mapping.validate();
-  requireInRange("static_variance", static_variance, 1e-9, 1e6);
-  requireInRange("static_bias", static_bias, -100.0, 100.0);
-  requireInRange("max_range", max_range, 1e-3, 1e6);
-  requireInRange("time_jump_reset", time_jump_reset, 1e-6, 1e9);
-  requireInRange("init_window", init_window, 1e-6, 1e6);
-  requireInRange("init_velocity_stddev", init_velocity_stddev, 1e-6, 1e3);
-  requireInRange("divergence_variance", divergence_variance, 1e-6, 1e12);
-  requireInRange("recovery_timeout", recovery_timeout, 0.0, 1e6);
+  for (const ScalarParameter& p : scalarParameters())
+    requireInRange(p.key, p.get(*this), p.min, p.max);
+  if (!(mapping.score_saturation > mapping.score_nominal))
+    throw ConfigError("score_saturation: must be greater than score_nominal (" + number(mapping.score_nominal) +
+                      "), got " + number(mapping.score_saturation));
+  if (!(mapping.variance_max >= mapping.variance_min))
+    throw ConfigError("variance_max: must be at least variance_min (" + number(mapping.variance_min) + "), got " +
+                      number(mapping.variance_max));
   for (std::size_t i = 0; i < anchor_bias.size(); ++i)
-    requireInRange(("anchor_bias[" + std::to_string(i) + "]").c_str(), anchor_bias[i], -100.0, 100.0);
+    requireInRange("anchor_bias[" + std::to_string(i) + "]", anchor_bias[i], -100.0, 100.0);
 }
 
 void PipelineParams::validateFor(std::size_t anchor_count) const

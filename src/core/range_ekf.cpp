@@ -35,20 +35,6 @@ RangeEkf::Matrix4 processNoise(double q, double dt)
 }
 }  // namespace
 
-void EkfParams::validate() const
-{
-  if (!std::isfinite(accel_noise_density) || accel_noise_density < 0.0 || accel_noise_density > 1e6)
-    throw ConfigError("accel_noise_density: must be in [0, 1e6], got " + std::to_string(accel_noise_density));
-  if (!std::isfinite(tag_height) || std::abs(tag_height) > 1e3)
-    throw ConfigError("tag_height: must be finite and within 1 km, got " + std::to_string(tag_height));
-  if (!std::isfinite(gate_threshold) || gate_threshold < 0.0 || gate_threshold > 1e6)
-    throw ConfigError("gate_threshold: must be in [0, 1e6] (0 disables the gate), got " +
-                      std::to_string(gate_threshold));
-  if (!std::isfinite(robust_threshold) || robust_threshold < 0.0 || robust_threshold > 1e3)
-    throw ConfigError("robust_threshold: must be in [0, 1000] (0 disables the robust weighting), got " +
-                      std::to_string(robust_threshold));
-}
-
 RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
 {
   KF_options.method = mrpt::bayes::kfEKFNaive;

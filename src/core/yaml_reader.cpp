@@ -5,6 +5,7 @@
 #include "uwb_novelty_ekf/errors.h"
 
 #include <fstream>
+#include <regex>
 #include <sstream>
 
 namespace uwb_novelty_ekf::detail
@@ -57,6 +58,15 @@ bool opensBlock(const Line& line, std::size_t& key_indent)
   }
   return !c.empty() && c.back() == ':';
 }
+
+// OpenCV reads an integer literal into an int: 1000000000000 would wrap to -727379968.
+// Plain integers of ten digits or more become reals ("1000000000000.0"); quoted ones
+// (strings) are left alone.
+std::string widenLongIntegers(const std::string& content)
+{
+  static const std::regex long_integer(R"((^|[\s\[,:])(-?\d{10,})(?=\s*([,\]}]|$)))");
+  return std::regex_replace(content, long_integer, "$1$2.0");
+}
 }  // namespace
 
 std::string indentBlockSequences(const std::string& text)
@@ -70,7 +80,7 @@ std::string indentBlockSequences(const std::string& text)
       end = text.size();
     const std::string raw = withoutComment(text.substr(start, end - start));
     const std::size_t indent = raw.find_first_not_of(' ');
-    lines.push_back(indent == std::string::npos ? Line{0, ""} : Line{indent, raw.substr(indent)});
+    lines.push_back(indent == std::string::npos ? Line{0, ""} : Line{indent, widenLongIntegers(raw.substr(indent))});
     start = end + 1;
   }
   std::string out;

@@ -10,7 +10,8 @@ namespace uwb_novelty_ekf::detail
 {
 /// OpenCV's parser rejects block sequences that are not indented under their key
 /// ("key:\n- item", PyYAML's and rosparam's default style) and comments after plain
-/// scalars. Drops comments and re-indents such sequences by two spaces per level;
+/// scalars, and wraps integers beyond 32 bits. Drops comments, re-indents such sequences
+/// by two spaces per level and writes plain integers of ten or more digits as reals;
 /// everything else is left as written.
 std::string indentBlockSequences(const std::string& text);
 

@@ -2,12 +2,15 @@
 
 #include "uwb_novelty_ekf/NoveltyScores.h"
 #include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/ros/parameters.h"
 
 #include <Eigen/Eigenvalues>
 #include <geometry_msgs/TransformStamped.h>
+#include <geometry_msgs/TwistWithCovarianceStamped.h>
 #include <nav_msgs/Odometry.h>
 #include <tf2/LinearMath/Quaternion.h>
 #include <tf2/LinearMath/Transform.h>
+#include <tf2/utils.h>
 #include <tf2_geometry_msgs/tf2_geometry_msgs.h>
 #include <visualization_msgs/MarkerArray.h>
 
@@ -25,53 +28,6 @@ constexpr double kUnobservedVariance = 1e6;
 // 95 % of a 2-dof Gaussian lies inside sqrt(5.991) sigma.
 constexpr double kEllipseSigmas = 2.4477;
 constexpr double kMarkerPeriod = 0.05;  // s: markers at most at 20 Hz
-
-std::string quoted(const std::string& s)
-{
-  std::string out = "\"";
-  for (char c : s)
-    out += (c == '"' || c == '\\') ? std::string("\\") + c : std::string(1, c);
-  return out + "\"";
-}
-
-/// A parameter-server value as YAML text, for the core's configuration parser.
-std::string toYaml(XmlRpc::XmlRpcValue& v)
-{
-  switch (v.getType())
-  {
-    case XmlRpc::XmlRpcValue::TypeBoolean: return static_cast<bool>(v) ? "true" : "false";
-    case XmlRpc::XmlRpcValue::TypeInt: return std::to_string(static_cast<int>(v));
-    case XmlRpc::XmlRpcValue::TypeDouble:
-    {
-      char buf[40];
-      std::snprintf(buf, sizeof(buf), "%.17g", static_cast<double>(v));
-      std::string s = buf;
-      if (s.find_first_of(".eEn") == std::string::npos)
-        s += ".0";
-      return s;
-    }
-    case XmlRpc::XmlRpcValue::TypeString: return quoted(static_cast<std::string>(v));
-    case XmlRpc::XmlRpcValue::TypeArray:
-    {
-      std::string s = "[";
-      for (int i = 0; i < v.size(); ++i)
-        s += (i ? ", " : "") + toYaml(v[i]);
-      return s + "]";
-    }
-    case XmlRpc::XmlRpcValue::TypeStruct:
-    {
-      std::string s = "{";
-      bool first = true;
-      for (auto& member : v)
-      {
-        s += (first ? "" : ", ") + member.first + ": " + toYaml(member.second);
-        first = false;
-      }
-      return s + "}";
-    }
-    default: return "null";
-  }
-}
 
 /// green (nominal) -> yellow -> red (saturated) over [score_nominal, score_saturation];
 /// grey when there is no score (static mode, rejected range).
@@ -106,14 +62,10 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
     // Named after the nodelet, not the process: several nodelets share one manager.
     diagnostics_(nh, private_nh, private_nh.getNamespace())
 {
-  XmlRpc::XmlRpcValue params;
-  std::string yaml;
-  if (pnh_.getParam(pnh_.getNamespace(), params) && params.getType() == XmlRpc::XmlRpcValue::TypeStruct)
-    for (auto& member : params)
-      yaml += member.first + ": " + toYaml(member.second) + "\n";
   try
   {
-    config_ = parseConfig(yaml, "parameters of " + pnh_.getNamespace(), ".");
+    config_ = readParameters(pnh_);
+    base_ = std::make_unique<BaseFrameEstimator>(config_.base);
   }
   catch (const ConfigError& e)
   {
@@ -184,16 +136,26 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   stats_at_last_diagnostics_ = pipeline_->anchorStatistics();
   anchor_last_wall_.assign(config_.anchors.size(), ros::WallTime::now());
 
+  // An explicit tag_offset wins; otherwise the ranges' frame is looked up in tf.
+  tag_offset_resolved_ = config_.explicit_keys.count("tag_offset") > 0;
+  if (config_.odom_frame.empty() && config_.base.tag_offset.squaredNorm() > 0.0)
+    ROS_WARN("uwb_novelty_ekf: tag_offset is ignored without odom_frame: the ranges give no heading to turn it with");
+
   odom_pub_ = nh_.advertise<nav_msgs::Odometry>("uwb/odometry", 10);
   pose_pub_ = nh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", 10);
+  velocity_pub_ = nh_.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", 10);
   novelty_pub_ = nh_.advertise<NoveltyScores>("uwb/novelty", 10);
   markers_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
 
-  reconfigure_ = std::make_unique<dynamic_reconfigure::Server<NoveltyEkfConfig>>(pnh_);
+  reconfigure_ = std::make_unique<dynamic_reconfigure::Server<NoveltyEkfConfig>>(reconfigure_mutex_, pnh_);
+  // The .cfg has no ranges, so the server clamps nothing; the ranges it publishes are the
+  // core's bounds, and onReconfigure refuses what is outside them.
+  reconfigure_->setConfigMin(reconfigureBound(false));
+  reconfigure_->setConfigMax(reconfigureBound(true));
   // The server starts from the parameter server or the .cfg defaults; the values in force
   // (the site calibration included) must be what it reports and what its first callback gets.
   NoveltyEkfConfig in_force;
-  reportParams(in_force, pipeline_->params());
+  toReconfigure(pipeline_->params(), in_force);
   reconfigure_->updateConfig(in_force);
   reconfigure_->setCallback([this](NoveltyEkfConfig& cfg, uint32_t level) { onReconfigure(cfg, level); });
 
@@ -204,19 +166,27 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
                      [this, i](diagnostic_updater::DiagnosticStatusWrapper& s) { diagnoseAnchor(i, s); });
   last_diagnostics_wall_ = ros::WallTime::now();
   last_message_wall_ = ros::WallTime::now();
-  diagnostics_timer_ = nh_.createTimer(ros::Duration(0.5), [this](const ros::TimerEvent&) { diagnostics_.update(); });
+  // At the updater's period (~diagnostic_period, which diagnostic_updater reads itself).
+  // update() would wait a full period after each report and so skip timer ticks that
+  // come a little early: force_update() on the timer reports at exactly that period.
+  diagnostics_timer_ = nh_.createTimer(ros::Duration(diagnostics_.getPeriod()),
+                                       [this](const ros::TimerEvent&) { diagnostics_.force_update(); });
   silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
 
   // 1 s of a 1 kHz driver: bursts are buffered, not dropped.
-  ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
+  if (config_.node.input_type == "range")
+    ranges_sub_ = nh_.subscribe("uwb/range", 1000, &NoveltyEkfRos::onRange, this, ros::TransportHints().tcpNoDelay());
+  else
+    ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
   initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
-  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s", config_.anchors.size(),
-           toString(pipeline_->params().mode), pipeline_->hasModel() ? config_.model.c_str() : "(none)");
+  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, tf %s -> %s", config_.anchors.size(),
+           toString(pipeline_->params().mode), pipeline_->hasModel() ? config_.model.c_str() : "(none)",
+           ranges_sub_.getTopic().c_str(), config_.world_frame.c_str(),
+           (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
 }
 
 void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
 {
-  const ros::WallTime start = ros::WallTime::now();
   std::lock_guard<std::mutex> lock(mutex_);
   ranges_.resize(msg->ranges.size());
   for (std::size_t i = 0; i < ranges_.size(); ++i)
@@ -224,14 +194,44 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     ranges_[i].anchor_id = msg->ranges[i].anchor_id;
     ranges_[i].range = msg->ranges[i].range;
   }
-  const PipelineOutput& out = pipeline_->process(msg->header.stamp.toSec(), ranges_);
+  resolveTagOffset(msg->header.frame_id);
+  processRanges(msg->header);
+}
+
+void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  ranges_.resize(1);
+  ranges_[0].anchor_id = msg->header.frame_id;  // one range per message, the anchor as its frame
+  ranges_[0].range = msg->range;
+  // sensor_msgs/Range: a value outside [min_range, max_range] is not a measurement.
+  if (!(msg->range >= msg->min_range && msg->range <= msg->max_range))
+  {
+    ++ranges_outside_limits_;
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: sensor_msgs/Range from '%s' outside [min_range, max_range] (%.3f not in "
+                      "[%.3f, %.3f]): not used (%llu so far)", msg->header.frame_id.c_str(), msg->range,
+                      msg->min_range, msg->max_range, static_cast<unsigned long long>(ranges_outside_limits_));
+    ranges_[0].range = std::numeric_limits<double>::quiet_NaN();
+  }
+  std_msgs::Header header = msg->header;
+  header.frame_id.clear();  // the anchor's frame, not the tag's
+  processRanges(header);
+}
+
+void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
+{
+  const ros::WallTime start = ros::WallTime::now();
+  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_);
   if (out.reset_by_time_jump)
   {
     // A looping bag or a restarted clock: forget tf history from the "future" too.
     ROS_WARN("uwb_novelty_ekf: time jumped back by more than %.1f s: filter reset", pipeline_->params().time_jump_reset);
     tf_buffer_.clear();
     trail_.clear();
+    base_->reset();
   }
+  if (out.reset_by_divergence)
+    base_->reset();  // the path it fitted the heading on was the diverged one
   for (const RangeOutcome& r : out.ranges)
     if (std::isfinite(r.nis))
     {
@@ -240,12 +240,12 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     }
   any_message_ = true;
   last_message_wall_ = start;
-  last_range_stamp_ = msg->header.stamp;
+  last_range_stamp_ = header.stamp;
   for (const RangeOutcome& r : out.ranges)
     if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
       if (const auto i = pipeline_->anchors().indexOf(r.anchor_id))
         anchor_last_wall_[*i] = start;
-  publish(msg->header, out);
+  publish(header, out);
   if (callback_us_.size() < 100000)  // bounded even if diagnostics stop
     callback_us_.push_back(1e6 * (ros::WallTime::now() - start).toSec());
 }
@@ -265,9 +265,7 @@ void NoveltyEkfRos::onSilenceTimer()
   const PipelineOutput& out = pipeline_->predictTo(now.toSec());
   if (out.outcome != MessageOutcome::kUpdated)
     return;
-  std_msgs::Header header;
-  header.stamp = now;
-  publishEstimate(header, out);
+  publishEstimate(now, out);
 }
 
 void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput& out)
@@ -287,44 +285,137 @@ void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput
   novelty_pub_.publish(scores);
   if (!out.initialised)
     return;
-  publishEstimate(header, out);
+  publishEstimate(header.stamp, out);
+}
 
-  if (config_.node.trail_length > 0)
+void NoveltyEkfRos::resolveTagOffset(const std::string& tag_frame)
+{
+  if (tag_offset_resolved_)
+    return;
+  if (tag_frame.empty() || tag_frame == config_.base_frame)
   {
-    trail_.push_back(point(out.state[0], out.state[1], 0.02));
-    while (static_cast<int>(trail_.size()) > config_.node.trail_length)
-      trail_.pop_front();
+    tag_offset_resolved_ = true;  // the ranges are measured at the base
+    return;
   }
   const ros::WallTime now = ros::WallTime::now();
-  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
+  if ((now - last_tag_lookup_wall_).toSec() < 1.0)  // a missing frame costs an exception: once a second
+    return;
+  last_tag_lookup_wall_ = now;
+  try
   {
-    last_markers_wall_ = now;
-    publishMarkers(header, out);
+    const auto t = tf_buffer_.lookupTransform(config_.base_frame, tag_frame, ros::Time(0));
+    BaseFrameParams p = base_->params();
+    p.tag_offset = Eigen::Vector2d(t.transform.translation.x, t.transform.translation.y);
+    base_ = std::make_unique<BaseFrameEstimator>(p);
+    tag_offset_resolved_ = true;
+    ROS_INFO("uwb_novelty_ekf: tag offset from tf %s -> %s: (%.3f, %.3f) m", config_.base_frame.c_str(),
+             tag_frame.c_str(), p.tag_offset.x(), p.tag_offset.y());
+  }
+  catch (const tf2::TransformException& e)
+  {
+    ROS_WARN_THROTTLE(30.0, "uwb_novelty_ekf: the ranges' frame '%s' has no tf from %s (%s): the tag is taken to be "
+                      "at the base until it has; set tag_offset (e.g. [0, 0]) to say where it is",
+                      tag_frame.c_str(), config_.base_frame.c_str(), e.what());
   }
 }
 
-void NoveltyEkfRos::publishEstimate(const std_msgs::Header& header, const PipelineOutput& out)
+std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& odom_stamp)
 {
-  const double x = out.state[0], y = out.state[1];
+  // canTransform() first: a missing transform is then a bool, not an exception per message.
+  const std::string& odom = config_.odom_frame;
+  const std::string& base = config_.base_frame;
+  std::string why;
+  geometry_msgs::TransformStamped t;
+  try
+  {
+    if (tf_buffer_.canTransform(odom, base, stamp, &why))
+    {
+      t = tf_buffer_.lookupTransform(odom, base, stamp);
+      ++odom_at_stamp_;
+    }
+    else if (tf_buffer_.canTransform(odom, base, ros::Time(0), &why))
+    {
+      // Odometry usually lags the ranges by a few ms: the latest one, if recent enough, is
+      // paired with the estimate moved back to its stamp (BaseFrameEstimator).
+      t = tf_buffer_.lookupTransform(odom, base, ros::Time(0));
+      const double age = (stamp - t.header.stamp).toSec();
+      if (std::abs(age) > config_.node.odom_max_age)
+        why = "the latest is " + std::to_string(age) + " s from the ranges' stamp (odom_max_age " +
+              std::to_string(config_.node.odom_max_age) + " s)";
+      else
+      {
+        why.clear();
+        ++odom_latest_used_;
+      }
+    }
+  }
+  catch (const tf2::TransformException& e)
+  {
+    why = e.what();
+  }
+  if (!why.empty() || t.header.frame_id.empty())
+  {
+    ++odom_missing_;
+    odom_problem_ = "no " + odom + " -> " + base + " transform at the ranges' stamp (" + why + "): tf not published";
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: %s (%llu estimates so far; set odom_frame to \"\" for a robot "
+                      "without odometry)", odom_problem_.c_str(), static_cast<unsigned long long>(odom_missing_));
+    return std::nullopt;
+  }
+  odom_problem_.clear();
+  odom_stamp = t.header.stamp.toSec();
+  return Pose2D{t.transform.translation.x, t.transform.translation.y, tf2::getYaw(t.transform.rotation)};
+}
+
+void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput& out)
+{
+  double odom_stamp = stamp.toSec();
+  std::optional<Pose2D> odom_base;
+  if (!config_.odom_frame.empty())
+    odom_base = lookupOdom(stamp, odom_stamp);
+  const BaseEstimate& base = base_->update(stamp.toSec(), out.state, out.covariance, odom_base, odom_stamp);
+  heading_known_ = base.heading_known;
+  lever_arm_applied_ = base.lever_arm_applied;
+  if (!base.heading_known && base_->params().tag_offset.squaredNorm() > 0.0 && !warned_arm_ignored_)
+  {
+    warned_arm_ignored_ = true;
+    ROS_WARN("uwb_novelty_ekf: the tag's lever arm is ignored until the heading is known (odometry and about %.1f m "
+             "of path); the estimate is the tag's position until then", base_->params().alignment_min_spread);
+  }
+
   nav_msgs::Odometry odom;
-  odom.header.stamp = header.stamp;
+  odom.header.stamp = stamp;
   odom.header.frame_id = config_.world_frame;
   odom.child_frame_id = config_.base_frame;
-  odom.pose.pose.position.x = x;
-  odom.pose.pose.position.y = y;
-  odom.pose.pose.orientation.w = 1.0;  // ranges say nothing about the heading
+  odom.pose.pose.position.x = base.position.x();
+  odom.pose.pose.position.y = base.position.y();
+  // The heading comes from odometry, not from the ranges: a fusing filter has it
+  // already, so the orientation stays unobserved here.
+  odom.pose.pose.orientation.w = 1.0;
   auto& pc = odom.pose.covariance;
-  pc[0] = out.covariance(0, 0);
-  pc[1] = pc[6] = out.covariance(0, 1);
-  pc[7] = out.covariance(1, 1);
+  pc[0] = base.covariance(0, 0);
+  pc[1] = pc[6] = base.covariance(0, 1);
+  pc[7] = base.covariance(1, 1);
   pc[14] = pc[21] = pc[28] = pc[35] = kUnobservedVariance;
-  // The filter has no heading: the twist is the world-frame velocity.
-  odom.twist.twist.linear.x = out.state[2];
-  odom.twist.twist.linear.y = out.state[3];
+  // nav_msgs/Odometry: the twist is in child_frame_id, the base's frame.
   auto& tc = odom.twist.covariance;
-  tc[0] = out.covariance(2, 2);
-  tc[1] = tc[6] = out.covariance(2, 3);
-  tc[7] = out.covariance(3, 3);
+  if (base.heading_known)
+  {
+    const double c = std::cos(base.yaw), s = std::sin(base.yaw);
+    Eigen::Matrix2d world_to_base;
+    world_to_base << c, s, -s, c;
+    const Eigen::Vector2d v = world_to_base * base.velocity;
+    const Eigen::Matrix2d cov = world_to_base * base.covariance.bottomRightCorner<2, 2>() * world_to_base.transpose();
+    odom.twist.twist.linear.x = v.x();
+    odom.twist.twist.linear.y = v.y();
+    odom.twist.twist.angular.z = base.yaw_rate;
+    tc[0] = cov(0, 0);
+    tc[1] = tc[6] = cov(0, 1);
+    tc[7] = cov(1, 1);
+  }
+  else
+  {
+    tc[0] = tc[7] = kUnobservedVariance;  // no heading to express the velocity in
+  }
   tc[14] = tc[21] = tc[28] = tc[35] = kUnobservedVariance;
   odom_pub_.publish(odom);
 
@@ -333,44 +424,57 @@ void NoveltyEkfRos::publishEstimate(const std_msgs::Header& header, const Pipeli
   pose.pose = odom.pose;
   pose_pub_.publish(pose);
 
-  if (config_.node.publish_tf)
+  // The velocity in the world frame, which needs no heading.
+  geometry_msgs::TwistWithCovarianceStamped velocity;
+  velocity.header = odom.header;
+  velocity.twist.twist.linear.x = base.velocity.x();
+  velocity.twist.twist.linear.y = base.velocity.y();
+  auto& vc = velocity.twist.covariance;
+  vc[0] = base.covariance(2, 2);
+  vc[1] = vc[6] = base.covariance(2, 3);
+  vc[7] = base.covariance(3, 3);
+  vc[14] = vc[21] = vc[28] = vc[35] = kUnobservedVariance;
+  velocity_pub_.publish(velocity);
+
+  if (config_.node.trail_length > 0)
   {
-    geometry_msgs::TransformStamped t;
-    t.header = odom.header;
-    tf2::Transform world_base(tf2::Quaternion::getIdentity(), tf2::Vector3(x, y, 0.0));
-    if (config_.odom_frame.empty())
-    {
-      t.child_frame_id = config_.base_frame;
-    }
-    else
-    {
-      // REP-105: publish world -> odom so that world -> odom -> base puts the base at the
-      // estimate, keeping the heading that odometry gives.
-      try
-      {
-        const auto ob = tf_buffer_.lookupTransform(config_.odom_frame, config_.base_frame, ros::Time(0));
-        tf2::Transform odom_base;
-        tf2::fromMsg(ob.transform, odom_base);
-        world_base.setRotation(odom_base.getRotation());
-        world_base = world_base * odom_base.inverse();
-        t.child_frame_id = config_.odom_frame;
-      }
-      catch (const tf2::TransformException& e)
-      {
-        ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: no %s -> %s transform yet (%s): tf not published",
-                          config_.odom_frame.c_str(), config_.base_frame.c_str(), e.what());
-        t.child_frame_id.clear();
-      }
-    }
-    if (!t.child_frame_id.empty())
-    {
-      t.transform = tf2::toMsg(world_base);
-      tf_broadcaster_.sendTransform(t);
-    }
+    trail_.push_back(point(base.position.x(), base.position.y(), 0.02));
+    while (static_cast<int>(trail_.size()) > config_.node.trail_length)
+      trail_.pop_front();
   }
+  const ros::WallTime now = ros::WallTime::now();
+  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
+  {
+    last_markers_wall_ = now;
+    std_msgs::Header header = odom.header;
+    publishMarkers(header, out, base);
+  }
+
+  if (!config_.node.publish_tf)
+    return;
+  geometry_msgs::TransformStamped t;
+  t.header = odom.header;
+  if (config_.odom_frame.empty())
+  {
+    t.child_frame_id = config_.base_frame;
+    t.transform.translation.x = base.position.x();
+    t.transform.translation.y = base.position.y();
+    t.transform.rotation.w = 1.0;
+  }
+  else if (base.has_odom)
+  {
+    // REP-105: world -> odom, so that world -> odom -> base puts the base at the estimate.
+    t.child_frame_id = config_.odom_frame;
+    t.transform.translation.x = base.world_to_odom.x;
+    t.transform.translation.y = base.world_to_odom.y;
+    t.transform.rotation = tf2::toMsg(tf2::Quaternion(tf2::Vector3(0, 0, 1), base.world_to_odom.yaw));
+  }
+  else
+    return;  // no odom -> base: a world -> base would give the base a second parent
+  tf_broadcaster_.sendTransform(t);
 }
 
-void NoveltyEkfRos::publishMarkers(const std_msgs::Header& header, const PipelineOutput& out)
+void NoveltyEkfRos::publishMarkers(const std_msgs::Header& header, const PipelineOutput& out, const BaseEstimate& base)
 {
   const NoveltyMappingParams& m = pipeline_->params().mapping;
   const auto& stats = pipeline_->anchorStatistics();
@@ -444,11 +548,11 @@ void NoveltyEkfRos::publishMarkers(const std_msgs::Header& header, const Pipelin
     array.markers.push_back(*lines);
   }
 
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(out.covariance.topLeftCorner<2, 2>());
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(base.covariance.topLeftCorner<2, 2>());
   const Eigen::Vector2d l = eig.eigenvalues().cwiseMax(1e-12);
   const Eigen::Vector2d major = eig.eigenvectors().col(1);
   auto ellipse = make("covariance", 0, visualization_msgs::Marker::CYLINDER);
-  ellipse.pose.position = point(out.state[0], out.state[1], 0.01);
+  ellipse.pose.position = point(base.position.x(), base.position.y(), 0.01);
   tf2::Quaternion q;
   q.setRPY(0, 0, std::atan2(major.y(), major.x()));
   ellipse.pose.orientation = tf2::toMsg(q);
@@ -495,51 +599,18 @@ void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped
 void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  PipelineParams p = pipeline_->params();
   try
   {
-    p.mode = parseFilterMode(cfg.mode);
-    p.mapping.score_nominal = cfg.score_nominal;
-    p.mapping.score_saturation = cfg.score_saturation;
-    p.mapping.variance_min = cfg.variance_min;
-    p.mapping.variance_max = cfg.variance_max;
-    p.mapping.bias_slope = cfg.bias_slope;
-    p.mapping.bias_offset = cfg.bias_offset;
-    p.mapping.bias_max = cfg.bias_max;
-    p.mapping.score_smoothing = cfg.score_smoothing;
-    p.static_variance = cfg.static_variance;
-    p.static_bias = cfg.static_bias;
-    p.ekf.accel_noise_density = cfg.accel_noise_density;
-    p.ekf.gate_threshold = cfg.gate_threshold;
-    p.ekf.robust_threshold = cfg.robust_threshold;
-    p.recovery_timeout = cfg.recovery_timeout;
-    pipeline_->setParams(p);
+    // The server clamps nothing (the .cfg has no ranges): out-of-range values reach the
+    // core's validation, which refuses the whole request with a message.
+    pipeline_->setParams(fromReconfigure(cfg, pipeline_->params()));
   }
   catch (const ConfigError& e)
   {
-    ROS_ERROR("uwb_novelty_ekf: reconfiguration refused: %s", e.what());
+    ROS_ERROR("uwb_novelty_ekf: reconfiguration refused, nothing changed: %s", e.what());
   }
   // Report back what is in force (unchanged where the request was refused).
-  reportParams(cfg, pipeline_->params());
-}
-
-void NoveltyEkfRos::reportParams(NoveltyEkfConfig& cfg, const PipelineParams& now)
-{
-  cfg.mode = toString(now.mode);
-  cfg.score_nominal = now.mapping.score_nominal;
-  cfg.score_saturation = now.mapping.score_saturation;
-  cfg.variance_min = now.mapping.variance_min;
-  cfg.variance_max = now.mapping.variance_max;
-  cfg.bias_slope = now.mapping.bias_slope;
-  cfg.bias_offset = now.mapping.bias_offset;
-  cfg.bias_max = now.mapping.bias_max;
-  cfg.score_smoothing = now.mapping.score_smoothing;
-  cfg.static_variance = now.static_variance;
-  cfg.static_bias = now.static_bias;
-  cfg.accel_noise_density = now.ekf.accel_noise_density;
-  cfg.gate_threshold = now.ekf.gate_threshold;
-  cfg.robust_threshold = now.ekf.robust_threshold;
-  cfg.recovery_timeout = now.recovery_timeout;
+  toReconfigure(pipeline_->params(), cfg);
 }
 
 void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat)
@@ -558,12 +629,22 @@ void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& 
     stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "model not usable: " + model_error_);
   if (c.divergence_resets > divergences_reported_)
     stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "filter diverged and was reset");
+  if (!odom_problem_.empty())
+    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::WARN, odom_problem_);
   divergences_reported_ = c.divergence_resets;
   stat.add("initialised", pipeline_->initialised());
   stat.add("mode", toString(pipeline_->params().mode));
   stat.add("model loaded", pipeline_->hasModel());
   stat.add("model", config_.model.empty() ? "(none)" : config_.model);
   stat.add("seconds since last message", silence);
+  stat.add("tf", config_.world_frame + " -> " + (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame));
+  stat.add("heading known (from odometry)", heading_known_);
+  stat.add("lever arm applied", lever_arm_applied_);
+  stat.add("odom transform at the ranges' stamp", odom_at_stamp_);
+  stat.add("odom transform: latest used (within odom_max_age)", odom_latest_used_);
+  stat.add("odom transform missing (tf not published)", odom_missing_);
+  if (config_.node.input_type == "range")
+    stat.add("ranges outside [min_range, max_range]", ranges_outside_limits_);
   stat.add("mean NIS (since last report)", nis_count_ ? nis_sum_ / static_cast<double>(nis_count_) : 0.0);
   nis_sum_ = 0.0;
   nis_count_ = 0;

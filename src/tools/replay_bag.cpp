@@ -3,17 +3,20 @@
 //
 //   replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]
 //              [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]
-//              [--set KEY=VALUE ...] [--topic /uwb/ranges] [--least-squares] [--quiet]
+//              [--set KEY=VALUE ...] [--topic /uwb/ranges] [--odom-topic /odom | --no-odom]
+//              [--least-squares] [--quiet]
 #include "uwb_novelty_ekf/config_file.h"
 #include "uwb_novelty_ekf/least_squares_fix.h"
 #include "uwb_novelty_ekf/errors.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
 
+#include <nav_msgs/Odometry.h>
 #include <opencv2/core/utility.hpp>
 #include <rosbag/bag.h>
 #include <rosbag/view.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <memory>
@@ -27,12 +30,18 @@ using namespace uwb_novelty_ekf;
 const char* kUsage =
     "usage: replay_bag --bag IN.bag --config CFG.yaml [--mode static|novelty_cov|novelty_full]\n"
     "                  [--model PATH.onnx] --output OUT.csv [--novelty-output NOVELTY.csv]\n"
-    "                  [--set KEY=VALUE ...] [--topic /uwb/ranges] [--least-squares] [--quiet]\n"
+    "                  [--set KEY=VALUE ...] [--topic /uwb/ranges] [--odom-topic /odom | --no-odom]\n"
+    "                  [--least-squares] [--quiet]\n"
     "\n"
     "Runs the nodelet's filter over every UwbRanges message of the bag (no real-time\n"
     "playback). OUT.csv: one row per message, after it was processed:\n"
-    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets   (NaN until the filter is initialised;\n"
-    "  resets: initialisations and resets so far, so a jump can be told from a reset)\n"
+    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw   (NaN until the filter is initialised;\n"
+    "  resets: initialisations and resets so far, so a jump can be told from a reset;\n"
+    "  yaw: the base's heading in the world frame, NaN while unknown)\n"
+    "x, y, vx, vy are the base's, as the nodelet publishes them: when the bag has wheel\n"
+    "odometry (nav_msgs/Odometry on --odom-topic, default /odom; --no-odom ignores it),\n"
+    "its heading turns the configuration's tag_offset (the lever arm, e.g.\n"
+    "--set tag_offset=[0.3,0]) as in the nodelet; without it, they are the tag's.\n"
     "NOVELTY.csv: one row per range: stamp,anchor_id,range,reconstructed,score,variance,\n"
     "  bias,nis,used,rejection,innovation,down_weighted,effective_score\n"
     "--set overrides a configuration key (e.g. --set gate_threshold=9); --mode and --model\n"
@@ -43,9 +52,9 @@ const char* kUsage =
 
 struct Options
 {
-  std::string bag, config, mode, model, output, novelty_output, topic = "/uwb/ranges";
+  std::string bag, config, mode, model, output, novelty_output, topic = "/uwb/ranges", odom_topic = "/odom";
   std::vector<std::pair<std::string, std::string>> overrides;
-  bool quiet = false, least_squares = false;
+  bool quiet = false, least_squares = false, no_odom = false;
 };
 
 [[noreturn]] void fail(const std::string& why, int code = 2)
@@ -67,9 +76,9 @@ Options parse(int argc, char** argv)
       std::cout << kUsage;
       std::exit(0);
     }
-    if (a == "--quiet" || a == "--least-squares")
+    if (a == "--quiet" || a == "--least-squares" || a == "--no-odom")
     {
-      (a == "--quiet" ? o.quiet : o.least_squares) = true;
+      (a == "--quiet" ? o.quiet : a == "--no-odom" ? o.no_odom : o.least_squares) = true;
       continue;
     }
     if (i + 1 >= argc)
@@ -82,6 +91,7 @@ Options parse(int argc, char** argv)
     else if (a == "--output") o.output = v;
     else if (a == "--novelty-output") o.novelty_output = v;
     else if (a == "--topic") o.topic = v;
+    else if (a == "--odom-topic") o.odom_topic = v;
     else if (a == "--set")
     {
       const std::size_t eq = v.find('=');
@@ -117,6 +127,8 @@ int main(int argc, char** argv)
 
   std::unique_ptr<NoveltyPipeline> pipeline;
   std::unique_ptr<LeastSquaresFix> least_squares;
+  std::unique_ptr<BaseFrameEstimator> base;
+  double odom_max_age = 0.0;
   try
   {
     Config cfg = loadConfigFile(opt.config);
@@ -143,6 +155,8 @@ int main(int argc, char** argv)
     if (opt.least_squares)
       least_squares = std::make_unique<LeastSquaresFix>(AnchorSet(cfg.anchors), cfg.params);
     pipeline = std::make_unique<NoveltyPipeline>(makePipeline(cfg));
+    base = std::make_unique<BaseFrameEstimator>(cfg.base);
+    odom_max_age = cfg.node.odom_max_age;
   }
   catch (const std::exception& e)
   {
@@ -161,9 +175,23 @@ int main(int argc, char** argv)
   rosbag::View view(bag, rosbag::TopicQuery(opt.topic));
   if (view.size() == 0)
     fail(opt.bag + ": no messages on " + opt.topic, 1);
+  // The robot's odometry, read first: the nodelet gets it from tf at each range's stamp,
+  // interpolated; so does this tool, from the whole track.
+  OdometryTrack odometry;
+  if (!opt.no_odom && !opt.least_squares)
+    for (const rosbag::MessageInstance& m : rosbag::View(bag, rosbag::TopicQuery(opt.odom_topic)))
+      if (const nav_msgs::Odometry::ConstPtr o = m.instantiate<nav_msgs::Odometry>())
+      {
+        const auto& q = o->pose.pose.orientation;
+        const double yaw = std::atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+        odometry.add(o->header.stamp.toSec(), Pose2D{o->pose.pose.position.x, o->pose.pose.position.y, yaw});
+      }
+  if (!opt.quiet && !odometry.empty())
+    std::fprintf(stderr, "replay_bag: heading from %zu odometry messages on %s\n", odometry.size(),
+                 opt.odom_topic.c_str());
 
   File out(opt.output);
-  std::fputs("stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets\n", out.f);
+  std::fputs("stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw\n", out.f);
   std::unique_ptr<File> novelty;
   if (!opt.novelty_output.empty())
   {
@@ -193,10 +221,10 @@ int main(int argc, char** argv)
     {
       const TrilaterationResult& f = least_squares->process(stamp, ranges);
       if (f.ok)
-        std::fprintf(out.f, "%.6f,%.6f,%.6f,nan,nan,%.9g,%.9g,%.9g,0\n", stamp, f.position.x(), f.position.y(),
+        std::fprintf(out.f, "%.6f,%.6f,%.6f,nan,nan,%.9g,%.9g,%.9g,0,nan\n", stamp, f.position.x(), f.position.y(),
                      f.covariance(0, 0), f.covariance(0, 1), f.covariance(1, 1));
       else
-        std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,0\n", stamp);
+        std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,0,nan\n", stamp);
       ++messages;
       last_stamp = stamp;
       if (messages == 1)
@@ -207,11 +235,24 @@ int main(int argc, char** argv)
     const PipelineCounters& c = pipeline->counters();
     const unsigned long long resets =
         c.initialisations + c.time_jump_resets + c.divergence_resets + c.recovery_resets + c.internal_errors;
+    if (o.reset_by_time_jump || o.reset_by_divergence)
+      base->reset();  // as the nodelet does
     if (o.initialised)
-      std::fprintf(out.f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%llu\n", stamp, o.state[0], o.state[1], o.state[2],
-                   o.state[3], o.covariance(0, 0), o.covariance(0, 1), o.covariance(1, 1), resets);
+    {
+      std::optional<Pose2D> odom_base;
+      double odom_stamp = stamp;
+      if (const auto pose = odometry.at(stamp, odom_max_age))
+      {
+        odom_base = pose->first;
+        odom_stamp = pose->second;
+      }
+      const BaseEstimate& b = base->update(stamp, o.state, o.covariance, odom_base, odom_stamp);
+      std::fprintf(out.f, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%llu,%.6f\n", stamp, b.position.x(),
+                   b.position.y(), b.velocity.x(), b.velocity.y(), b.covariance(0, 0), b.covariance(0, 1),
+                   b.covariance(1, 1), resets, b.heading_known ? b.yaw : std::nan(""));
+    }
     else
-      std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,%llu\n", stamp, resets);
+      std::fprintf(out.f, "%.6f,nan,nan,nan,nan,nan,nan,nan,%llu,nan\n", stamp, resets);
     if (novelty)
       for (const RangeOutcome& r : o.ranges)
         std::fprintf(novelty->f, "%.6f,%s,%.6f,%.6f,%.6g,%.6g,%.6f,%.6g,%d,%s,%.6g,%d,%.6g\n", stamp, r.anchor_id.c_str(),

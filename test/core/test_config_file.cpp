@@ -52,7 +52,54 @@ TEST(ConfigFile, DefaultsWhenKeysAreAbsent)
   EXPECT_DOUBLE_EQ(c.params.mapping.bias_slope, 0.885);
   EXPECT_DOUBLE_EQ(c.params.ekf.gate_threshold, defaults.ekf.gate_threshold);
   EXPECT_TRUE(c.model.empty());
-  EXPECT_TRUE(c.odom_frame.empty());
+  EXPECT_EQ(c.odom_frame, "odom");  // REP-105: world -> odom by default
+  EXPECT_EQ(c.base.tag_offset, Eigen::Vector2d::Zero());
+  EXPECT_EQ(c.node.input_type, "uwb_ranges");
+}
+
+TEST(ConfigFile, EveryScalarParameterIsReadAndBoundedByItsTable)
+{
+  // The table is what dynamic_reconfigure's ranges are made of: each bound itself is
+  // accepted, anything beyond it refused with a message naming the key.
+  for (const ScalarParameter& p : scalarParameters())
+  {
+    SCOPED_TRACE(p.key);
+    const std::string key = p.key;
+    // score_saturation must stay above score_nominal, variance_max above variance_min.
+    std::string context;
+    if (key == "score_saturation")
+      context = "score_nominal: 0\n";
+    if (key == "score_nominal")
+      context = "score_saturation: 1e6\n";
+    if (key == "variance_max")
+      context = "variance_min: 1e-9\n";
+    if (key == "variance_min")
+      context = "variance_max: 1e6\n";
+    auto parse = [&](double v) {
+      char text[64];
+      std::snprintf(text, sizeof text, "%s: %.17g\n", p.key, v);
+      return parseConfig(kAnchors + context + text, "cfg.yaml", "/base");
+    };
+    const double lo = (key == "score_saturation") ? std::nextafter(p.min, p.max) : p.min;
+    const double hi = (key == "score_nominal") ? std::nextafter(p.max, p.min) : p.max;
+    EXPECT_DOUBLE_EQ(p.get(parse(lo).params), lo);
+    EXPECT_DOUBLE_EQ(p.get(parse(hi).params), hi);
+    for (double outside : {p.min - std::max(1.0, std::abs(p.min)), p.max + std::max(1.0, std::abs(p.max))})
+    {
+      try
+      {
+        parse(outside);
+        ADD_FAILURE() << "accepted " << outside;
+      }
+      catch (const ConfigError& e)
+      {
+        EXPECT_NE(std::string(e.what()).find(key + ": must be in ["), std::string::npos) << e.what();
+      }
+    }
+  }
+  EXPECT_EQ(findScalarParameter("no_such_key"), nullptr);
+  ASSERT_NE(findScalarParameter("accel_noise_density"), nullptr);
+  EXPECT_DOUBLE_EQ(findScalarParameter("accel_noise_density")->max, 1e6);
 }
 
 TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
@@ -62,7 +109,8 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
                                    "variance_min: 0.002\nvariance_max: 0.2\nbias_slope: 1.0\nbias_offset: 0.05\n"
                                    "bias_max: 0.4\nstatic_variance: 0.02\naccel_noise_density: 2\ngate_threshold: 16\n"
                                    "max_range: 30\ntime_jump_reset: 2\ninit_window: 0.5\ninit_velocity_stddev: 0.3\n"
-                                   "divergence_variance: 50\nodom_frame: odom\ntag_height: 0.25\n"
+                                   "divergence_variance: 50\nodom_frame: wheel_odom\ntag_height: 0.25\n"
+                                   "tag_offset: [0.3, 0.1, 0.2]\ninput_type: range\nodom_max_age: 0.5\n"
                                    "require_model: true\npublish_tf: false\nanchors_from_tf: true\nanchor_timeout: 3\n"
                                    "input_timeout: 0.5\ninput_error_timeout: 4\ntrail_length: 10\n",
                                "cfg.yaml", "/base");
@@ -83,8 +131,11 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
   EXPECT_DOUBLE_EQ(c.params.init_window, 0.5);
   EXPECT_DOUBLE_EQ(c.params.init_velocity_stddev, 0.3);
   EXPECT_DOUBLE_EQ(c.params.divergence_variance, 50.0);
-  EXPECT_EQ(c.odom_frame, "odom");
+  EXPECT_EQ(c.odom_frame, "wheel_odom");
   EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
+  EXPECT_EQ(c.base.tag_offset, Eigen::Vector2d(0.3, 0.1));
+  EXPECT_EQ(c.node.input_type, "range");
+  EXPECT_DOUBLE_EQ(c.node.odom_max_age, 0.5);
   EXPECT_TRUE(c.node.require_model);
   EXPECT_FALSE(c.node.publish_tf);
   EXPECT_TRUE(c.node.anchors_from_tf);

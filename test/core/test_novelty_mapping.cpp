@@ -1,5 +1,6 @@
 #include "uwb_novelty_ekf/errors.h"
 #include "uwb_novelty_ekf/novelty_mapping.h"
+#include "uwb_novelty_ekf/pipeline.h"
 
 #include <gtest/gtest.h>
 
@@ -56,8 +57,8 @@ TEST(BiasMapping, PaperCoefficients)
 TEST(MappingParams, ValidationNamesTheParameter)
 {
   auto errorFor = [](auto mutate) {
-    NoveltyMappingParams p;
-    mutate(p);
+    PipelineParams p;
+    mutate(p.mapping);
     try
     {
       p.validate();

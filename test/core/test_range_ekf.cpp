@@ -1,3 +1,4 @@
+#include "uwb_novelty_ekf/pipeline.h"
 #include "uwb_novelty_ekf/range_ekf.h"
 #include "uwb_novelty_ekf/errors.h"
 
@@ -236,9 +237,10 @@ TEST(RangeEkf, RobustWeightingLeavesConsistentRangesAlone)
 
 TEST(RangeEkf, RobustThresholdIsValidated)
 {
-  EkfParams p = params();
-  p.robust_threshold = -1.0;
+  PipelineParams p;
+  p.ekf = params();
+  p.ekf.robust_threshold = -1.0;
   EXPECT_THROW(p.validate(), ConfigError);
-  p.robust_threshold = std::numeric_limits<double>::quiet_NaN();
+  p.ekf.robust_threshold = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THROW(p.validate(), ConfigError);
 }

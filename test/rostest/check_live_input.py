@@ -15,6 +15,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 
+from rostest_support import wait_for_subscriber
 from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 NS = "/live"
@@ -34,10 +35,7 @@ class LiveInput(unittest.TestCase):
         rospy.Subscriber(NS + "/uwb/odometry", Odometry, lambda m: self.store(self.odom, m))
         rospy.Subscriber(NS + "/uwb/novelty", NoveltyScores, lambda m: self.store(self.novelty, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
-        deadline = rospy.Time.now() + rospy.Duration(20)
-        while self.pub.get_num_connections() == 0 and rospy.Time.now() < deadline:
-            rospy.sleep(0.1)
-        self.assertGreater(self.pub.get_num_connections(), 0, "the nodelet did not subscribe")
+        wait_for_subscriber(self, self.pub)
 
     def store(self, where, msg):
         with self.lock:

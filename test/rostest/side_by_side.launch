@@ -1,5 +1,6 @@
 <!-- Two filters on the same bag, side by side: novelty_full in /full, static in /static.
-     Included by the rostests; `kind` is nodelet (one manager) or node. -->
+     Included by the rostests; `kind` is nodelet (one manager) or node. The bag has no
+     odometry: odom_frame "" (tf world -> base directly). -->
 <launch>
   <arg name="kind" default="nodelet"/>
   <arg name="rate" default="5"/>
@@ -14,12 +15,14 @@
       <rosparam command="load" file="$(arg config)"/>
       <param name="model" value="$(arg model)"/>
       <param name="base_frame" value="full/base_link"/>
+      <param name="odom_frame" value=""/>
       <remap from="uwb/ranges" to="/uwb/ranges"/>
     </node>
     <node if="$(eval kind == 'node')" pkg="uwb_novelty_ekf" type="novelty_ekf_node" name="novelty_ekf" output="screen">
       <rosparam command="load" file="$(arg config)"/>
       <param name="model" value="$(arg model)"/>
       <param name="base_frame" value="full/base_link"/>
+      <param name="odom_frame" value=""/>
       <remap from="uwb/ranges" to="/uwb/ranges"/>
     </node>
   </group>
@@ -30,6 +33,7 @@
       <param name="model" value="$(arg model)"/>
       <param name="mode" value="static"/>
       <param name="base_frame" value="static/base_link"/>
+      <param name="odom_frame" value=""/>
       <remap from="uwb/ranges" to="/uwb/ranges"/>
     </node>
     <node if="$(eval kind == 'node')" pkg="uwb_novelty_ekf" type="novelty_ekf_node" name="novelty_ekf" output="screen">
@@ -37,6 +41,7 @@
       <param name="model" value="$(arg model)"/>
       <param name="mode" value="static"/>
       <param name="base_frame" value="static/base_link"/>
+      <param name="odom_frame" value=""/>
       <remap from="uwb/ranges" to="/uwb/ranges"/>
     </node>
   </group>

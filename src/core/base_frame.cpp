@@ -1,0 +1,209 @@
+#include "uwb_novelty_ekf/base_frame.h"
+
+#include "uwb_novelty_ekf/errors.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+// A new fit sample once the tag has moved this far in the odom frame: a robot standing
+// still adds nothing to the fit, and must not push the moving part out of the window.
+constexpr double kSampleSpacing = 0.1;  // m
+// Successive samples 0.1 m apart are far from independent (the filter's error is
+// correlated over metres of path): the fit's variance assumes one independent sample
+// in this many.
+constexpr double kCorrelatedSamples = 10.0;
+}  // namespace
+
+Eigen::Vector2d rotate(double yaw, const Eigen::Vector2d& a)
+{
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  return {c * a.x() - s * a.y(), s * a.x() + c * a.y()};
+}
+
+double wrapAngle(double a)
+{
+  a = std::remainder(a, 2.0 * M_PI);
+  return a <= -M_PI ? a + 2.0 * M_PI : a;
+}
+
+void OdometryTrack::add(double stamp, const Pose2D& pose)
+{
+  if (!std::isfinite(stamp) || (!stamps_.empty() && stamp < stamps_.back()))
+    return;
+  stamps_.push_back(stamp);
+  poses_.push_back(pose);
+}
+
+std::optional<std::pair<Pose2D, double>> OdometryTrack::at(double stamp, double max_age) const
+{
+  if (stamps_.empty() || stamp < stamps_.front())
+    return std::nullopt;
+  if (stamp >= stamps_.back())
+  {
+    if (stamp - stamps_.back() > max_age)
+      return std::nullopt;
+    return std::make_pair(poses_.back(), stamps_.back());
+  }
+  const std::size_t i = static_cast<std::size_t>(std::upper_bound(stamps_.begin(), stamps_.end(), stamp) - stamps_.begin());
+  const Pose2D& a = poses_[i - 1];
+  const Pose2D& b = poses_[i];
+  const double span = stamps_[i] - stamps_[i - 1];
+  const double f = span > 0.0 ? (stamp - stamps_[i - 1]) / span : 0.0;
+  Pose2D p{a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), wrapAngle(a.yaw + f * wrapAngle(b.yaw - a.yaw))};
+  return std::make_pair(p, stamp);
+}
+
+void BaseFrameParams::validate() const
+{
+  if (!tag_offset.allFinite() || tag_offset.norm() > 100.0)
+    throw ConfigError("tag_offset: must be finite and within 100 m of the base");
+  if (!std::isfinite(alignment_path_length) || !(alignment_path_length > 0.0))
+    throw ConfigError("alignment_path_length: must be > 0 m");
+  if (!std::isfinite(alignment_min_spread) || !(alignment_min_spread > 0.0))
+    throw ConfigError("alignment_min_spread: must be > 0 m");
+  if (!std::isfinite(alignment_max_stddev) || !(alignment_max_stddev > 0.0))
+    throw ConfigError("alignment_max_stddev: must be > 0 rad");
+  if (!std::isfinite(alignment_max_variance) || !(alignment_max_variance > 0.0))
+    throw ConfigError("alignment_max_variance: must be > 0 m^2");
+}
+
+BaseFrameEstimator::BaseFrameEstimator(const BaseFrameParams& params) : params_(params)
+{
+  params_.validate();
+}
+
+void BaseFrameEstimator::reset()
+{
+  samples_.clear();
+  has_fit_ = fit_trusted_ = false;
+  fit_yaw_ = fit_variance_ = 0.0;
+  has_last_odom_ = false;
+  yaw_rate_ = 0.0;
+}
+
+const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector4d& tag_state,
+                                               const Eigen::Matrix4d& tag_covariance,
+                                               const std::optional<Pose2D>& odom_base, double odom_stamp)
+{
+  BaseEstimate& out = out_;
+  out = BaseEstimate{};
+  out.stamp = stamp;
+  out.covariance = tag_covariance;
+  Eigen::Vector2d tag = tag_state.head<2>();
+  const Eigen::Vector2d tag_velocity = tag_state.tail<2>();
+  out.velocity = tag_velocity;
+  out.has_odom = odom_base.has_value();
+  if (!odom_base)
+  {
+    out.position = tag;
+    return out;
+  }
+  tag += tag_velocity * (odom_stamp - stamp);  // to odometry's instant (no-op when equal)
+
+  const Pose2D& ob = *odom_base;
+  if (has_last_odom_ && odom_stamp > last_odom_stamp_)
+    yaw_rate_ = wrapAngle(ob.yaw - last_odom_yaw_) / (odom_stamp - last_odom_stamp_);
+  else if (has_last_odom_ && odom_stamp < last_odom_stamp_)
+    reset();  // odometry went back in time: a restarted robot or a looping bag
+  if (!has_last_odom_ || odom_stamp != last_odom_stamp_)
+  {
+    last_odom_yaw_ = ob.yaw;
+    last_odom_stamp_ = odom_stamp;
+    has_last_odom_ = true;
+  }
+  const Eigen::Vector2d offset_in_odom = rotate(ob.yaw, params_.tag_offset);
+  addSample(tag, Eigen::Vector2d(ob.x, ob.y) + offset_in_odom, tag_covariance(0, 0) + tag_covariance(1, 1));
+
+  const double offset_yaw = has_fit_ ? fit_yaw_ : 0.0;
+  out.heading_known = fit_trusted_;
+  out.yaw_rate = yaw_rate_;
+  Eigen::Vector2d base = tag;
+  if (fit_trusted_)
+  {
+    out.yaw = wrapAngle(offset_yaw + ob.yaw);
+    out.yaw_variance = fit_variance_;
+    const Eigen::Vector2d arm = rotate(out.yaw, params_.tag_offset);  // tag - base, world frame
+    base = tag - arm;
+    // v_tag = v_base + omega x arm
+    out.velocity = tag_velocity - yaw_rate_ * Eigen::Vector2d(-arm.y(), arm.x());
+    // The heading's uncertainty moves the base around the tag: d(base)/d(yaw) = -(z x arm).
+    const Eigen::Vector2d d_base(arm.y(), -arm.x());
+    out.covariance.topLeftCorner<2, 2>() += d_base * d_base.transpose() * fit_variance_;
+    out.lever_arm_applied = params_.tag_offset.squaredNorm() > 0.0;
+  }
+  out.position = base;
+  // world -> odom: the rotation offset_yaw, and the translation that maps odom's base
+  // position onto the estimate.
+  out.world_to_odom.yaw = offset_yaw;
+  const Eigen::Vector2d t = base - rotate(offset_yaw, Eigen::Vector2d(ob.x, ob.y));
+  out.world_to_odom.x = t.x();
+  out.world_to_odom.y = t.y();
+  out.position += tag_velocity * (stamp - odom_stamp);  // back to the ranges' stamp
+  return out;
+}
+
+void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Vector2d& odom, double position_variance)
+{
+  if (!(position_variance <= params_.alignment_max_variance) || !world.allFinite() || !odom.allFinite())
+    return;
+  const double step = samples_.empty() ? 0.0 : (odom - samples_.back().odom).norm();
+  if (!samples_.empty() && step < kSampleSpacing)
+    return;
+  const double path = samples_.empty() ? 0.0 : samples_.back().path + step;
+  samples_.push_back({path, world, odom});
+  while (path - samples_.front().path > params_.alignment_path_length)
+    samples_.pop_front();
+  fit();
+}
+
+void BaseFrameEstimator::fit()
+{
+  // The rotation (about the centroids) that best maps the odom-frame path onto the world
+  // path: 2D Procrustes, atan2 of the summed cross and dot products.
+  if (samples_.size() < 3)
+  {
+    fit_trusted_ = false;
+    return;
+  }
+  Eigen::Vector2d mean_w = Eigen::Vector2d::Zero(), mean_o = Eigen::Vector2d::Zero();
+  for (const Sample& s : samples_)
+  {
+    mean_w += s.world;
+    mean_o += s.odom;
+  }
+  const double n = static_cast<double>(samples_.size());
+  mean_w /= n;
+  mean_o /= n;
+  double dot = 0.0, cross = 0.0, spread2 = 0.0;
+  for (const Sample& s : samples_)
+  {
+    const Eigen::Vector2d o = s.odom - mean_o, w = s.world - mean_w;
+    dot += o.dot(w);
+    cross += o.x() * w.y() - o.y() * w.x();
+    spread2 += o.squaredNorm();
+  }
+  if (!(spread2 > 0.0))
+  {
+    fit_trusted_ = false;
+    return;
+  }
+  const double yaw = std::atan2(cross, dot);
+  double residual2 = 0.0;
+  for (const Sample& s : samples_)
+    residual2 += (s.world - mean_w - rotate(yaw, s.odom - mean_o)).squaredNorm();
+  // Per-axis residual variance over the path's moment of inertia, inflated for the
+  // samples' correlation; floored at the filter's own noise (a perfect fit of three
+  // samples is not a certain heading).
+  const double axis_variance = std::max(residual2 / (2.0 * std::max(n - 1.0, 1.0)), 1e-4);
+  fit_yaw_ = yaw;
+  fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
+  has_fit_ = true;
+  fit_trusted_ = std::sqrt(spread2 / n) >= params_.alignment_min_spread &&
+                 std::sqrt(fit_variance_) <= params_.alignment_max_stddev;
+}
+}  // namespace uwb_novelty_ekf

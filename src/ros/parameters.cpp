@@ -1,0 +1,152 @@
+#include "uwb_novelty_ekf/ros/parameters.h"
+
+#include "uwb_novelty_ekf/errors.h"
+
+#include <ros/package.h>
+
+#include <cstdio>
+#include <set>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+// Read from the node's private namespace by the libraries the ROS layer uses, not by us.
+const std::set<std::string> kLibraryParameters = {
+    "diagnostic_period",  // diagnostic_updater::Updater
+};
+constexpr char kPackageScheme[] = "package://";
+
+std::string yamlQuoted(const std::string& s)
+{
+  std::string out = "\"";
+  for (char c : s)
+    out += (c == '"' || c == '\\') ? std::string("\\") + c : std::string(1, c);
+  return out + "\"";
+}
+
+/// A parameter-server value as YAML text, for the core's configuration parser.
+std::string toYaml(XmlRpc::XmlRpcValue& v)
+{
+  switch (v.getType())
+  {
+    case XmlRpc::XmlRpcValue::TypeBoolean: return static_cast<bool>(v) ? "true" : "false";
+    case XmlRpc::XmlRpcValue::TypeInt: return std::to_string(static_cast<int>(v));
+    case XmlRpc::XmlRpcValue::TypeDouble:
+    {
+      char buf[40];
+      std::snprintf(buf, sizeof(buf), "%.17g", static_cast<double>(v));
+      std::string s = buf;
+      if (s.find_first_of(".eEn") == std::string::npos)
+        s += ".0";
+      return s;
+    }
+    case XmlRpc::XmlRpcValue::TypeString: return yamlQuoted(static_cast<std::string>(v));
+    case XmlRpc::XmlRpcValue::TypeArray:
+    {
+      std::string s = "[";
+      for (int i = 0; i < v.size(); ++i)
+        s += (i ? ", " : "") + toYaml(v[i]);
+      return s + "]";
+    }
+    case XmlRpc::XmlRpcValue::TypeStruct:
+    {
+      std::string s = "{";
+      bool first = true;
+      for (auto& member : v)
+      {
+        s += (first ? "" : ", ") + member.first + ": " + toYaml(member.second);
+        first = false;
+      }
+      return s + "}";
+    }
+    default: return "null";
+  }
+}
+
+using DoubleParam = NoveltyEkfConfig::ParamDescription<double>;
+
+/// The core's entry of a numeric .cfg parameter; a .cfg entry without one is a
+/// programming error that the parameter gtest catches.
+const ScalarParameter& coreParameter(const std::string& name)
+{
+  const ScalarParameter* p = findScalarParameter(name);
+  if (!p)
+    throw std::logic_error("cfg/NoveltyEkf.cfg: '" + name + "' is not a scalar parameter of the core");
+  return *p;
+}
+
+template <typename F>
+void forEachNumber(F&& f)
+{
+  for (const auto& d : NoveltyEkfConfig::__getParamDescriptions__())
+    if (const auto number = boost::dynamic_pointer_cast<const DoubleParam>(d))
+      f(*number, coreParameter(number->name));
+}
+}  // namespace
+
+std::string resolveModelPath(const std::string& path, const std::string& parameter)
+{
+  if (path.empty() || path.front() == '/')
+    return path;
+  if (path.rfind(kPackageScheme, 0) == 0)
+  {
+    const std::string rest = path.substr(sizeof(kPackageScheme) - 1);
+    const std::size_t slash = rest.find('/');
+    if (slash == std::string::npos || slash == 0 || slash + 1 == rest.size())
+      throw ConfigError(parameter + ": '" + path + "' is not package://PACKAGE/PATH");
+    const std::string package = rest.substr(0, slash);
+    const std::string folder = ros::package::getPath(package);
+    if (folder.empty())
+      throw ConfigError(parameter + ": '" + path + "': package '" + package + "' not found (ROS_PACKAGE_PATH)");
+    return folder + rest.substr(slash);
+  }
+  throw ConfigError(parameter + ": '" + path +
+                    "' is a relative path, which would resolve against the nodelet manager's working "
+                    "directory: give an absolute path or package://PACKAGE/PATH (launch files: $(find PACKAGE)/PATH)");
+}
+
+Config readParameters(const ros::NodeHandle& private_nh)
+{
+  XmlRpc::XmlRpcValue params;
+  std::string yaml, model;
+  const std::string ns = private_nh.getNamespace();
+  if (private_nh.getParam(ns, params) && params.getType() == XmlRpc::XmlRpcValue::TypeStruct)
+    for (auto& [key, value] : params)
+    {
+      if (kLibraryParameters.count(key))
+        continue;
+      if (key == "model")
+      {
+        if (value.getType() != XmlRpc::XmlRpcValue::TypeString)
+          throw ConfigError(private_nh.resolveName(key) + ": expected a path (string)");
+        model = resolveModelPath(static_cast<std::string>(value), private_nh.resolveName(key));
+        continue;
+      }
+      yaml += key + ": " + toYaml(value) + "\n";
+    }
+  if (!model.empty())
+    yaml += "model: " + yamlQuoted(model) + "\n";
+  return parseConfig(yaml, "parameters of " + ns, "/");
+}
+
+NoveltyEkfConfig reconfigureBound(bool maximum)
+{
+  NoveltyEkfConfig bound = maximum ? NoveltyEkfConfig::__getMax__() : NoveltyEkfConfig::__getMin__();
+  forEachNumber([&](const DoubleParam& d, const ScalarParameter& p) { bound.*(d.field) = maximum ? p.max : p.min; });
+  return bound;
+}
+
+void toReconfigure(const PipelineParams& params, NoveltyEkfConfig& cfg)
+{
+  cfg.mode = toString(params.mode);
+  forEachNumber([&](const DoubleParam& d, const ScalarParameter& p) { cfg.*(d.field) = p.get(params); });
+}
+
+PipelineParams fromReconfigure(const NoveltyEkfConfig& cfg, PipelineParams params)
+{
+  params.mode = parseFilterMode(cfg.mode);
+  forEachNumber([&](const DoubleParam& d, const ScalarParameter& p) { p.field(params) = cfg.*(d.field); });
+  return params;
+}
+}  // namespace uwb_novelty_ekf

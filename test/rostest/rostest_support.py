@@ -1,0 +1,56 @@
+"""Shared by the rostest checkers (imported from their own folder): the simulated site,
+range messages, and waiting for the nodelet."""
+import threading
+
+import numpy as np
+import rospy
+import yaml
+
+from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
+
+
+class Site:
+    """The anchors of a configuration file, with the antenna delays (anchor_bias) of the
+    model's calibration when `model` is given: ranges that carry them are nominal."""
+
+    def __init__(self, config_path, model_path=None):
+        cfg = yaml.safe_load(open(config_path))
+        self.config = cfg
+        self.tag_height = cfg.get("tag_height", 0.0)
+        bias = [0.0] * len(cfg["anchors"])
+        if model_path:
+            sidecar = yaml.safe_load(open(model_path.replace(".onnx", ".yaml")))
+            bias = sidecar.get("calibration", {}).get("anchor_bias", bias)
+        self.anchors = [(a["id"], np.array(a["position"], float), b) for a, b in zip(cfg["anchors"], bias)]
+        self.centre = np.mean([p[:2] for _, p, _ in self.anchors], axis=0)
+
+    def range(self, anchor, tag_xy, rng=None, noise=0.0):
+        anchor_id, p, bias = anchor
+        r = np.linalg.norm(np.array([tag_xy[0], tag_xy[1], self.tag_height]) - p) + bias
+        return float(r + (rng.normal(0.0, noise) if rng is not None and noise > 0 else 0.0))
+
+    def ranges(self, tag_xy, stamp, frame_id="uwb_tag", rng=None, noise=0.0):
+        msg = UwbRanges()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.ranges = [AnchorRange(anchor_id=a[0], range=self.range(a, tag_xy, rng, noise)) for a in self.anchors]
+        return msg
+
+
+class Recorder:
+    """Messages of several topics, appended under one lock."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+
+    def store(self, where, msg):
+        with self.lock:
+            where.append(msg)
+
+
+def wait_for_subscriber(test, publisher, seconds=20.0):
+    """Waits until the nodelet subscribed to `publisher`; fails the test otherwise."""
+    deadline = rospy.Time.now() + rospy.Duration(seconds)
+    while publisher.get_num_connections() == 0 and rospy.Time.now() < deadline:
+        rospy.sleep(0.1)
+    test.assertGreater(publisher.get_num_connections(), 0, "the nodelet did not subscribe to " + publisher.name)
