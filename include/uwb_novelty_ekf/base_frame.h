@@ -70,7 +70,8 @@ public:
 
   /// `tag_state` [x, y, vx, vy] and `tag_covariance`: the filter's estimate at `stamp`.
   /// `odom_base`: the base in the odom frame at `odom_stamp`, or nullopt without
-  /// odometry; when `odom_stamp` differs from `stamp` (the latest odometry is older than
+  /// odometry for this estimate (a heading known from odometry within the last second is
+  /// then extrapolated with its turn rate, its variance growing); when `odom_stamp` differs from `stamp` (the latest odometry is older than
   /// the ranges) the estimate is moved to `odom_stamp` with its velocity for the fit and
   /// world -> odom, so that both poses are of the same instant; `position` is of `stamp`.
   /// The result is valid until the next call.
@@ -90,6 +91,8 @@ private:
     double path;  // m of odom path before this sample
     Eigen::Vector2d world, odom;  // the tag: filter estimate, and odometry plus lever arm
   };
+  void recordOdometry(const Pose2D& odom_base, double odom_stamp, const Eigen::Vector4d& tag_state,
+                      const Eigen::Matrix4d& tag_covariance, double stamp);
   void addSample(const Eigen::Vector2d& world, const Eigen::Vector2d& odom, double position_variance);
   void fit();
 

@@ -17,6 +17,13 @@ constexpr double kSampleSpacing = 0.1;  // m
 // correlated over metres of path): the fit's variance assumes one independent sample
 // in this many.
 constexpr double kCorrelatedSamples = 10.0;
+// s: how long the last odometry heading is extrapolated when odometry misses estimates,
+// and the turn-rate uncertainty that grows its variance meanwhile.
+constexpr double kHeadingCoast = 1.0;
+constexpr double kCoastYawRateStddev = 0.5;  // rad/s
+// Once the heading is used, it stays used until the fit is this much worse than needed
+// to start: a heading that flickers would move the base by the lever arm each time.
+constexpr double kTrustHysteresis = 2.0;
 }  // namespace
 
 Eigen::Vector2d rotate(double yaw, const Eigen::Vector2d& a)
@@ -94,57 +101,71 @@ const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector
   out = BaseEstimate{};
   out.stamp = stamp;
   out.covariance = tag_covariance;
-  Eigen::Vector2d tag = tag_state.head<2>();
-  const Eigen::Vector2d tag_velocity = tag_state.tail<2>();
-  out.velocity = tag_velocity;
+  out.velocity = tag_state.tail<2>();
   out.has_odom = odom_base.has_value();
-  if (!odom_base)
+  if (odom_base)
+    recordOdometry(*odom_base, odom_stamp, tag_state, tag_covariance, stamp);
+  else
+    odom_stamp = stamp;
+  // The estimate at odometry's instant (no-op when equal), where the heading applies.
+  const Eigen::Vector2d shift = out.velocity * (odom_stamp - stamp);
+  Eigen::Vector2d base = tag_state.head<2>() + shift;
+  out.yaw_rate = has_last_odom_ ? yaw_rate_ : 0.0;
+  if (fit_trusted_ && odom_base)
   {
-    out.position = tag;
-    return out;
+    out.heading_known = true;
+    out.yaw = wrapAngle(fit_yaw_ + odom_base->yaw);
+    out.yaw_variance = fit_variance_;
   }
-  tag += tag_velocity * (odom_stamp - stamp);  // to odometry's instant (no-op when equal)
+  else if (fit_trusted_ && has_last_odom_ && stamp - last_odom_stamp_ <= kHeadingCoast)
+  {
+    // Odometry missed this estimate: coast on its last heading and turn rate for a
+    // moment rather than drop the lever arm (a 0.3 m jump) for one message.
+    const double dt = stamp - last_odom_stamp_;
+    out.heading_known = true;
+    out.yaw = wrapAngle(fit_yaw_ + last_odom_yaw_ + yaw_rate_ * dt);
+    out.yaw_variance = fit_variance_ + std::pow(kCoastYawRateStddev * dt, 2);
+  }
+  if (out.heading_known)
+  {
+    const Eigen::Vector2d arm = rotate(out.yaw, params_.tag_offset);  // tag - base, world frame
+    base -= arm;
+    // v_tag = v_base + omega x arm
+    out.velocity -= out.yaw_rate * Eigen::Vector2d(-arm.y(), arm.x());
+    // The heading's uncertainty moves the base around the tag: d(base)/d(yaw) = -(z x arm).
+    const Eigen::Vector2d d_base(arm.y(), -arm.x());
+    out.covariance.topLeftCorner<2, 2>() += d_base * d_base.transpose() * out.yaw_variance;
+    out.lever_arm_applied = params_.tag_offset.squaredNorm() > 0.0;
+  }
+  if (odom_base)
+  {
+    // world -> odom: the fitted rotation (0 until there is a fit), and the translation
+    // that maps odom's base position onto the estimate.
+    out.world_to_odom.yaw = has_fit_ ? fit_yaw_ : 0.0;
+    const Eigen::Vector2d t = base - rotate(out.world_to_odom.yaw, Eigen::Vector2d(odom_base->x, odom_base->y));
+    out.world_to_odom.x = t.x();
+    out.world_to_odom.y = t.y();
+  }
+  out.position = base - shift;  // back to the ranges' stamp
+  return out;
+}
 
-  const Pose2D& ob = *odom_base;
+void BaseFrameEstimator::recordOdometry(const Pose2D& odom_base, double odom_stamp, const Eigen::Vector4d& tag_state,
+                                        const Eigen::Matrix4d& tag_covariance, double stamp)
+{
   if (has_last_odom_ && odom_stamp > last_odom_stamp_)
-    yaw_rate_ = wrapAngle(ob.yaw - last_odom_yaw_) / (odom_stamp - last_odom_stamp_);
+    yaw_rate_ = wrapAngle(odom_base.yaw - last_odom_yaw_) / (odom_stamp - last_odom_stamp_);
   else if (has_last_odom_ && odom_stamp < last_odom_stamp_)
     reset();  // odometry went back in time: a restarted robot or a looping bag
   if (!has_last_odom_ || odom_stamp != last_odom_stamp_)
   {
-    last_odom_yaw_ = ob.yaw;
+    last_odom_yaw_ = odom_base.yaw;
     last_odom_stamp_ = odom_stamp;
     has_last_odom_ = true;
   }
-  const Eigen::Vector2d offset_in_odom = rotate(ob.yaw, params_.tag_offset);
-  addSample(tag, Eigen::Vector2d(ob.x, ob.y) + offset_in_odom, tag_covariance(0, 0) + tag_covariance(1, 1));
-
-  const double offset_yaw = has_fit_ ? fit_yaw_ : 0.0;
-  out.heading_known = fit_trusted_;
-  out.yaw_rate = yaw_rate_;
-  Eigen::Vector2d base = tag;
-  if (fit_trusted_)
-  {
-    out.yaw = wrapAngle(offset_yaw + ob.yaw);
-    out.yaw_variance = fit_variance_;
-    const Eigen::Vector2d arm = rotate(out.yaw, params_.tag_offset);  // tag - base, world frame
-    base = tag - arm;
-    // v_tag = v_base + omega x arm
-    out.velocity = tag_velocity - yaw_rate_ * Eigen::Vector2d(-arm.y(), arm.x());
-    // The heading's uncertainty moves the base around the tag: d(base)/d(yaw) = -(z x arm).
-    const Eigen::Vector2d d_base(arm.y(), -arm.x());
-    out.covariance.topLeftCorner<2, 2>() += d_base * d_base.transpose() * fit_variance_;
-    out.lever_arm_applied = params_.tag_offset.squaredNorm() > 0.0;
-  }
-  out.position = base;
-  // world -> odom: the rotation offset_yaw, and the translation that maps odom's base
-  // position onto the estimate.
-  out.world_to_odom.yaw = offset_yaw;
-  const Eigen::Vector2d t = base - rotate(offset_yaw, Eigen::Vector2d(ob.x, ob.y));
-  out.world_to_odom.x = t.x();
-  out.world_to_odom.y = t.y();
-  out.position += tag_velocity * (stamp - odom_stamp);  // back to the ranges' stamp
-  return out;
+  const Eigen::Vector2d tag = tag_state.head<2>() + tag_state.tail<2>() * (odom_stamp - stamp);
+  const Eigen::Vector2d tag_in_odom = Eigen::Vector2d(odom_base.x, odom_base.y) + rotate(odom_base.yaw, params_.tag_offset);
+  addSample(tag, tag_in_odom, tag_covariance(0, 0) + tag_covariance(1, 1));
 }
 
 void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Vector2d& odom, double position_variance)
@@ -203,7 +224,8 @@ void BaseFrameEstimator::fit()
   fit_yaw_ = yaw;
   fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
   has_fit_ = true;
-  fit_trusted_ = std::sqrt(spread2 / n) >= params_.alignment_min_spread &&
-                 std::sqrt(fit_variance_) <= params_.alignment_max_stddev;
+  const double slack = fit_trusted_ ? kTrustHysteresis : 1.0;
+  fit_trusted_ = std::sqrt(spread2 / n) * slack >= params_.alignment_min_spread &&
+                 std::sqrt(fit_variance_) <= params_.alignment_max_stddev * slack;
 }
 }  // namespace uwb_novelty_ekf

@@ -587,8 +587,13 @@ void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped
   std::lock_guard<std::mutex> lock(mutex_);
   try
   {
-    pipeline_->resetToPose(msg->header.stamp.toSec(), {msg->pose.pose.position.x, msg->pose.pose.position.y}, cov);
-    ROS_INFO("uwb_novelty_ekf: reset to (%.2f, %.2f)", msg->pose.pose.position.x, msg->pose.pose.position.y);
+    // The pose is the base's (rviz: where the robot is, which way it faces); the filter's
+    // state is the tag's, the lever arm ahead of it along that heading.
+    const Eigen::Vector2d base(msg->pose.pose.position.x, msg->pose.pose.position.y);
+    const double yaw = tf2::getYaw(msg->pose.pose.orientation);
+    const Eigen::Vector2d tag = base + rotate(std::isfinite(yaw) ? yaw : 0.0, base_->params().tag_offset);
+    pipeline_->resetToPose(msg->header.stamp.toSec(), tag, cov);
+    ROS_INFO("uwb_novelty_ekf: reset to (%.2f, %.2f)", base.x(), base.y());
   }
   catch (const ConfigError& e)
   {

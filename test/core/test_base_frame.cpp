@@ -188,3 +188,26 @@ TEST(BaseFrame, InvalidParametersAreRefused)
   p.alignment_min_spread = 0.0;
   EXPECT_THROW(BaseFrameEstimator{p}, ConfigError);
 }
+
+TEST(BaseFrame, AMissedOdometryCoastsOnTheLastHeadingForASecond)
+{
+  BaseFrameEstimator e(armParams());
+  for (int i = 0; i <= 400; ++i)
+  {
+    const Truth s = truthAt(0.1 * i);
+    e.update(0.1 * i, tagState(s), tagCovariance(), s.odom_base, 0.1 * i);
+  }
+  // 0.3 s without odometry: the heading is extrapolated with odometry's turn rate.
+  const Truth s = truthAt(40.3);
+  const BaseEstimate& coasting = e.update(40.3, tagState(s), tagCovariance(), std::nullopt, 0.0);
+  ASSERT_TRUE(coasting.heading_known);
+  EXPECT_FALSE(coasting.has_odom);
+  EXPECT_NEAR(wrapAngle(coasting.yaw - s.yaw), 0.0, 1e-6);
+  EXPECT_LT((coasting.position - s.base).norm(), 1e-6);
+  EXPECT_GT(coasting.yaw_variance, 0.01) << "the extrapolated heading is less certain";
+  // 2 s without: unknown, the estimate is the tag's.
+  const Truth later = truthAt(42.0);
+  const BaseEstimate& lost = e.update(42.0, tagState(later), tagCovariance(), std::nullopt, 0.0);
+  EXPECT_FALSE(lost.heading_known);
+  EXPECT_LT((lost.position - later.tag).norm(), 1e-12);
+}

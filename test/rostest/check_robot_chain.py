@@ -143,10 +143,13 @@ class RobotChain(unittest.TestCase, Recorder):
         # Phase 2: the robot's odometry runs; 30 s of a circle (1.6 turns).
         start = self.drive(4.0, 30.0, odometry=True)
         rospy.sleep(1.0)
+        # The last 6 s of driving (afterwards the nodelet publishes predictions of a robot
+        # that the test no longer moves).
+        window = (start + rospy.Duration(24.0), start + rospy.Duration(30.0))
         with self.lock:
             pairs = set(self.tf_pairs)
-            odometry = [o for o in self.odometry if o.header.stamp > start + rospy.Duration(24.0)]
-            velocity = [v for v in self.velocity if v.header.stamp > start + rospy.Duration(24.0)]
+            odometry = [o for o in self.odometry if window[0] < o.header.stamp <= window[1]]
+            velocity = [v for v in self.velocity if window[0] < v.header.stamp <= window[1]]
             status = dict(self.filter)
 
         # REP-105: base_link has exactly one parent (odom, from the robot); the nodelet
@@ -184,6 +187,9 @@ class RobotChain(unittest.TestCase, Recorder):
         print("base error: median %.3f max %.3f m; the tag is %.3f m away; chain median %.3f m, yaw %.3f rad"
               % (np.median(base_err), np.max(base_err), np.median(tag_err), np.median(chain_err),
                  np.median(yaw_err)))
+        worst = np.argsort(base_err)[-3:]
+        print("worst: " + ", ".join("%.2f s: %.3f m from the base, %.3f m from the tag" % (
+            (odometry[i].header.stamp - start).to_sec(), base_err[i], tag_err[i]) for i in worst))
         self.assertLess(np.max(base_err), 0.05)
         self.assertGreater(np.min(tag_err), 0.2, "the estimate is at the tag: the lever arm was not applied")
         self.assertGreater(len(chain_err), 0.5 * len(odometry))
