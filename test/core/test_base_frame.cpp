@@ -54,6 +54,16 @@ Eigen::Matrix4d tagCovariance(double position_variance = 1e-4)
   return p;
 }
 
+/// Feeds exact estimates and odometry of the first `seconds` of the circle at 10 Hz.
+void driveExactly(BaseFrameEstimator& e, double seconds)
+{
+  for (int i = 0; i <= static_cast<int>(std::lround(10.0 * seconds)); ++i)
+  {
+    const Truth s = truthAt(0.1 * i);
+    e.update(0.1 * i, tagState(s), tagCovariance(), s.odom_base, 0.1 * i);
+  }
+}
+
 BaseFrameParams armParams()
 {
   BaseFrameParams p;
@@ -170,11 +180,7 @@ TEST(BaseFrame, OlderOdometryIsPairedWithTheEstimateMovedBack)
 TEST(BaseFrame, OdometryGoingBackInTimeForgetsTheFit)
 {
   BaseFrameEstimator e(armParams());
-  for (int i = 0; i <= 400; ++i)
-  {
-    const Truth s = truthAt(0.1 * i);
-    e.update(0.1 * i, tagState(s), tagCovariance(), s.odom_base, 0.1 * i);
-  }
+  driveExactly(e, 40.0);
   const Truth s = truthAt(1.0);
   EXPECT_FALSE(e.update(1.0, tagState(s), tagCovariance(), s.odom_base, 1.0).heading_known);
 }
@@ -192,11 +198,7 @@ TEST(BaseFrame, InvalidParametersAreRefused)
 TEST(BaseFrame, AMissedOdometryCoastsOnTheLastHeadingForASecond)
 {
   BaseFrameEstimator e(armParams());
-  for (int i = 0; i <= 400; ++i)
-  {
-    const Truth s = truthAt(0.1 * i);
-    e.update(0.1 * i, tagState(s), tagCovariance(), s.odom_base, 0.1 * i);
-  }
+  driveExactly(e, 40.0);
   // 0.3 s without odometry: the heading is extrapolated with odometry's turn rate.
   const Truth s = truthAt(40.3);
   const BaseEstimate& coasting = e.update(40.3, tagState(s), tagCovariance(), std::nullopt, 0.0);
