@@ -16,6 +16,8 @@ catkin_python_setup()
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core dnn)
 find_package(mrpt-bayes REQUIRED)
+# yaml-cpp: Debian 12 ships 0.7 (target yaml-cpp), focal 0.6 (YAML_CPP_* variables only).
+find_package(yaml-cpp REQUIRED)
 
 include_directories(include)
 include_directories(SYSTEM ${catkin_INCLUDE_DIRS})
@@ -47,9 +49,12 @@ add_library(uwb_novelty_ekf_core
   src/core/pipeline.cpp
   src/core/range_ekf.cpp
   src/core/trilateration.cpp
-  src/core/yaml_reader.cpp
+  src/core/yaml_values.cpp
 )
-target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn)
+if(YAML_CPP_INCLUDE_DIR)
+  target_include_directories(uwb_novelty_ekf_core SYSTEM PUBLIC ${YAML_CPP_INCLUDE_DIR})
+endif()
+target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn ${YAML_CPP_LIBRARIES})
 set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 
 # ---------------------------------------------------------------------------

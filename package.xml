@@ -35,6 +35,7 @@
   <depend>rosbag_storage</depend>       <!-- replay_bag -->
   <depend>eigen</depend>
   <depend>libopencv-dev</depend>
+  <depend>yaml-cpp</depend>           <!-- the configuration and the sidecar -->
   <!-- MRPT 2.x (CKalmanFilterCapable): ros-noetic-mrpt2 on Noetic; Debian's libmrpt-bayes-dev -->
   <depend>mrpt2</depend>
   <exec_depend>message_runtime</exec_depend>

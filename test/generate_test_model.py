@@ -20,7 +20,7 @@ import yaml
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "src"))
 from uwb_novelty_ekf.autoencoder_model import (NoveltyAutoencoder, export_onnx, normalise,  # noqa: E402
-                                               write_opencv_yaml, write_sidecar)
+                                               write_yaml, write_sidecar)
 
 DATA = os.path.join(HERE, "data")
 
@@ -60,7 +60,7 @@ def main():
     ref_in[3:, 2] += 0.8
     with torch.no_grad():
         ref_out = model(torch.tensor(normalise(ref_in, range_min, range_max), dtype=torch.float32)).numpy()
-    write_opencv_yaml(os.path.join(DATA, "test_autoencoder_reference.yaml"),
+    write_yaml(os.path.join(DATA, "test_autoencoder_reference.yaml"),
                       {"inputs_m": ref_in.round(9).tolist(), "outputs_normalised": ref_out.astype(float).tolist()})
     print("final training loss %.2e; wrote %s" % (loss.item(), DATA))
 

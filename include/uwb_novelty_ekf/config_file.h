@@ -12,6 +12,11 @@
 #include <string>
 #include <vector>
 
+namespace YAML
+{
+class Node;
+}
+
 namespace uwb_novelty_ekf
 {
 /// Options of the ROS drivers (nodelet, node). Plain values, parsed and validated here
@@ -57,6 +62,9 @@ struct Config
 /// Parses YAML text. Relative model paths are resolved against `base_dir`. Unknown keys,
 /// wrong types and invalid values throw ConfigError naming `origin` and the key.
 Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir);
+
+/// The same from a parsed YAML mapping (e.g. the ROS layer's parameters, key by key).
+Config parseConfig(const YAML::Node& root, const std::string& origin, const std::string& base_dir);
 
 /// Reads and parses a configuration file (model paths relative to the file's folder).
 Config loadConfigFile(const std::string& path);

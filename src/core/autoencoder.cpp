@@ -1,7 +1,7 @@
 #include "uwb_novelty_ekf/autoencoder.h"
 
 #include "uwb_novelty_ekf/errors.h"
-#include "yaml_reader.h"
+#include "yaml_values.h"
 
 #include <opencv2/core.hpp>
 
@@ -21,29 +21,30 @@ std::string joinIds(const std::vector<std::string>& ids)
   return s + "]";
 }
 
-ModelCalibration readCalibration(const cv::FileNode& node, const std::string& path, std::size_t n)
+ModelCalibration readCalibration(const YAML::Node& node, const std::string& path, std::size_t n)
 {
-  if (!node.isMap())
+  if (!node.IsMap())
     throw ConfigError(path + ": calibration: expected a mapping");
   ModelCalibration c;
-  for (const std::string& key : node.keys())
+  for (const auto& entry : node)
   {
+    const std::string key = entry.first.as<std::string>();
     const std::string where = path + ": calibration." + key;
     if (key == "source")
-      c.source = node[key].isString() ? node[key].string() : throw ConfigError(where + ": expected a string");
+      c.source = detail::readScalar<std::string>(entry.second, where, "a string");
     else if (key == "anchor_bias")
     {
-      c.anchor_bias = detail::readNumbers(node[key], where);
+      c.anchor_bias = detail::readNumbers(entry.second, where);
       if (c.anchor_bias.size() != n)
         throw ConfigError(where + ": one value per anchor (" + std::to_string(n) + "), got " +
                           std::to_string(c.anchor_bias.size()));
     }
     else if (std::find(calibratedKeys().begin(), calibratedKeys().end(), key) != calibratedKeys().end())
     {
-      const std::vector<double> v = detail::readNumbers(node[key], where);
-      if (v.size() != 1 || !std::isfinite(v[0]))
+      const double v = detail::readScalar<double>(entry.second, where, "one finite number");
+      if (!std::isfinite(v))
         throw ConfigError(where + ": expected one finite number");
-      c.values.emplace_back(key, v[0]);
+      c.values.emplace_back(key, v);
     }
     else if (key != "report")  // free-form: what the trainer measured, for people
       throw ConfigError(where + ": unknown calibration key");
@@ -65,21 +66,22 @@ AutoencoderMetadata readSidecar(const std::string& path)
   AutoencoderMetadata meta;
   try
   {
-    cv::FileStorage fs = detail::openYamlText(text, path);
-    const cv::FileNode root = fs.root();
-    if (root["anchor_ids"].empty())
+    const YAML::Node root = detail::parseYaml(text, path);
+    if (!root.IsMap())
+      throw ConfigError(path + ": the top level must be a mapping");
+    if (!root["anchor_ids"])
       throw ConfigError(path + ": missing key 'anchor_ids'");
     meta.anchor_ids = detail::readStrings(root["anchor_ids"], path + ": anchor_ids");
-    const cv::FileNode norm = root["normalization"];
-    if (norm.empty() || !norm.isMap())
+    const YAML::Node norm = root["normalization"];
+    if (!norm || !norm.IsMap())
       throw ConfigError(path + ": missing mapping 'normalization'");
-    if (norm["range_min"].empty() || norm["range_max"].empty())
+    if (!norm["range_min"] || !norm["range_max"])
       throw ConfigError(path + ": normalization needs range_min and range_max");
     meta.range_min = detail::readNumbers(norm["range_min"], path + ": normalization.range_min");
     meta.range_max = detail::readNumbers(norm["range_max"], path + ": normalization.range_max");
-    if (!root["format_version"].empty() && root["format_version"].isInt())
-      meta.format_version = static_cast<int>(root["format_version"]);
-    if (!root["calibration"].empty())
+    if (root["format_version"])
+      meta.format_version = detail::readScalar<int>(root["format_version"], path + ": format_version", "an integer");
+    if (root["calibration"])
       meta.calibration = readCalibration(root["calibration"], path, meta.anchor_ids.size());
   }
   catch (const ConfigError& e)

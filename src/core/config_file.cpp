@@ -1,10 +1,9 @@
 #include "uwb_novelty_ekf/config_file.h"
 
 #include "uwb_novelty_ekf/errors.h"
-#include "yaml_reader.h"
+#include "yaml_values.h"
 
 #include <algorithm>
-#include <cstdio>
 #include <cmath>
 #include <functional>
 
@@ -12,75 +11,54 @@ namespace uwb_novelty_ekf
 {
 namespace
 {
-using Setter = std::function<void(Config&, const cv::FileNode&, const std::string& where)>;
+using Setter = std::function<void(Config&, const YAML::Node&, const std::string& where)>;
 
-double readNumber(const cv::FileNode& n, const std::string& where)
+double readNumber(const YAML::Node& n, const std::string& where)
 {
-  if (!(n.isReal() || n.isInt()))
-    throw ConfigError(where + ": expected a number");
-  return n.real();
+  return detail::readScalar<double>(n, where, "a number");
 }
 
-std::string readString(const cv::FileNode& n, const std::string& where)
+std::string readString(const YAML::Node& n, const std::string& where)
 {
-  if (!n.isString())
-    throw ConfigError(where + ": expected a string");
-  return n.string();
-}
-
-bool readBool(const cv::FileNode& n, const std::string& where)
-{
-  // OpenCV has no boolean type: YAML true/false arrive as strings, 0/1 as integers.
-  if (n.isInt())
-    return static_cast<int>(n) != 0;
-  if (n.isString())
-  {
-    const std::string v = n.string();
-    if (v == "true" || v == "True" || v == "TRUE")
-      return true;
-    if (v == "false" || v == "False" || v == "FALSE")
-      return false;
-  }
-  throw ConfigError(where + ": expected true or false");
+  return detail::readScalar<std::string>(n, where, "a string");
 }
 
 Setter nodeFlag(bool NodeOptions::*field)
 {
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.node.*field = readBool(n, w); };
+  return [field](Config& c, const YAML::Node& n, const std::string& w) {
+    c.node.*field = detail::readScalar<bool>(n, w, "true or false");
+  };
 }
 Setter nodeNumber(double NodeOptions::*field)
 {
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.node.*field = readNumber(n, w); };
+  return [field](Config& c, const YAML::Node& n, const std::string& w) { c.node.*field = readNumber(n, w); };
 }
 
 Setter text(std::string Config::*field)
 {
-  return [field](Config& c, const cv::FileNode& n, const std::string& w) { c.*field = readString(n, w); };
+  return [field](Config& c, const YAML::Node& n, const std::string& w) { c.*field = readString(n, w); };
 }
 
-std::vector<Anchor> readAnchors(const cv::FileNode& node, const std::string& where)
+std::vector<Anchor> readAnchors(const YAML::Node& node, const std::string& where)
 {
-  if (!node.isSeq())
+  if (!node.IsSequence())
     throw ConfigError(where + ": expected a list of {id: ..., position: [x, y, z]}");
   std::vector<Anchor> anchors;
   for (std::size_t i = 0; i < node.size(); ++i)
   {
-    const cv::FileNode item = node[static_cast<int>(i)];
+    const YAML::Node item = node[i];
     const std::string at = where + "[" + std::to_string(i) + "]";
-    if (!item.isMap())
+    if (!item.IsMap())
       throw ConfigError(at + ": expected {id: ..., position: [x, y, z]}");
-    for (const std::string& key : item.keys())
+    for (const auto& entry : item)
+    {
+      const std::string key = entry.first.as<std::string>();
       if (key != "id" && key != "position")
         throw ConfigError(at + ": unknown key '" + key + "' (known: id, position)");
+    }
     Anchor a;
-    const cv::FileNode id = item["id"];
-    if (id.isString())
-      a.id = id.string();
-    else if (id.isInt())
-      a.id = std::to_string(static_cast<int>(id));
-    else
-      throw ConfigError(at + ".id: expected a string");
-    if (item["position"].empty())
+    a.id = readString(item["id"], at + ".id");  // an unquoted numeric id (101) is its text
+    if (!item["position"])
       throw ConfigError(at + " (id '" + a.id + "'): missing position");
     const std::vector<double> p = detail::readNumbers(item["position"], at + ".position");
     if (p.size() != 3)
@@ -98,27 +76,29 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"world_frame", text(&Config::world_frame)},
       {"base_frame", text(&Config::base_frame)},
       {"odom_frame", text(&Config::odom_frame)},
-      {"anchors", [](Config& c, const cv::FileNode& n, const std::string& w) { c.anchors = readAnchors(n, w); }},
+      {"anchors", [](Config& c, const YAML::Node& n, const std::string& w) { c.anchors = readAnchors(n, w); }},
       {"model", text(&Config::model)},
-      {"mode", [](Config& c, const cv::FileNode& n, const std::string& w) {
+      {"mode", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.params.mode = parseFilterMode(readString(n, w));
        }},
-      {"tag_offset", [](Config& c, const cv::FileNode& n, const std::string& w) {
+      {"tag_offset", [](Config& c, const YAML::Node& n, const std::string& w) {
          const std::vector<double> v = detail::readNumbers(n, w);
          if (v.size() != 2 && v.size() != 3)
            throw ConfigError(w + ": expected [x, y] or [x, y, z] (m, the tag in the base frame)");
          c.base.tag_offset = Eigen::Vector2d(v[0], v[1]);
        }},
-      {"anchor_bias", [](Config& c, const cv::FileNode& n, const std::string& w) {
+      {"anchor_bias", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.params.anchor_bias = detail::readNumbers(n, w);
        }},
       // doc/interfaces.md names the key; the odometry model is not implemented yet.
-      {"motion_model", [](Config&, const cv::FileNode& n, const std::string& w) {
+      {"motion_model", [](Config&, const YAML::Node& n, const std::string& w) {
          const std::string v = readString(n, w);
          if (v != "constant_velocity")
            throw ConfigError(w + ": '" + v + "' is not available in this version (only constant_velocity)");
        }},
-      {"paper_defaults", [](Config& c, const cv::FileNode& n, const std::string& w) { c.paper_defaults = readBool(n, w); }},
+      {"paper_defaults", [](Config& c, const YAML::Node& n, const std::string& w) {
+         c.paper_defaults = detail::readScalar<bool>(n, w, "true or false");
+       }},
       {"require_model", nodeFlag(&NodeOptions::require_model)},
       {"publish_tf", nodeFlag(&NodeOptions::publish_tf)},
       {"anchors_from_tf", nodeFlag(&NodeOptions::anchors_from_tf)},
@@ -126,11 +106,9 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"input_timeout", nodeNumber(&NodeOptions::input_timeout)},
       {"input_error_timeout", nodeNumber(&NodeOptions::input_error_timeout)},
       {"odom_max_age", nodeNumber(&NodeOptions::odom_max_age)},
-      {"input_type", [](Config& c, const cv::FileNode& n, const std::string& w) { c.node.input_type = readString(n, w); }},
-      {"trail_length", [](Config& c, const cv::FileNode& n, const std::string& w) {
-         if (!n.isInt())
-           throw ConfigError(w + ": expected an integer");
-         c.node.trail_length = static_cast<int>(n);
+      {"input_type", [](Config& c, const YAML::Node& n, const std::string& w) { c.node.input_type = readString(n, w); }},
+      {"trail_length", [](Config& c, const YAML::Node& n, const std::string& w) {
+         c.node.trail_length = detail::readScalar<int>(n, w, "an integer");
        }},
   };
 }
@@ -141,7 +119,7 @@ const Setter* findSetter(const std::string& key)
   static const std::vector<std::pair<std::string, Setter>> table = [] {
     auto all = schema();
     for (const ScalarParameter& p : scalarParameters())
-      all.emplace_back(p.key, [&p](Config& c, const cv::FileNode& n, const std::string& w) {
+      all.emplace_back(p.key, [&p](Config& c, const YAML::Node& n, const std::string& w) {
         p.field(c.params) = readNumber(n, w);
       });
     return all;
@@ -162,18 +140,13 @@ const std::vector<std::pair<std::string, std::string>>& paperConstants()
   return table;
 }
 
-// Sets one key from YAML text as the file would; `mark_explicit`: as if the file had it.
-void setKey(Config& config, const std::string& key, const std::string& value, bool mark_explicit)
+// Sets one key as the file would; `mark_explicit`: as if the file had it.
+void setKey(Config& config, const std::string& key, const YAML::Node& value, bool mark_explicit)
 {
   const Setter* setter = findSetter(key);
   if (!setter)
     throw ConfigError("unknown key '" + key + "' (see README.md, Configuration, for the keys)");
-  cv::FileStorage fs = detail::openYamlText(key + ": " + value + "\n", "value of " + key);
-  const cv::FileNode node = fs.root()[key];
-  if (key == "anchor_bias" && node.isSeq() && node.size() == 0)
-    config.params.anchor_bias.clear();
-  else
-    (*setter)(config, node, key);
+  (*setter)(config, value, key);
   if (mark_explicit)
     config.explicit_keys.insert(key);
 }
@@ -182,7 +155,7 @@ void applyPaperConstants(Config& config)
 {
   for (const auto& [key, value] : paperConstants())
     if (!config.explicit_keys.count(key))
-      setKey(config, key, value, false);
+      setKey(config, key, detail::parseYaml(value, "paper constant " + key), false);
 }
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
@@ -212,18 +185,20 @@ void NodeOptions::validate() const
 
 Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir)
 {
-  cv::FileStorage fs = detail::openYamlText(yaml_text, origin);
-  const cv::FileNode root = fs.root();
+  return parseConfig(detail::parseYaml(yaml_text, origin), origin, base_dir);
+}
+
+Config parseConfig(const YAML::Node& root, const std::string& origin, const std::string& base_dir)
+{
+  if (root && !root.IsNull() && !root.IsMap())
+    throw ConfigError(origin + ": the top level must be a mapping of keys to values");
   Config config;
-  for (const std::string& key : root.keys())
+  for (const auto& entry : root)
   {
-    const Setter* setter = findSetter(key);
-    if (!setter)
-      throw ConfigError(origin + ": unknown key '" + key + "' (see README.md, Configuration, for the keys)");
+    const std::string key = entry.first.as<std::string>();
     try
     {
-      (*setter)(config, root[key], key);
-      config.explicit_keys.insert(key);
+      setKey(config, key, entry.second, true);
     }
     catch (const ConfigError& e)
     {
@@ -253,7 +228,7 @@ Config parseConfig(const std::string& yaml_text, const std::string& origin, cons
 void applyConfigOverride(Config& config, const std::string& key, const std::string& value)
 {
   Config updated = config;
-  setKey(updated, key, value, true);
+  setKey(updated, key, detail::parseYaml(value, "value of " + key), true);
   if (key == "paper_defaults" && updated.paper_defaults)
     applyPaperConstants(updated);
   AnchorSet validated(updated.anchors);
@@ -289,9 +264,10 @@ std::vector<std::string> applyModelCalibration(Config& config, const Autoencoder
   for (const auto& [key, value] : model.calibration->values)
     if (!updated.explicit_keys.count(key))
     {
-      char text[32];
-      std::snprintf(text, sizeof text, "%.17g", value);
-      setKey(updated, key, text, false);
+      const ScalarParameter* p = findScalarParameter(key);
+      if (!p)  // calibratedKeys() are all scalar parameters; a sidecar reader lets no other through
+        throw ConfigError("the model's calibration: '" + key + "' is not a parameter");
+      p->field(updated.params) = value;
       applied.push_back(key);
     }
   if (!model.calibration->anchor_bias.empty() && !updated.explicit_keys.count("anchor_bias"))

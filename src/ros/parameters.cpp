@@ -3,8 +3,8 @@
 #include "uwb_novelty_ekf/errors.h"
 
 #include <ros/package.h>
+#include <yaml-cpp/yaml.h>
 
-#include <cstdio>
 #include <set>
 
 namespace uwb_novelty_ekf
@@ -17,50 +17,31 @@ const std::set<std::string> kLibraryParameters = {
 };
 constexpr char kPackageScheme[] = "package://";
 
-std::string yamlQuoted(const std::string& s)
-{
-  std::string out = "\"";
-  for (char c : s)
-    out += (c == '"' || c == '\\') ? std::string("\\") + c : std::string(1, c);
-  return out + "\"";
-}
-
-/// A parameter-server value as YAML text, for the core's configuration parser.
-std::string toYaml(XmlRpc::XmlRpcValue& v)
+/// A parameter-server value as the YAML node the core's schema reads: the same types
+/// (bool, int, double, string, lists, mappings) without a round trip through text.
+YAML::Node toNode(XmlRpc::XmlRpcValue& v)
 {
   switch (v.getType())
   {
-    case XmlRpc::XmlRpcValue::TypeBoolean: return static_cast<bool>(v) ? "true" : "false";
-    case XmlRpc::XmlRpcValue::TypeInt: return std::to_string(static_cast<int>(v));
-    case XmlRpc::XmlRpcValue::TypeDouble:
-    {
-      char buf[40];
-      std::snprintf(buf, sizeof(buf), "%.17g", static_cast<double>(v));
-      std::string s = buf;
-      if (s.find_first_of(".eEn") == std::string::npos)
-        s += ".0";
-      return s;
-    }
-    case XmlRpc::XmlRpcValue::TypeString: return yamlQuoted(static_cast<std::string>(v));
+    case XmlRpc::XmlRpcValue::TypeBoolean: return YAML::Node(static_cast<bool>(v));
+    case XmlRpc::XmlRpcValue::TypeInt: return YAML::Node(static_cast<int>(v));
+    case XmlRpc::XmlRpcValue::TypeDouble: return YAML::Node(static_cast<double>(v));
+    case XmlRpc::XmlRpcValue::TypeString: return YAML::Node(static_cast<std::string>(v));
     case XmlRpc::XmlRpcValue::TypeArray:
     {
-      std::string s = "[";
+      YAML::Node list(YAML::NodeType::Sequence);
       for (int i = 0; i < v.size(); ++i)
-        s += (i ? ", " : "") + toYaml(v[i]);
-      return s + "]";
+        list.push_back(toNode(v[i]));
+      return list;
     }
     case XmlRpc::XmlRpcValue::TypeStruct:
     {
-      std::string s = "{";
-      bool first = true;
+      YAML::Node map(YAML::NodeType::Map);
       for (auto& member : v)
-      {
-        s += (first ? "" : ", ") + member.first + ": " + toYaml(member.second);
-        first = false;
-      }
-      return s + "}";
+        map[member.first] = toNode(member.second);
+      return map;
     }
-    default: return "null";
+    default: return YAML::Node();
   }
 }
 
@@ -109,7 +90,7 @@ std::string resolveModelPath(const std::string& path, const std::string& paramet
 Config readParameters(const ros::NodeHandle& private_nh)
 {
   XmlRpc::XmlRpcValue params;
-  std::string yaml, model;
+  YAML::Node config(YAML::NodeType::Map);
   const std::string ns = private_nh.getNamespace();
   if (private_nh.getParam(ns, params) && params.getType() == XmlRpc::XmlRpcValue::TypeStruct)
     for (auto& [key, value] : params)
@@ -120,14 +101,12 @@ Config readParameters(const ros::NodeHandle& private_nh)
       {
         if (value.getType() != XmlRpc::XmlRpcValue::TypeString)
           throw ConfigError(private_nh.resolveName(key) + ": expected a path (string)");
-        model = resolveModelPath(static_cast<std::string>(value), private_nh.resolveName(key));
+        config[key] = resolveModelPath(static_cast<std::string>(value), private_nh.resolveName(key));
         continue;
       }
-      yaml += key + ": " + toYaml(value) + "\n";
+      config[key] = toNode(value);
     }
-  if (!model.empty())
-    yaml += "model: " + yamlQuoted(model) + "\n";
-  return parseConfig(yaml, "parameters of " + ns, "/");
+  return parseConfig(config, "parameters of " + ns, "/");
 }
 
 NoveltyEkfConfig reconfigureBound(bool maximum)

@@ -42,29 +42,13 @@ def export_onnx(model, path):
                       dynamic_axes={"ranges": {0: "batch"}, "reconstruction": {0: "batch"}})
 
 
-def write_opencv_yaml(path, doc):
-    """YAML that both PyYAML and OpenCV's cv::FileStorage (the C++ side) read: a %YAML
-    directive first (OpenCV refuses files without one), block sequences indented under
-    their key (OpenCV rejects PyYAML's default unindented "key:\n- item") and strings
-    quoted unless they are plain identifiers (OpenCV reads an unquoted "1.13.0a0" as a
-    malformed number; it also refuses quoted keys, hence not all strings)."""
-    import re
-
+def write_yaml(path, doc):
+    """Plain YAML (PyYAML's safe dump, keys in the given order): what the C++ side reads
+    with yaml-cpp."""
     import yaml
 
-    class IndentedDumper(yaml.SafeDumper):
-        def increase_indent(self, flow=False, indentless=False):
-            return super().increase_indent(flow, False)
-
-    def represent_str(dumper, value):
-        plain = re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", value) and value.lower() not in ("true", "false", "null")
-        return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=None if plain else '"')
-
-    IndentedDumper.add_representer(str, represent_str)
-
     with open(path, "w") as f:
-        f.write("%YAML 1.0\n---\n")
-        yaml.dump(doc, f, Dumper=IndentedDumper, sort_keys=False, default_flow_style=None)
+        yaml.safe_dump(doc, f, sort_keys=False, default_flow_style=None)
 
 
 def write_sidecar(path, anchor_ids, range_min, range_max, extra=None):
@@ -79,4 +63,4 @@ def write_sidecar(path, anchor_ids, range_min, range_max, extra=None):
     }
     if extra:
         doc.update(extra)
-    write_opencv_yaml(path, doc)
+    write_yaml(path, doc)

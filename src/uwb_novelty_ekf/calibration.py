@@ -27,7 +27,7 @@ import tempfile
 import numpy as np
 
 from . import bag_io, evaluation
-from .autoencoder_model import write_opencv_yaml
+from .autoencoder_model import write_yaml
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
 UNFITTED_SLOPE = 0.0           # without evidence, no novelty bias (the paper's slope does not transfer)
@@ -139,7 +139,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
     for key in ("anchor_bias", "paper_defaults"):
         cfg.pop(key, None)
     cfg_path = os.path.join(work, "config.yaml")
-    write_opencv_yaml(cfg_path, cfg)
+    write_yaml(cfg_path, cfg)
     anchor_ids = [str(a) for a in anchor_ids]
     index = {a: i for i, a in enumerate(anchor_ids)}
 

@@ -4,7 +4,7 @@
 #include "test_helpers.h"
 
 #include <gtest/gtest.h>
-#include <opencv2/core.hpp>
+#include <yaml-cpp/yaml.h>
 
 #include <cstdio>
 #include <fstream>
@@ -15,17 +15,9 @@ namespace
 {
 const std::vector<std::string> kIds = {"A0", "A1", "A2", "A3", "A4", "A5"};
 
-std::vector<std::vector<double>> readMatrix(const cv::FileNode& node)
+std::vector<std::vector<double>> readMatrix(const std::string& key)
 {
-  std::vector<std::vector<double>> rows;
-  for (const auto& row : node)
-  {
-    std::vector<double> r;
-    for (const auto& v : row)
-      r.push_back(v.real());
-    rows.push_back(r);
-  }
-  return rows;
+  return YAML::LoadFile(test::dataPath("test_autoencoder_reference.yaml"))[key].as<std::vector<std::vector<double>>>();
 }
 
 std::string writeTemp(const std::string& name, const std::string& content)
@@ -56,9 +48,8 @@ TEST(Autoencoder, ReproducesPyTorchOutputs)
 {
   Autoencoder ae = Autoencoder::load(kOnnx);
   ASSERT_EQ(ae.inputSize(), 6u);
-  cv::FileStorage fs(test::dataPath("test_autoencoder_reference.yaml"), cv::FileStorage::READ);
-  const auto inputs = readMatrix(fs["inputs_m"]);
-  const auto outputs = readMatrix(fs["outputs_normalised"]);
+  const auto inputs = readMatrix("inputs_m");
+  const auto outputs = readMatrix("outputs_normalised");
   ASSERT_EQ(inputs.size(), 6u);
   ASSERT_EQ(outputs.size(), inputs.size());
   const auto& meta = ae.metadata();
@@ -80,8 +71,7 @@ TEST(Autoencoder, ScoresABiasedAnchorHigherThanNominalOnes)
 {
   // Samples 3..5 of the reference carry +0.8 m on anchor A2.
   Autoencoder ae = Autoencoder::load(kOnnx);
-  cv::FileStorage fs(test::dataPath("test_autoencoder_reference.yaml"), cv::FileStorage::READ);
-  const auto inputs = readMatrix(fs["inputs_m"]);
+  const auto inputs = readMatrix("inputs_m");
   for (std::size_t k = 3; k < 6; ++k)
   {
     std::vector<double> recon(6), scores(6);

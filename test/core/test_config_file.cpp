@@ -202,8 +202,7 @@ TEST(ConfigFile, AMissingModelIsAModelErrorNamingTheFile)
   }
 }
 
-// PyYAML's and rosparam's default style puts block sequences at their key's indentation,
-// which OpenCV's parser alone rejects.
+// PyYAML's and rosparam's default style puts block sequences at their key's indentation.
 TEST(ConfigFile, AcceptsUnindentedBlockSequences)
 {
   const std::string yaml =
@@ -227,6 +226,55 @@ TEST(ConfigFile, AcceptsUnindentedBlockSequences)
   EXPECT_DOUBLE_EQ(c.anchors[2].position.y(), 3.0);
   EXPECT_EQ(c.params.mode, FilterMode::kStatic);
   EXPECT_DOUBLE_EQ(c.params.ekf.tag_height, 0.25);
+}
+
+// What `rosparam dump` writes for a nodelet's namespace: plain YAML, booleans as YAML
+// booleans, every float with a decimal point, large and small numbers in e-notation, and
+// dynamic_reconfigure's own copies of its parameters.
+TEST(ConfigFile, ReadsARosparamDump)
+{
+  const std::string dump =
+      "accel_noise_density: 0.5\n"
+      "anchors:\n"
+      "- id: A0\n"
+      "  position: [0.0, 0.0, 1.5]\n"
+      "- id: '101'\n"
+      "  position: [6.0, 0.0, 1.5]\n"
+      "- id: 102\n"
+      "  position: [6.0, 3.0, 1.5]\n"
+      "divergence_variance: 1000000000000\n"
+      "gate_threshold: 9.0\n"
+      "mode: static\n"
+      "publish_tf: false\n"
+      "require_model: True\n"
+      "static_variance: 1.0e-05\n"
+      "trail_length: 10\n";
+  const Config c = parseConfig(dump, "dump.yaml", "/base");
+  EXPECT_EQ(c.anchors[1].id, "101");
+  EXPECT_EQ(c.anchors[2].id, "102");
+  EXPECT_DOUBLE_EQ(c.params.divergence_variance, 1e12);  // not wrapped to 32 bits
+  EXPECT_DOUBLE_EQ(c.params.static_variance, 1e-5);
+  EXPECT_FALSE(c.node.publish_tf);
+  EXPECT_TRUE(c.node.require_model);
+  EXPECT_EQ(c.node.trail_length, 10);
+  // Errors still name the file and the key.
+  for (const auto& [text, expected] : std::vector<std::pair<std::string, std::string>>{
+           {"publish_tf: maybe\n", "dump.yaml: publish_tf: expected true or false"},
+           {"gate_threshold: [1, 2]\n", "dump.yaml: gate_threshold: expected a number"},
+           {"trail_length: 2.5\n", "dump.yaml: trail_length: expected an integer"},
+           {"anchors: {id: A0}\n", "dump.yaml: anchors: expected a list"},
+           {"gate_threshold: 9\n  bad indent: [\n", "dump.yaml: not valid YAML (line"}})
+  {
+    try
+    {
+      parseConfig(text + "mode: static\n", "dump.yaml", "/base");
+      ADD_FAILURE() << "accepted " << text;
+    }
+    catch (const ConfigError& e)
+    {
+      EXPECT_EQ(std::string(e.what()).rfind(expected, 0), 0u) << e.what();
+    }
+  }
 }
 
 // The shipped configurations (models/, made by scripts/make_default_models) load with
