@@ -82,7 +82,32 @@ std::optional<Autoencoder> loadConfiguredModel(const Config& config);
 /// calibration. Returns the keys it set. Throws ConfigError if the result is invalid.
 std::vector<std::string> applyModelCalibration(Config& config, const AutoencoderMetadata& model);
 
-/// The pipeline of a configuration: validated anchors, parameters, the model and its
-/// calibration. Throws ConfigError or ModelError.
+/// What a driver does when the configured model cannot be used (missing or malformed
+/// file, other anchors): the one decision in which the drivers may differ.
+enum class ModelErrorPolicy
+{
+  kRefuse,     ///< throw the ModelError (the nodelet with require_model; replay_bag in a novelty mode)
+  kRunStatic,  ///< run in static mode and report the error (the nodelet's default)
+};
+
+/// A pipeline assembled from a configuration, and what went into it.
+struct AssembledPipeline
+{
+  NoveltyPipeline pipeline;
+  Config config;                        ///< in force: the model's calibration applied, mode static if degraded
+  std::vector<std::string> calibrated;  ///< the keys the model's sidecar set
+  std::string model_error;              ///< why the configured model is not in use ("" = it is, or none is set)
+};
+
+/// The one way every driver (nodelet, node, replay_bag) builds its pipeline: the model
+/// (if `model` is set) is loaded and checked against the anchors, its site calibration
+/// applied to the keys the configuration does not set (applyModelCalibration). When the
+/// model cannot be used, kRefuse throws the ModelError; kRunStatic runs in static mode
+/// (the calibration still comes from the sidecar when the sidecar alone is readable and
+/// for the same anchors) and reports the error in `model_error`. A novelty mode without a
+/// `model` is such an error too. Throws ConfigError for an invalid configuration.
+AssembledPipeline assemblePipeline(Config config, ModelErrorPolicy policy);
+
+/// assemblePipeline(config, kRefuse).pipeline.
 NoveltyPipeline makePipeline(Config config);
 }  // namespace uwb_novelty_ekf

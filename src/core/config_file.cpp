@@ -287,11 +287,58 @@ std::vector<std::string> applyModelCalibration(Config& config, const Autoencoder
   return applied;
 }
 
+namespace
+{
+// kRunStatic without a usable network: the sidecar alone still carries the site's
+// calibration, which the static filter must get as well (the baselines are compared
+// calibrated); a sidecar that is missing too, or for other anchors, gives none.
+std::vector<std::string> applySidecarCalibrationOnly(Config& config)
+{
+  try
+  {
+    const AutoencoderMetadata meta = Autoencoder::readMetadata(Autoencoder::defaultSidecarPath(config.model));
+    std::vector<std::string> ids;
+    for (const Anchor& a : config.anchors)
+      ids.push_back(a.id);
+    if (meta.anchor_ids == ids)
+      return applyModelCalibration(config, meta);
+  }
+  catch (const ModelError&)
+  {
+  }
+  return {};
+}
+}  // namespace
+
+AssembledPipeline assemblePipeline(Config config, ModelErrorPolicy policy)
+{
+  std::optional<Autoencoder> model;
+  std::vector<std::string> calibrated;
+  std::string model_error;
+  try
+  {
+    model = loadConfiguredModel(config);
+    if (!model && config.params.mode != FilterMode::kStatic)
+      throw ModelError(std::string("mode '") + toString(config.params.mode) + "' needs a model and 'model' is not set");
+    if (model)
+      calibrated = applyModelCalibration(config, model->metadata());
+  }
+  catch (const ModelError& e)
+  {
+    if (policy == ModelErrorPolicy::kRefuse)
+      throw;
+    model_error = e.what();
+    model.reset();
+    config.params.mode = FilterMode::kStatic;
+    if (!config.model.empty())
+      calibrated = applySidecarCalibrationOnly(config);
+  }
+  NoveltyPipeline pipeline(AnchorSet(config.anchors), config.params, std::move(model));
+  return {std::move(pipeline), std::move(config), std::move(calibrated), std::move(model_error)};
+}
+
 NoveltyPipeline makePipeline(Config config)
 {
-  std::optional<Autoencoder> model = loadConfiguredModel(config);
-  if (model)
-    applyModelCalibration(config, model->metadata());
-  return NoveltyPipeline(AnchorSet(config.anchors), config.params, std::move(model));
+  return std::move(assemblePipeline(std::move(config), ModelErrorPolicy::kRefuse).pipeline);
 }
 }  // namespace uwb_novelty_ekf

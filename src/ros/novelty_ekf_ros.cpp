@@ -90,48 +90,34 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
       }
     }
 
-  std::optional<Autoencoder> model;
-  if (!config_.model.empty())
-  {
-    try
-    {
-      model = loadConfiguredModel(config_);
-      std::string applied;
-      for (const std::string& key : applyModelCalibration(config_, model->metadata()))
-        applied += (applied.empty() ? "" : ", ") + key;
-      if (!applied.empty())
-        ROS_INFO("uwb_novelty_ekf: site calibration from the model's sidecar (%s): %s",
-                 model->metadata().calibration->source.c_str(), applied.c_str());
-    }
-    catch (const std::exception& e)
-    {
-      model_error_ = e.what();
-    }
-  }
-  else if (config_.params.mode != FilterMode::kStatic)
-    model_error_ = std::string("mode '") + toString(config_.params.mode) + "' needs a model and 'model' is not set";
-  if (!model_error_.empty())
-  {
-    if (config_.node.require_model)
-    {
-      ROS_FATAL("uwb_novelty_ekf: %s; require_model is true, not starting", model_error_.c_str());
-      throw std::runtime_error(model_error_);
-    }
-    if (config_.params.mode != FilterMode::kStatic)
-    {
-      ROS_ERROR("uwb_novelty_ekf: %s; running in static mode", model_error_.c_str());
-      config_.params.mode = FilterMode::kStatic;
-      pnh_.setParam("mode", "static");  // what dynamic_reconfigure starts from
-    }
-  }
+  const FilterMode configured_mode = config_.params.mode;
   try
   {
-    pipeline_ = std::make_unique<NoveltyPipeline>(AnchorSet(config_.anchors), config_.params, std::move(model));
+    AssembledPipeline assembled = assemblePipeline(
+        config_, config_.node.require_model ? ModelErrorPolicy::kRefuse : ModelErrorPolicy::kRunStatic);
+    config_ = assembled.config;
+    model_error_ = assembled.model_error;
+    pipeline_ = std::make_unique<NoveltyPipeline>(std::move(assembled.pipeline));
+    std::string applied;
+    for (const std::string& key : assembled.calibrated)
+      applied += (applied.empty() ? "" : ", ") + key;
+    if (!applied.empty())
+      ROS_INFO("uwb_novelty_ekf: site calibration from the model's sidecar: %s", applied.c_str());
+  }
+  catch (const ModelError& e)
+  {
+    ROS_FATAL("uwb_novelty_ekf: %s; require_model is true, not starting", e.what());
+    throw std::runtime_error(e.what());
   }
   catch (const std::exception& e)
   {
     ROS_FATAL("uwb_novelty_ekf: %s, not starting", e.what());
     throw std::runtime_error(e.what());
+  }
+  if (!model_error_.empty() && configured_mode != FilterMode::kStatic)
+  {
+    ROS_ERROR("uwb_novelty_ekf: %s; running in static mode", model_error_.c_str());
+    pnh_.setParam("mode", "static");  // what dynamic_reconfigure starts from
   }
   stats_at_last_diagnostics_ = pipeline_->anchorStatistics();
   anchor_last_wall_.assign(config_.anchors.size(), ros::WallTime::now());

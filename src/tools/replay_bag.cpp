@@ -138,23 +138,21 @@ int main(int argc, char** argv)
       cfg.model = opt.model;
     for (const auto& [key, value] : opt.overrides)
       applyConfigOverride(cfg, key, value);
-    if ((cfg.params.mode == FilterMode::kStatic || opt.least_squares) && !cfg.model.empty())
-    {
-      // Static mode runs no autoencoder, but gets the same site calibration (the static
-      // baselines must be as well calibrated as the Nov-EKF); the file is optional.
-      try
-      {
-        applyModelCalibration(cfg, Autoencoder::readMetadata(Autoencoder::defaultSidecarPath(cfg.model)));
-      }
-      catch (const ModelError& e)
-      {
-        std::cerr << "replay_bag: static mode without the model's calibration: " << e.what() << "\n";
-      }
-      cfg.model.clear();
-    }
+    // Static mode and the least-squares baseline run no autoencoder: without a usable
+    // network they still get the sidecar's site calibration (the baselines must be as
+    // well calibrated as the Nov-EKF); a novelty mode without its model is an error.
+    const bool needs_network = cfg.params.mode != FilterMode::kStatic && !opt.least_squares;
+    if (opt.least_squares)
+      cfg.params.mode = FilterMode::kStatic;
+    AssembledPipeline assembled =
+        assemblePipeline(cfg, needs_network ? ModelErrorPolicy::kRefuse : ModelErrorPolicy::kRunStatic);
+    if (!assembled.model_error.empty() && !cfg.model.empty())
+      std::cerr << "replay_bag: static mode without the model (" << assembled.model_error << ")"
+                << (assembled.calibrated.empty() ? ", and without its calibration\n" : "; its sidecar's calibration applies\n");
+    cfg = assembled.config;
     if (opt.least_squares)
       least_squares = std::make_unique<LeastSquaresFix>(AnchorSet(cfg.anchors), cfg.params);
-    pipeline = std::make_unique<NoveltyPipeline>(makePipeline(cfg));
+    pipeline = std::make_unique<NoveltyPipeline>(std::move(assembled.pipeline));
     base = std::make_unique<BaseFrameEstimator>(cfg.base);
     odom_max_age = cfg.node.odom_max_age;
   }

@@ -424,3 +424,53 @@ TEST(ConfigFile, SidecarFormat2CarriesTheCalibrationAndFormat1StillLoads)
     }
   }
 }
+
+// assemblePipeline: the one way the drivers build a pipeline, and its model-error policy.
+TEST(AssemblePipeline, AMissingNetworkRefusesOrRunsStaticWithTheSidecarsCalibration)
+{
+  const std::string sidecar = "anchor_ids: [A0, A1, A2]\nnormalization: {range_min: 0, range_max: 8}\n"
+                              "format_version: 2\ncalibration: {source: test, variance_min: 0.004}\n";
+  writeTemp("assembled.yaml", sidecar);
+  Config c = parseConfig(kAnchors + "mode: static\nmodel: " + ::testing::TempDir() + "assembled.onnx\n", "cfg.yaml",
+                         "/base");
+  // No network file: kRefuse throws, naming it; kRunStatic runs static with the sidecar's calibration.
+  try
+  {
+    assemblePipeline(c, ModelErrorPolicy::kRefuse);
+    FAIL() << "no error";
+  }
+  catch (const ModelError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("assembled.onnx"), std::string::npos) << e.what();
+  }
+  const AssembledPipeline degraded = assemblePipeline(c, ModelErrorPolicy::kRunStatic);
+  EXPECT_FALSE(degraded.pipeline.hasModel());
+  EXPECT_EQ(degraded.pipeline.params().mode, FilterMode::kStatic);
+  EXPECT_NE(degraded.model_error.find("assembled.onnx"), std::string::npos) << degraded.model_error;
+  EXPECT_EQ(degraded.calibrated, (std::vector<std::string>{"variance_min"}));
+  EXPECT_DOUBLE_EQ(degraded.pipeline.params().mapping.variance_min, 0.004);
+  EXPECT_DOUBLE_EQ(degraded.config.params.mapping.variance_min, 0.004);
+}
+
+TEST(AssemblePipeline, ANoveltyModeWithoutAModelRefusesOrRunsStatic)
+{
+  const Config c = parseConfig(kAnchors + "mode: novelty_full\n", "cfg.yaml", "/base");
+  EXPECT_THROW(assemblePipeline(c, ModelErrorPolicy::kRefuse), ModelError);
+  const AssembledPipeline a = assemblePipeline(c, ModelErrorPolicy::kRunStatic);
+  EXPECT_EQ(a.pipeline.params().mode, FilterMode::kStatic);
+  EXPECT_EQ(a.config.params.mode, FilterMode::kStatic);
+  EXPECT_NE(a.model_error.find("needs a model"), std::string::npos) << a.model_error;
+  EXPECT_TRUE(a.calibrated.empty());
+}
+
+TEST(AssemblePipeline, AModelForOtherAnchorsGivesNoCalibration)
+{
+  // The test model is for six anchors A0..A5; this configuration has three.
+  Config c = parseConfig(kAnchors + "mode: novelty_full\nmodel: " + test::dataPath("test_autoencoder.onnx") + "\n",
+                         "cfg.yaml", "/base");
+  EXPECT_THROW(assemblePipeline(c, ModelErrorPolicy::kRefuse), ModelError);
+  const AssembledPipeline a = assemblePipeline(c, ModelErrorPolicy::kRunStatic);
+  EXPECT_EQ(a.pipeline.params().mode, FilterMode::kStatic);
+  EXPECT_TRUE(a.calibrated.empty());
+  EXPECT_NE(a.model_error.find("A3"), std::string::npos) << a.model_error;
+}
