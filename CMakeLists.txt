@@ -60,7 +60,8 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 # ---------------------------------------------------------------------------
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node
 # ---------------------------------------------------------------------------
-add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/parameters.cpp)
+add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/diagnostics.cpp src/ros/estimate_messages.cpp
+  src/ros/markers.cpp src/ros/parameters.cpp)
 target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
 
@@ -120,9 +121,11 @@ if(CATKIN_ENABLE_TESTING)
       UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   endforeach()
 
-  # The ROS layer's parameter adapter (no master needed).
-  catkin_add_gtest(test_ros_parameters test/ros/test_parameters.cpp test/core/gtest_main.cpp)
-  target_link_libraries(test_ros_parameters uwb_novelty_ekf_ros)
+  # The ROS layer's parameter adapter and marker builder (no master needed).
+  foreach(t parameters markers)
+    catkin_add_gtest(test_ros_${t} test/ros/test_${t}.cpp test/core/gtest_main.cpp)
+    target_link_libraries(test_ros_${t} uwb_novelty_ekf_ros)
+  endforeach()
 
   # rostests: real nodelet manager / node, bag playback, live bad input, reconfiguration.
   find_package(rostest REQUIRED)

@@ -2,6 +2,8 @@
 
 #include "uwb_novelty_ekf/NoveltyScores.h"
 #include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/ros/estimate_messages.h"
+#include "uwb_novelty_ekf/ros/markers.h"
 #include "uwb_novelty_ekf/ros/parameters.h"
 
 #include <Eigen/Eigenvalues>
@@ -23,44 +25,38 @@ namespace uwb_novelty_ekf
 {
 namespace
 {
-// Variance reported for what the filter does not estimate (z, roll, pitch, yaw).
-constexpr double kUnobservedVariance = 1e6;
-// 95 % of a 2-dof Gaussian lies inside sqrt(5.991) sigma.
-constexpr double kEllipseSigmas = 2.4477;
 constexpr double kMarkerPeriod = 0.05;  // s: markers at most at 20 Hz
 
-/// green (nominal) -> yellow -> red (saturated) over [score_nominal, score_saturation];
-/// grey when there is no score (static mode, rejected range).
-std_msgs::ColorRGBA scoreColour(double score, const NoveltyMappingParams& m, float alpha = 1.0f)
-{
-  std_msgs::ColorRGBA c;
-  c.a = alpha;
-  if (!std::isfinite(score))
-  {
-    c.r = c.g = c.b = 0.6f;
-    return c;
-  }
-  const double t = std::clamp((score - m.score_nominal) / (m.score_saturation - m.score_nominal), 0.0, 1.0);
-  c.r = static_cast<float>(std::min(1.0, 2.0 * t));
-  c.g = static_cast<float>(std::min(1.0, 2.0 * (1.0 - t)));
-  c.b = 0.0f;
-  return c;
-}
-
-geometry_msgs::Point point(double x, double y, double z)
-{
-  geometry_msgs::Point p;
-  p.x = x;
-  p.y = y;
-  p.z = z;
-  return p;
-}
 }  // namespace
 
 NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   : nh_(nh), pnh_(private_nh),
     // Named after the nodelet, not the process: several nodelets share one manager.
     diagnostics_(nh, private_nh, private_nh.getNamespace())
+{
+  readConfiguration();
+  buildPipeline();
+  odom_pub_ = nh_.advertise<nav_msgs::Odometry>("uwb/odometry", 10);
+  pose_pub_ = nh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", 10);
+  velocity_pub_ = nh_.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", 10);
+  novelty_pub_ = nh_.advertise<NoveltyScores>("uwb/novelty", 10);
+  markers_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
+  startReconfigure();
+  startDiagnostics();
+  silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
+  // 1 s of a 1 kHz driver: bursts are buffered, not dropped.
+  if (config_.node.input_type == "range")
+    ranges_sub_ = nh_.subscribe("uwb/range", 1000, &NoveltyEkfRos::onRange, this, ros::TransportHints().tcpNoDelay());
+  else
+    ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
+  initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
+  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, tf %s -> %s", config_.anchors.size(),
+           toString(pipeline_->params().mode), pipeline_->hasModel() ? config_.model.c_str() : "(none)",
+           ranges_sub_.getTopic().c_str(), config_.world_frame.c_str(),
+           (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
+}
+
+void NoveltyEkfRos::readConfiguration()
 {
   try
   {
@@ -72,7 +68,6 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
     ROS_FATAL("uwb_novelty_ekf: invalid configuration, not starting: %s", e.what());
     throw std::runtime_error(e.what());
   }
-
   tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh_);
   if (config_.node.anchors_from_tf)
     for (Anchor& a : config_.anchors)
@@ -89,7 +84,14 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
         throw std::runtime_error(e.what());
       }
     }
+  // An explicit tag_offset wins; otherwise the ranges' frame is looked up in tf.
+  tag_offset_resolved_ = config_.explicit_keys.count("tag_offset") > 0;
+  if (config_.odom_frame.empty() && config_.base.tag_offset.squaredNorm() > 0.0)
+    ROS_WARN("uwb_novelty_ekf: tag_offset is ignored without odom_frame: the ranges give no heading to turn it with");
+}
 
+void NoveltyEkfRos::buildPipeline()
+{
   const FilterMode configured_mode = config_.params.mode;
   try
   {
@@ -119,20 +121,11 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
     ROS_ERROR("uwb_novelty_ekf: %s; running in static mode", model_error_.c_str());
     pnh_.setParam("mode", "static");  // what dynamic_reconfigure starts from
   }
-  stats_at_last_diagnostics_ = pipeline_->anchorStatistics();
-  anchor_last_wall_.assign(config_.anchors.size(), ros::WallTime::now());
+  statistics_ = std::make_unique<NodeDiagnostics>(config_, *pipeline_);
+}
 
-  // An explicit tag_offset wins; otherwise the ranges' frame is looked up in tf.
-  tag_offset_resolved_ = config_.explicit_keys.count("tag_offset") > 0;
-  if (config_.odom_frame.empty() && config_.base.tag_offset.squaredNorm() > 0.0)
-    ROS_WARN("uwb_novelty_ekf: tag_offset is ignored without odom_frame: the ranges give no heading to turn it with");
-
-  odom_pub_ = nh_.advertise<nav_msgs::Odometry>("uwb/odometry", 10);
-  pose_pub_ = nh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", 10);
-  velocity_pub_ = nh_.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", 10);
-  novelty_pub_ = nh_.advertise<NoveltyScores>("uwb/novelty", 10);
-  markers_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
-
+void NoveltyEkfRos::startReconfigure()
+{
   reconfigure_ = std::make_unique<dynamic_reconfigure::Server<NoveltyEkfConfig>>(reconfigure_mutex_, pnh_);
   // The .cfg has no ranges, so the server clamps nothing; the ranges it publishes are the
   // core's bounds, and onReconfigure refuses what is outside them.
@@ -144,31 +137,20 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   toReconfigure(pipeline_->params(), in_force);
   reconfigure_->updateConfig(in_force);
   reconfigure_->setCallback([this](NoveltyEkfConfig& cfg, uint32_t level) { onReconfigure(cfg, level); });
+}
 
+void NoveltyEkfRos::startDiagnostics()
+{
   diagnostics_.setHardwareID("uwb:" + config_.world_frame);
   diagnostics_.add("filter", this, &NoveltyEkfRos::diagnoseFilter);
   for (std::size_t i = 0; i < config_.anchors.size(); ++i)
     diagnostics_.add("anchor " + config_.anchors[i].id,
                      [this, i](diagnostic_updater::DiagnosticStatusWrapper& s) { diagnoseAnchor(i, s); });
-  last_diagnostics_wall_ = ros::WallTime::now();
-  last_message_wall_ = ros::WallTime::now();
   // At the updater's period (~diagnostic_period, which diagnostic_updater reads itself).
   // update() would wait a full period after each report and so skip timer ticks that
   // come a little early: force_update() on the timer reports at exactly that period.
   diagnostics_timer_ = nh_.createTimer(ros::Duration(diagnostics_.getPeriod()),
                                        [this](const ros::TimerEvent&) { diagnostics_.force_update(); });
-  silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
-
-  // 1 s of a 1 kHz driver: bursts are buffered, not dropped.
-  if (config_.node.input_type == "range")
-    ranges_sub_ = nh_.subscribe("uwb/range", 1000, &NoveltyEkfRos::onRange, this, ros::TransportHints().tcpNoDelay());
-  else
-    ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
-  initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
-  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, tf %s -> %s", config_.anchors.size(),
-           toString(pipeline_->params().mode), pipeline_->hasModel() ? config_.model.c_str() : "(none)",
-           ranges_sub_.getTopic().c_str(), config_.world_frame.c_str(),
-           (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
 }
 
 void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
@@ -193,10 +175,10 @@ void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
   // sensor_msgs/Range: a value outside [min_range, max_range] is not a measurement.
   if (!(msg->range >= msg->min_range && msg->range <= msg->max_range))
   {
-    ++ranges_outside_limits_;
+    const auto count = statistics_->recordRangeOutsideLimits();
     ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: sensor_msgs/Range from '%s' outside [min_range, max_range] (%.3f not in "
                       "[%.3f, %.3f]): not used (%llu so far)", msg->header.frame_id.c_str(), msg->range,
-                      msg->min_range, msg->max_range, static_cast<unsigned long long>(ranges_outside_limits_));
+                      msg->min_range, msg->max_range, static_cast<unsigned long long>(count));
     ranges_[0].range = std::numeric_limits<double>::quiet_NaN();
   }
   std_msgs::Header header = msg->header;
@@ -218,34 +200,21 @@ void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
   }
   if (out.reset_by_divergence)
     base_->reset();  // the path it fitted the heading on was the diverged one
-  for (const RangeOutcome& r : out.ranges)
-    if (std::isfinite(r.nis))
-    {
-      nis_sum_ += r.nis;
-      ++nis_count_;
-    }
-  any_message_ = true;
-  last_message_wall_ = start;
-  last_range_stamp_ = header.stamp;
-  for (const RangeOutcome& r : out.ranges)
-    if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
-      if (const auto i = pipeline_->anchors().indexOf(r.anchor_id))
-        anchor_last_wall_[*i] = start;
+  statistics_->recordMessage(out, start, header.stamp);
   publish(header, out);
-  if (callback_us_.size() < 100000)  // bounded even if diagnostics stop
-    callback_us_.push_back(1e6 * (ros::WallTime::now() - start).toSec());
+  statistics_->recordCallback(start);
 }
 
 void NoveltyEkfRos::onSilenceTimer()
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  if (!any_message_ || (ros::WallTime::now() - last_message_wall_).toSec() < config_.node.input_timeout)
+  if (!statistics_->anyMessage() || statistics_->secondsSinceLastMessage() < config_.node.input_timeout)
     return;
   // Keep publishing the prediction, with its growing covariance, while the ranges are
   // silent, but only when ROS time and the ranges' stamps agree (not for a bag played
   // without simulated time, whose stamps are far from now).
   const ros::Time now = ros::Time::now();
-  const double ahead = (now - last_range_stamp_).toSec();
+  const double ahead = (now - statistics_->lastRangeStamp()).toSec();
   if (ahead <= 0.0 || ahead > 10.0 * config_.node.input_error_timeout)
     return;
   const PipelineOutput& out = pipeline_->predictTo(now.toSec());
@@ -317,7 +286,7 @@ std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& 
     if (tf_buffer_.canTransform(odom, base, stamp, &why))
     {
       t = tf_buffer_.lookupTransform(odom, base, stamp);
-      ++odom_at_stamp_;
+      ++frames_.odom_at_stamp;
     }
     else if (tf_buffer_.canTransform(odom, base, ros::Time(0), &why))
     {
@@ -331,7 +300,7 @@ std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& 
       else
       {
         why.clear();
-        ++odom_latest_used_;
+        ++frames_.odom_latest_used;
       }
     }
   }
@@ -341,13 +310,13 @@ std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& 
   }
   if (!why.empty() || t.header.frame_id.empty())
   {
-    ++odom_missing_;
-    odom_problem_ = "no " + odom + " -> " + base + " transform at the ranges' stamp (" + why + "): tf not published";
+    ++frames_.odom_missing;
+    frames_.problem = "no " + odom + " -> " + base + " transform at the ranges' stamp (" + why + "): tf not published";
     ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: %s (%llu estimates so far; set odom_frame to \"\" for a robot "
-                      "without odometry)", odom_problem_.c_str(), static_cast<unsigned long long>(odom_missing_));
+                      "without odometry)", frames_.problem.c_str(), static_cast<unsigned long long>(frames_.odom_missing));
     return std::nullopt;
   }
-  odom_problem_.clear();
+  frames_.problem.clear();
   odom_stamp = t.header.stamp.toSec();
   return Pose2D{t.transform.translation.x, t.transform.translation.y, tf2::getYaw(t.transform.rotation)};
 }
@@ -359,8 +328,8 @@ void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput
   if (!config_.odom_frame.empty())
     odom_base = lookupOdom(stamp, odom_stamp);
   const BaseEstimate& base = base_->update(stamp.toSec(), out.state, out.covariance, odom_base, odom_stamp);
-  heading_known_ = base.heading_known;
-  lever_arm_applied_ = base.lever_arm_applied;
+  frames_.heading_known = base.heading_known;
+  frames_.lever_arm_applied = base.lever_arm_applied;
   if (!base.heading_known && base_->params().tag_offset.squaredNorm() > 0.0 && !warned_arm_ignored_)
   {
     warned_arm_ignored_ = true;
@@ -368,59 +337,16 @@ void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput
              "of path); the estimate is the tag's position until then", base_->params().alignment_min_spread);
   }
 
-  nav_msgs::Odometry odom;
-  odom.header.stamp = stamp;
-  odom.header.frame_id = config_.world_frame;
-  odom.child_frame_id = config_.base_frame;
-  odom.pose.pose.position.x = base.position.x();
-  odom.pose.pose.position.y = base.position.y();
-  // The heading comes from odometry, not from the ranges: a fusing filter has it
-  // already, so the orientation stays unobserved here.
-  odom.pose.pose.orientation.w = 1.0;
-  auto& pc = odom.pose.covariance;
-  pc[0] = base.covariance(0, 0);
-  pc[1] = pc[6] = base.covariance(0, 1);
-  pc[7] = base.covariance(1, 1);
-  pc[14] = pc[21] = pc[28] = pc[35] = kUnobservedVariance;
-  // nav_msgs/Odometry: the twist is in child_frame_id, the base's frame.
-  auto& tc = odom.twist.covariance;
-  if (base.heading_known)
-  {
-    const double c = std::cos(base.yaw), s = std::sin(base.yaw);
-    Eigen::Matrix2d world_to_base;
-    world_to_base << c, s, -s, c;
-    const Eigen::Vector2d v = world_to_base * base.velocity;
-    const Eigen::Matrix2d cov = world_to_base * base.covariance.bottomRightCorner<2, 2>() * world_to_base.transpose();
-    odom.twist.twist.linear.x = v.x();
-    odom.twist.twist.linear.y = v.y();
-    odom.twist.twist.angular.z = base.yaw_rate;
-    tc[0] = cov(0, 0);
-    tc[1] = tc[6] = cov(0, 1);
-    tc[7] = cov(1, 1);
-  }
-  else
-  {
-    tc[0] = tc[7] = kUnobservedVariance;  // no heading to express the velocity in
-  }
-  tc[14] = tc[21] = tc[28] = tc[35] = kUnobservedVariance;
+  std_msgs::Header header;
+  header.stamp = stamp;
+  header.frame_id = config_.world_frame;
+  const nav_msgs::Odometry odom = odometryMessage(header, config_.base_frame, base);
   odom_pub_.publish(odom);
-
   geometry_msgs::PoseWithCovarianceStamped pose;
-  pose.header = odom.header;
+  pose.header = header;
   pose.pose = odom.pose;
   pose_pub_.publish(pose);
-
-  // The velocity in the world frame, which needs no heading.
-  geometry_msgs::TwistWithCovarianceStamped velocity;
-  velocity.header = odom.header;
-  velocity.twist.twist.linear.x = base.velocity.x();
-  velocity.twist.twist.linear.y = base.velocity.y();
-  auto& vc = velocity.twist.covariance;
-  vc[0] = base.covariance(2, 2);
-  vc[1] = vc[6] = base.covariance(2, 3);
-  vc[7] = base.covariance(3, 3);
-  vc[14] = vc[21] = vc[28] = vc[35] = kUnobservedVariance;
-  velocity_pub_.publish(velocity);
+  velocity_pub_.publish(worldVelocityMessage(header, base));
 
   if (config_.node.trail_length > 0)
   {
@@ -432,132 +358,13 @@ void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput
   if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
   {
     last_markers_wall_ = now;
-    std_msgs::Header header = odom.header;
-    publishMarkers(header, out, base);
+    markers_pub_.publish(buildNoveltyMarkers({header, pipeline_->anchors(), pipeline_->anchorStatistics(), out, base,
+                                              pipeline_->params().mapping, pipeline_->params().ekf.tag_height,
+                                              config_.node.anchor_timeout, trail_}));
   }
-
-  if (!config_.node.publish_tf)
-    return;
-  geometry_msgs::TransformStamped t;
-  t.header = odom.header;
-  if (config_.odom_frame.empty())
-  {
-    t.child_frame_id = config_.base_frame;
-    t.transform.translation.x = base.position.x();
-    t.transform.translation.y = base.position.y();
-    t.transform.rotation.w = 1.0;
-  }
-  else if (base.has_odom)
-  {
-    // REP-105: world -> odom, so that world -> odom -> base puts the base at the estimate.
-    t.child_frame_id = config_.odom_frame;
-    t.transform.translation.x = base.world_to_odom.x;
-    t.transform.translation.y = base.world_to_odom.y;
-    t.transform.rotation = tf2::toMsg(tf2::Quaternion(tf2::Vector3(0, 0, 1), base.world_to_odom.yaw));
-  }
-  else
-    return;  // no odom -> base: a world -> base would give the base a second parent
-  tf_broadcaster_.sendTransform(t);
-}
-
-void NoveltyEkfRos::publishMarkers(const std_msgs::Header& header, const PipelineOutput& out, const BaseEstimate& base)
-{
-  const NoveltyMappingParams& m = pipeline_->params().mapping;
-  const auto& stats = pipeline_->anchorStatistics();
-  const double tag_z = pipeline_->params().ekf.tag_height;
-  visualization_msgs::MarkerArray array;
-  auto make = [&](const std::string& ns, int id, int type) {
-    visualization_msgs::Marker mk;
-    mk.header.stamp = header.stamp;
-    mk.header.frame_id = config_.world_frame;
-    mk.ns = ns;
-    mk.id = id;
-    mk.type = type;
-    mk.action = visualization_msgs::Marker::ADD;
-    mk.pose.orientation.w = 1.0;
-    return mk;
-  };
-  const double now = header.stamp.toSec();
-  for (std::size_t i = 0; i < config_.anchors.size(); ++i)
-  {
-    const Anchor& a = config_.anchors[i];
-    const bool stale = !stats[i].has_range || now - stats[i].last_stamp > config_.node.anchor_timeout;
-    auto sphere = make("anchors", static_cast<int>(i), visualization_msgs::Marker::SPHERE);
-    sphere.pose.position = point(a.position.x(), a.position.y(), a.position.z());
-    sphere.scale.x = sphere.scale.y = sphere.scale.z = 0.25;
-    sphere.color = scoreColour(stale ? std::numeric_limits<double>::quiet_NaN() : stats[i].last_score, m);
-    array.markers.push_back(sphere);
-    auto label = make("labels", static_cast<int>(i), visualization_msgs::Marker::TEXT_VIEW_FACING);
-    label.pose.position = point(a.position.x(), a.position.y(), a.position.z() + 0.35);
-    label.scale.z = 0.15;
-    label.color.r = label.color.g = label.color.b = label.color.a = 1.0f;
-    double variance = std::numeric_limits<double>::quiet_NaN();
-    for (const RangeOutcome& r : out.ranges)
-      if (r.anchor_id == a.id)
-        variance = r.variance;
-    char text[128];
-    std::snprintf(text, sizeof(text), "%s%s\nscore %.3f\nvar %.4f", a.id.c_str(), stale ? " (stale)" : "",
-                  stats[i].last_score, variance);
-    label.text = text;
-    array.markers.push_back(label);
-  }
-  auto rays = make("rays", 0, visualization_msgs::Marker::LINE_LIST);
-  rays.scale.x = 0.02;
-  auto rejected = make("rejected_rays", 0, visualization_msgs::Marker::LINE_LIST);
-  rejected.scale.x = 0.01;
-  std_msgs::ColorRGBA grey;
-  grey.r = grey.g = grey.b = 0.5f;
-  grey.a = 0.6f;
-  rejected.color = grey;
-  const geometry_msgs::Point tag = point(out.state[0], out.state[1], tag_z);
-  for (const RangeOutcome& r : out.ranges)
-  {
-    const auto idx = pipeline_->anchors().indexOf(r.anchor_id);
-    if (!idx)
-      continue;
-    const Eigen::Vector3d& p = config_.anchors[*idx].position;
-    auto& target = r.used ? rays : rejected;
-    target.points.push_back(tag);
-    target.points.push_back(point(p.x(), p.y(), p.z()));
-    if (r.used)
-    {
-      const auto c = scoreColour(r.score, m);
-      rays.colors.push_back(c);
-      rays.colors.push_back(c);
-    }
-  }
-  // rviz flags an empty LINE_LIST as an error: delete the previous one instead.
-  for (auto* lines : {&rays, &rejected})
-  {
-    if (lines->points.empty())
-      lines->action = visualization_msgs::Marker::DELETE;
-    array.markers.push_back(*lines);
-  }
-
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig(base.covariance.topLeftCorner<2, 2>());
-  const Eigen::Vector2d l = eig.eigenvalues().cwiseMax(1e-12);
-  const Eigen::Vector2d major = eig.eigenvectors().col(1);
-  auto ellipse = make("covariance", 0, visualization_msgs::Marker::CYLINDER);
-  ellipse.pose.position = point(base.position.x(), base.position.y(), 0.01);
-  tf2::Quaternion q;
-  q.setRPY(0, 0, std::atan2(major.y(), major.x()));
-  ellipse.pose.orientation = tf2::toMsg(q);
-  ellipse.scale.x = 2 * kEllipseSigmas * std::sqrt(l[1]);
-  ellipse.scale.y = 2 * kEllipseSigmas * std::sqrt(l[0]);
-  ellipse.scale.z = 0.01;
-  ellipse.color.b = 1.0f;
-  ellipse.color.a = 0.35f;
-  array.markers.push_back(ellipse);
-
-  auto trail = make("trail", 0, visualization_msgs::Marker::LINE_STRIP);
-  trail.scale.x = 0.02;
-  trail.color.r = 0.1f;
-  trail.color.g = 0.4f;
-  trail.color.b = 1.0f;
-  trail.color.a = 1.0f;
-  trail.points.assign(trail_.begin(), trail_.end());
-  array.markers.push_back(trail);
-  markers_pub_.publish(array);
+  if (config_.node.publish_tf)
+    if (const auto t = estimateTransform(header, config_.odom_frame, config_.base_frame, base))
+      tf_broadcaster_.sendTransform(*t);
 }
 
 void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg)
@@ -607,91 +414,12 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
 void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat)
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  const PipelineCounters& c = pipeline_->counters();
-  const double silence = (ros::WallTime::now() - last_message_wall_).toSec();
-  stat.summary(diagnostic_msgs::DiagnosticStatus::OK, pipeline_->initialised() ? "tracking" : "not initialised");
-  if (!pipeline_->initialised() && any_message_)
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::WARN, "waiting for ranges from 3 anchors");
-  if (silence > config_.node.input_error_timeout)
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "no range message");
-  else if (silence > config_.node.input_timeout)
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::WARN, "no range message");
-  if (!model_error_.empty())
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "model not usable: " + model_error_);
-  if (c.divergence_resets > divergences_reported_)
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::ERROR, "filter diverged and was reset");
-  if (!odom_problem_.empty())
-    stat.mergeSummary(diagnostic_msgs::DiagnosticStatus::WARN, odom_problem_);
-  divergences_reported_ = c.divergence_resets;
-  stat.add("initialised", pipeline_->initialised());
-  stat.add("mode", toString(pipeline_->params().mode));
-  stat.add("model loaded", pipeline_->hasModel());
-  stat.add("model", config_.model.empty() ? "(none)" : config_.model);
-  stat.add("seconds since last message", silence);
-  stat.add("tf", config_.world_frame + " -> " + (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame));
-  stat.add("heading known (from odometry)", heading_known_);
-  stat.add("lever arm applied", lever_arm_applied_);
-  stat.add("odom transform at the ranges' stamp", odom_at_stamp_);
-  stat.add("odom transform: latest used (within odom_max_age)", odom_latest_used_);
-  stat.add("odom transform missing (tf not published)", odom_missing_);
-  if (config_.node.input_type == "range")
-    stat.add("ranges outside [min_range, max_range]", ranges_outside_limits_);
-  stat.add("mean NIS (since last report)", nis_count_ ? nis_sum_ / static_cast<double>(nis_count_) : 0.0);
-  nis_sum_ = 0.0;
-  nis_count_ = 0;
-  if (!callback_us_.empty())
-  {
-    std::sort(callback_us_.begin(), callback_us_.end());
-    auto pct = [this](double p) { return callback_us_[static_cast<std::size_t>(p * (callback_us_.size() - 1))]; };
-    stat.add("callback time p50 (us)", pct(0.5));
-    stat.add("callback time p99 (us)", pct(0.99));
-    stat.add("callback time max (us)", callback_us_.back());
-    stat.add("callbacks (since last report)", callback_us_.size());
-    callback_us_.clear();
-  }
-  stat.add("messages", c.messages);
-  stat.add("empty messages", c.empty_messages);
-  stat.add("stale messages", c.stale_messages);
-  stat.add("invalid stamp messages", c.invalid_stamp_messages);
-  stat.add("initialisations", c.initialisations);
-  stat.add("time jump resets", c.time_jump_resets);
-  stat.add("divergence resets", c.divergence_resets);
-  stat.add("recovery resets (re-initialised: every range disagreed for recovery_timeout)", c.recovery_resets);
-  stat.add("internal errors", c.internal_errors);
-  for (std::size_t i = 1; i < kNumRangeRejections; ++i)
-    stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), c.rejected[i]);
+  statistics_->reportFilter(stat, model_error_, frames_);
 }
 
 void NoveltyEkfRos::diagnoseAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat)
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  const AnchorStatistics& s = pipeline_->anchorStatistics()[anchor];
-  AnchorStatistics& before = stats_at_last_diagnostics_[anchor];
-  const ros::WallTime now = ros::WallTime::now();
-  const double dt = std::max((now - last_diagnostics_wall_).toSec(), 1e-3);
-  const double rate = static_cast<double>(s.received - before.received) / dt;
-  const std::uint64_t n_scores = s.score_count - before.score_count;
-  const double mean_score = n_scores ? (s.score_sum - before.score_sum) / static_cast<double>(n_scores)
-                                     : std::numeric_limits<double>::quiet_NaN();
-  const double age = s.has_range ? (now - anchor_last_wall_[anchor]).toSec() : std::numeric_limits<double>::infinity();
-  stat.summary(diagnostic_msgs::DiagnosticStatus::OK, "ranging");
-  if (!s.has_range)
-    stat.summary(diagnostic_msgs::DiagnosticStatus::WARN, "no valid range yet");
-  else if (age > config_.node.anchor_timeout)
-    stat.summary(diagnostic_msgs::DiagnosticStatus::WARN, "stale: no valid range for " + std::to_string(age) + " s");
-  stat.add("age of last range (s)", age);
-  stat.add("rate (Hz)", rate);
-  stat.add("last range stamp", s.last_stamp);
-  stat.add("mean score (since last report)", mean_score);
-  stat.add("last score", s.last_score);
-  stat.add("received", s.received);
-  stat.add("used", s.used);
-  for (std::size_t i = 1; i < kNumRangeRejections; ++i)
-    stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
-  before = s;
-  // The updater runs the anchor tasks in order, after the filter's: the report period
-  // ends with the last anchor.
-  if (anchor + 1 == stats_at_last_diagnostics_.size())
-    last_diagnostics_wall_ = now;
+  statistics_->reportAnchor(anchor, stat);
 }
 }  // namespace uwb_novelty_ekf

@@ -7,6 +7,7 @@
 #include "uwb_novelty_ekf/base_frame.h"
 #include "uwb_novelty_ekf/config_file.h"
 #include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/ros/diagnostics.h"
 
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <dynamic_reconfigure/server.h>
@@ -41,6 +42,12 @@ public:
   NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh);
 
 private:
+  // Start-up, in this order; each logs one FATAL and throws when it cannot go on.
+  void readConfiguration();  // parameters, anchors from tf, the tag offset's source
+  void buildPipeline();      // assemblePipeline: require_model refuses, else static on a model error
+  void startReconfigure();
+  void startDiagnostics();
+
   void onRanges(const UwbRanges::ConstPtr& msg);
   void onRange(const sensor_msgs::Range::ConstPtr& msg);  // input_type: range
   void processRanges(const std_msgs::Header& header);      // ranges_ filled by the callback
@@ -51,7 +58,6 @@ private:
   void onSilenceTimer();
   void publish(const std_msgs::Header& header, const PipelineOutput& out);
   void publishEstimate(const ros::Time& stamp, const PipelineOutput& out);  // odometry, pose, velocity, tf
-  void publishMarkers(const std_msgs::Header& header, const PipelineOutput& out, const BaseEstimate& base);
   void diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat);
   void diagnoseAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
 
@@ -72,27 +78,14 @@ private:
   diagnostic_updater::Updater diagnostics_;
   ros::Timer diagnostics_timer_, silence_timer_;
 
-  // Statistics for diagnostics (under mutex_).
-  ros::WallTime last_message_wall_;
-  bool any_message_ = false;
-  ros::Time last_range_stamp_;
-  std::vector<ros::WallTime> anchor_last_wall_;  // per anchor: last valid range received
-  std::vector<AnchorStatistics> stats_at_last_diagnostics_;
-  ros::WallTime last_diagnostics_wall_;
-  double nis_sum_ = 0.0;
-  std::uint64_t nis_count_ = 0;
+  // Under mutex_.
+  std::unique_ptr<NodeDiagnostics> statistics_;  // what the diagnostics report
+  FrameStatus frames_;                           // the frames of the last estimate
   std::deque<geometry_msgs::Point> trail_;
   std::vector<RangeInput> ranges_;  // per-message scratch, reused
   ros::WallTime last_markers_wall_;
-  std::uint64_t divergences_reported_ = 0;
-  std::vector<double> callback_us_;  // range-callback durations since the last report (us)
-  // Frames (under mutex_).
   bool tag_offset_resolved_ = false;  // given by tag_offset, found in tf, or not needed
   ros::WallTime last_tag_lookup_wall_;
-  std::string odom_problem_;          // why odom -> base was not usable for the last estimate ("" = fine)
-  std::uint64_t odom_at_stamp_ = 0, odom_latest_used_ = 0, odom_missing_ = 0;
   bool warned_arm_ignored_ = false;
-  bool heading_known_ = false, lever_arm_applied_ = false;
-  std::uint64_t ranges_outside_limits_ = 0;  // sensor_msgs/Range outside [min_range, max_range]
 };
 }  // namespace uwb_novelty_ekf

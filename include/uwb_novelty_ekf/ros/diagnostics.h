@@ -1,0 +1,65 @@
+// The nodelet's diagnostics: the statistics between two reports (wall-clock ages, NIS,
+// callback durations, the counters at the last report) and the filter and per-anchor
+// statuses made of them and of the pipeline's own counters.
+#pragma once
+
+#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/pipeline.h"
+
+#include <diagnostic_updater/DiagnosticStatusWrapper.h>
+#include <ros/time.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+/// The frames' state for the latest estimate, as the ROS layer saw it.
+struct FrameStatus
+{
+  std::string problem;  ///< why odom -> base was not usable ("" = fine): WARN
+  std::uint64_t odom_at_stamp = 0, odom_latest_used = 0, odom_missing = 0;
+  bool heading_known = false, lever_arm_applied = false;
+};
+
+/// Not thread-safe: the ROS layer calls it under the lock it holds for the pipeline.
+class NodeDiagnostics
+{
+public:
+  /// Keeps references to both: they outlive it (members of the same NoveltyEkfRos).
+  NodeDiagnostics(const Config& config, const NoveltyPipeline& pipeline);
+
+  /// After each processed message: its outcome, when it arrived (wall clock), its stamp.
+  void recordMessage(const PipelineOutput& out, ros::WallTime received, ros::Time stamp);
+  /// The range callback took from `start` until now.
+  void recordCallback(ros::WallTime start);
+  /// A sensor_msgs/Range outside [min_range, max_range]; returns the count so far.
+  std::uint64_t recordRangeOutsideLimits() { return ranges_outside_limits_ += 1; }
+
+  bool anyMessage() const { return any_message_; }
+  double secondsSinceLastMessage() const { return (ros::WallTime::now() - last_message_wall_).toSec(); }
+  ros::Time lastRangeStamp() const { return last_range_stamp_; }
+
+  void reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,
+                    const FrameStatus& frames);
+  void reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
+
+private:
+  void addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapper& stat);
+
+  const Config& config_;
+  const NoveltyPipeline& pipeline_;
+  ros::WallTime last_message_wall_;
+  bool any_message_ = false;
+  ros::Time last_range_stamp_;
+  std::vector<ros::WallTime> anchor_last_wall_;  // per anchor: last valid range received
+  std::vector<AnchorStatistics> stats_at_last_report_;
+  ros::WallTime last_report_wall_;
+  double nis_sum_ = 0.0;
+  std::uint64_t nis_count_ = 0;
+  std::uint64_t divergences_reported_ = 0;
+  std::uint64_t ranges_outside_limits_ = 0;
+  std::vector<double> callback_us_;  // range-callback durations since the last report (us)
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,150 @@
+#include "uwb_novelty_ekf/ros/diagnostics.h"
+
+#include <diagnostic_msgs/DiagnosticStatus.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+using diagnostic_msgs::DiagnosticStatus;
+
+void addCounters(diagnostic_updater::DiagnosticStatusWrapper& stat, const PipelineCounters& c)
+{
+  stat.add("messages", c.messages);
+  stat.add("empty messages", c.empty_messages);
+  stat.add("stale messages", c.stale_messages);
+  stat.add("invalid stamp messages", c.invalid_stamp_messages);
+  stat.add("initialisations", c.initialisations);
+  stat.add("time jump resets", c.time_jump_resets);
+  stat.add("divergence resets", c.divergence_resets);
+  stat.add("recovery resets (re-initialised: every range disagreed for recovery_timeout)", c.recovery_resets);
+  stat.add("internal errors", c.internal_errors);
+  for (std::size_t i = 1; i < kNumRangeRejections; ++i)
+    stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), c.rejected[i]);
+}
+
+void addFrames(diagnostic_updater::DiagnosticStatusWrapper& stat, const Config& config, const FrameStatus& f)
+{
+  stat.add("tf", config.world_frame + " -> " + (config.odom_frame.empty() ? config.base_frame : config.odom_frame));
+  stat.add("heading known (from odometry)", f.heading_known);
+  stat.add("lever arm applied", f.lever_arm_applied);
+  stat.add("odom transform at the ranges' stamp", f.odom_at_stamp);
+  stat.add("odom transform: latest used (within odom_max_age)", f.odom_latest_used);
+  stat.add("odom transform missing (tf not published)", f.odom_missing);
+}
+}  // namespace
+
+NodeDiagnostics::NodeDiagnostics(const Config& config, const NoveltyPipeline& pipeline)
+  : config_(config), pipeline_(pipeline), last_message_wall_(ros::WallTime::now()),
+    anchor_last_wall_(pipeline.anchors().size(), ros::WallTime::now()),
+    stats_at_last_report_(pipeline.anchorStatistics()), last_report_wall_(ros::WallTime::now())
+{
+}
+
+void NodeDiagnostics::recordMessage(const PipelineOutput& out, ros::WallTime received, ros::Time stamp)
+{
+  for (const RangeOutcome& r : out.ranges)
+  {
+    if (std::isfinite(r.nis))
+    {
+      nis_sum_ += r.nis;
+      ++nis_count_;
+    }
+    if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
+      if (const auto i = pipeline_.anchors().indexOf(r.anchor_id))
+        anchor_last_wall_[*i] = received;
+  }
+  any_message_ = true;
+  last_message_wall_ = received;
+  last_range_stamp_ = stamp;
+}
+
+void NodeDiagnostics::recordCallback(ros::WallTime start)
+{
+  if (callback_us_.size() < 100000)  // bounded even if diagnostics stop
+    callback_us_.push_back(1e6 * (ros::WallTime::now() - start).toSec());
+}
+
+void NodeDiagnostics::addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  if (callback_us_.empty())
+    return;
+  std::sort(callback_us_.begin(), callback_us_.end());
+  auto pct = [this](double p) { return callback_us_[static_cast<std::size_t>(p * (callback_us_.size() - 1))]; };
+  stat.add("callback time p50 (us)", pct(0.5));
+  stat.add("callback time p99 (us)", pct(0.99));
+  stat.add("callback time max (us)", callback_us_.back());
+  stat.add("callbacks (since last report)", callback_us_.size());
+  callback_us_.clear();
+}
+
+void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,
+                                   const FrameStatus& frames)
+{
+  const PipelineCounters& c = pipeline_.counters();
+  const double silence = secondsSinceLastMessage();
+  stat.summary(DiagnosticStatus::OK, pipeline_.initialised() ? "tracking" : "not initialised");
+  if (!pipeline_.initialised() && any_message_)
+    stat.mergeSummary(DiagnosticStatus::WARN, "waiting for ranges from 3 anchors");
+  if (silence > config_.node.input_error_timeout)
+    stat.mergeSummary(DiagnosticStatus::ERROR, "no range message");
+  else if (silence > config_.node.input_timeout)
+    stat.mergeSummary(DiagnosticStatus::WARN, "no range message");
+  if (!model_error.empty())
+    stat.mergeSummary(DiagnosticStatus::ERROR, "model not usable: " + model_error);
+  if (c.divergence_resets > divergences_reported_)
+    stat.mergeSummary(DiagnosticStatus::ERROR, "filter diverged and was reset");
+  divergences_reported_ = c.divergence_resets;
+  if (!frames.problem.empty())
+    stat.mergeSummary(DiagnosticStatus::WARN, frames.problem);
+  stat.add("initialised", pipeline_.initialised());
+  stat.add("mode", toString(pipeline_.params().mode));
+  stat.add("model loaded", pipeline_.hasModel());
+  stat.add("model", config_.model.empty() ? "(none)" : config_.model);
+  stat.add("seconds since last message", silence);
+  addFrames(stat, config_, frames);
+  if (config_.node.input_type == "range")
+    stat.add("ranges outside [min_range, max_range]", ranges_outside_limits_);
+  stat.add("mean NIS (since last report)", nis_count_ ? nis_sum_ / static_cast<double>(nis_count_) : 0.0);
+  nis_sum_ = 0.0;
+  nis_count_ = 0;
+  addCallbackTimes(stat);
+  addCounters(stat, c);
+}
+
+void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  const AnchorStatistics& s = pipeline_.anchorStatistics()[anchor];
+  AnchorStatistics& before = stats_at_last_report_[anchor];
+  const ros::WallTime now = ros::WallTime::now();
+  const double dt = std::max((now - last_report_wall_).toSec(), 1e-3);
+  const double rate = static_cast<double>(s.received - before.received) / dt;
+  const std::uint64_t n_scores = s.score_count - before.score_count;
+  const double mean_score = n_scores ? (s.score_sum - before.score_sum) / static_cast<double>(n_scores)
+                                     : std::numeric_limits<double>::quiet_NaN();
+  const double age = s.has_range ? (now - anchor_last_wall_[anchor]).toSec() : std::numeric_limits<double>::infinity();
+  stat.summary(DiagnosticStatus::OK, "ranging");
+  if (!s.has_range)
+    stat.summary(DiagnosticStatus::WARN, "no valid range yet");
+  else if (age > config_.node.anchor_timeout)
+    stat.summary(DiagnosticStatus::WARN, "stale: no valid range for " + std::to_string(age) + " s");
+  stat.add("age of last range (s)", age);
+  stat.add("rate (Hz)", rate);
+  stat.add("last range stamp", s.last_stamp);
+  stat.add("mean score (since last report)", mean_score);
+  stat.add("last score", s.last_score);
+  stat.add("received", s.received);
+  stat.add("used", s.used);
+  for (std::size_t i = 1; i < kNumRangeRejections; ++i)
+    stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
+  before = s;
+  // The updater runs the anchor tasks in order, after the filter's: the report period
+  // ends with the last anchor.
+  if (anchor + 1 == stats_at_last_report_.size())
+    last_report_wall_ = now;
+}
+}  // namespace uwb_novelty_ekf
