@@ -18,6 +18,7 @@ find_package(OpenCV REQUIRED COMPONENTS core dnn)
 find_package(mrpt-bayes REQUIRED)
 # yaml-cpp: Debian 12 ships 0.7 (target yaml-cpp), focal 0.6 (YAML_CPP_* variables only).
 find_package(yaml-cpp REQUIRED)
+find_package(Boost REQUIRED COMPONENTS program_options)  # the tools' command lines
 
 include_directories(include)
 include_directories(SYSTEM ${catkin_INCLUDE_DIRS})
@@ -78,10 +79,10 @@ install(DIRECTORY launch_files DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 # Command-line tools (rosrun uwb_novelty_ekf TOOL --help)
 # ---------------------------------------------------------------------------
 add_executable(score_ranges src/tools/score_ranges.cpp)
-target_link_libraries(score_ranges uwb_novelty_ekf_core)
+target_link_libraries(score_ranges uwb_novelty_ekf_core Boost::program_options)
 
 add_executable(replay_bag src/tools/replay_bag.cpp)
-target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES})
+target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES} Boost::program_options)
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
 catkin_install_python(PROGRAMS scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/simulate scripts/train_autoencoder

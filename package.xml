@@ -35,6 +35,7 @@
   <depend>rosbag_storage</depend>       <!-- replay_bag -->
   <depend>eigen</depend>
   <depend>libopencv-dev</depend>
+  <depend>boost</depend>              <!-- program_options: the tools' command lines -->
   <depend>yaml-cpp</depend>           <!-- the configuration and the sidecar -->
   <!-- MRPT 2.x (CKalmanFilterCapable): ros-noetic-mrpt2 on Noetic; Debian's libmrpt-bayes-dev -->
   <depend>mrpt2</depend>

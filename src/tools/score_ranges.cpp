@@ -8,6 +8,8 @@
 #include "uwb_novelty_ekf/autoencoder.h"
 #include "uwb_novelty_ekf/errors.h"
 
+#include <boost/program_options.hpp>
+
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
@@ -18,6 +20,8 @@
 
 namespace
 {
+namespace po = boost::program_options;
+
 std::vector<std::string> splitCsv(const std::string& line)
 {
   std::vector<std::string> out;
@@ -28,87 +32,109 @@ std::vector<std::string> splitCsv(const std::string& line)
   return out;
 }
 
-int usage(const char* why)
+struct Options
 {
-  std::cerr << (why ? std::string("error: ") + why + "\n" : std::string())
-            << "usage: score_ranges --model MODEL.onnx --input RANGES.csv --output SCORES.csv\n";
-  return why ? 2 : 0;
+  std::string model, input, output;
+};
+
+Options parse(int argc, char** argv)
+{
+  Options o;
+  po::options_description d("options");
+  d.add_options()("help,h", "this text")("model", po::value(&o.model)->required()->value_name("MODEL.onnx"),
+                                          "the model (its sidecar MODEL.yaml next to it)")(
+      "input", po::value(&o.input)->required()->value_name("RANGES.csv"),
+      "a header with the model's anchor ids (any order), one row of ranges (m) per line")(
+      "output", po::value(&o.output)->required()->value_name("SCORES.csv"),
+      "recon_<id>... then score_<id>..., in the model's input order");
+  po::variables_map vm;
+  try
+  {
+    po::store(po::parse_command_line(argc, argv, d), vm);
+    if (vm.count("help"))
+    {
+      std::cout << "usage: score_ranges --model MODEL.onnx --input RANGES.csv --output SCORES.csv\n\n"
+                   "Runs the model through the filter's C++ runner (OpenCV dnn) on every row.\n\n"
+                << d;
+      std::exit(0);
+    }
+    po::notify(vm);
+  }
+  catch (const po::error& e)
+  {
+    std::cerr << "score_ranges: error: " << e.what() << " (score_ranges --help for the options)\n";
+    std::exit(2);
+  }
+  return o;
+}
+
+/// The input column of each of the model's anchors.
+std::vector<std::size_t> columnsOf(const std::vector<std::string>& ids, const std::string& header_line,
+                                   const std::string& path)
+{
+  const std::vector<std::string> header = splitCsv(header_line);
+  std::vector<std::size_t> column(ids.size());
+  for (std::size_t i = 0; i < ids.size(); ++i)
+  {
+    const auto it = std::find(header.begin(), header.end(), ids[i]);
+    if (it == header.end())
+      throw std::runtime_error(path + ": no column for anchor '" + ids[i] + "' of the model");
+    column[i] = static_cast<std::size_t>(it - header.begin());
+  }
+  return column;
+}
+
+void writeRow(std::ostream& out, const std::vector<double>& recon, const std::vector<double>& scores)
+{
+  char buf[64];
+  for (std::size_t i = 0; i < recon.size(); ++i)
+  {
+    std::snprintf(buf, sizeof(buf), "%s%.9g", i ? "," : "", recon[i]);
+    out << buf;
+  }
+  for (double s : scores)
+  {
+    std::snprintf(buf, sizeof(buf), ",%.9g", s);
+    out << buf;
+  }
+  out << "\n";
 }
 }  // namespace
 
 int main(int argc, char** argv)
 {
-  std::string model_path, input_path, output_path;
-  for (int i = 1; i < argc; ++i)
-  {
-    const std::string a = argv[i];
-    if (a == "--help" || a == "-h")
-      return usage(nullptr);
-    if (i + 1 >= argc)
-      return usage(("missing value after " + a).c_str());
-    if (a == "--model")
-      model_path = argv[++i];
-    else if (a == "--input")
-      input_path = argv[++i];
-    else if (a == "--output")
-      output_path = argv[++i];
-    else
-      return usage(("unknown option " + a).c_str());
-  }
-  if (model_path.empty() || input_path.empty() || output_path.empty())
-    return usage("--model, --input and --output are required");
+  const Options opt = parse(argc, argv);
   try
   {
-    uwb_novelty_ekf::Autoencoder ae = uwb_novelty_ekf::Autoencoder::load(model_path);
+    uwb_novelty_ekf::Autoencoder ae = uwb_novelty_ekf::Autoencoder::load(opt.model);
     const auto& ids = ae.metadata().anchor_ids;
-    std::ifstream in(input_path);
+    std::ifstream in(opt.input);
     if (!in)
-      throw std::runtime_error(input_path + ": cannot open");
+      throw std::runtime_error(opt.input + ": cannot open");
     std::string line;
     std::getline(in, line);
-    const std::vector<std::string> header = splitCsv(line);
-    std::vector<std::size_t> column(ids.size());
-    for (std::size_t i = 0; i < ids.size(); ++i)
-    {
-      const auto it = std::find(header.begin(), header.end(), ids[i]);
-      if (it == header.end())
-        throw std::runtime_error(input_path + ": no column for anchor '" + ids[i] + "' of the model");
-      column[i] = static_cast<std::size_t>(it - header.begin());
-    }
-    std::ofstream out(output_path);
+    const std::vector<std::size_t> column = columnsOf(ids, line, opt.input);
+    std::ofstream out(opt.output);
     if (!out)
-      throw std::runtime_error(output_path + ": cannot write");
+      throw std::runtime_error(opt.output + ": cannot write");
     for (const char* prefix : {"recon_", "score_"})
       for (std::size_t i = 0; i < ids.size(); ++i)
         out << (prefix == std::string("recon_") && i == 0 ? "" : ",") << prefix << ids[i];
     out << "\n";
     std::vector<double> ranges(ids.size()), recon(ids.size()), scores(ids.size());
-    std::size_t row = 1;
-    while (std::getline(in, line))
+    for (std::size_t row = 2; std::getline(in, line); ++row)
     {
-      ++row;
       if (line.empty())
         continue;
       const std::vector<std::string> cells = splitCsv(line);
       for (std::size_t i = 0; i < ids.size(); ++i)
       {
         if (column[i] >= cells.size())
-          throw std::runtime_error(input_path + ":" + std::to_string(row) + ": too few columns");
+          throw std::runtime_error(opt.input + ":" + std::to_string(row) + ": too few columns");
         ranges[i] = std::stod(cells[column[i]]);
       }
       ae.run(ranges.data(), recon.data(), scores.data());
-      char buf[64];
-      for (std::size_t i = 0; i < ids.size(); ++i)
-      {
-        std::snprintf(buf, sizeof(buf), "%s%.9g", i ? "," : "", recon[i]);
-        out << buf;
-      }
-      for (std::size_t i = 0; i < ids.size(); ++i)
-      {
-        std::snprintf(buf, sizeof(buf), ",%.9g", scores[i]);
-        out << buf;
-      }
-      out << "\n";
+      writeRow(out, recon, scores);
     }
   }
   catch (const std::exception& e)
