@@ -101,7 +101,8 @@ install(DIRECTORY cfg models DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 # ---------------------------------------------------------------------------
 find_package(benchmark QUIET)
 if(benchmark_FOUND)
-  add_executable(uwb_novelty_ekf_benchmark EXCLUDE_FROM_ALL test/benchmark/pipeline_benchmark.cpp)
+  add_executable(uwb_novelty_ekf_benchmark EXCLUDE_FROM_ALL test/benchmark/pipeline_benchmark.cpp
+    test/benchmark/mrpt_batch_benchmark.cpp)
   target_link_libraries(uwb_novelty_ekf_benchmark uwb_novelty_ekf_core benchmark::benchmark)
   target_compile_definitions(uwb_novelty_ekf_benchmark PRIVATE
     UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data")
