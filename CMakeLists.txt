@@ -81,6 +81,9 @@ install(DIRECTORY launch_files DESTINATION ${CATKIN_PACKAGE_SHARE_DESTINATION})
 add_executable(score_ranges src/tools/score_ranges.cpp)
 target_link_libraries(score_ranges uwb_novelty_ekf_core Boost::program_options)
 
+add_executable(list_parameters src/tools/list_parameters.cpp)
+target_link_libraries(list_parameters uwb_novelty_ekf_core Boost::program_options)
+
 add_executable(replay_bag src/tools/replay_bag.cpp)
 target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES} Boost::program_options)
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
@@ -89,6 +92,7 @@ catkin_install_python(PROGRAMS scripts/evaluate scripts/import_dataset scripts/m
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 install(TARGETS uwb_novelty_ekf_core uwb_novelty_ekf_ros uwb_novelty_ekf_nodelet novelty_ekf_node score_ranges replay_bag
+  list_parameters
   ARCHIVE DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   LIBRARY DESTINATION ${CATKIN_PACKAGE_LIB_DESTINATION}
   RUNTIME DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
@@ -143,5 +147,5 @@ if(CATKIN_ENABLE_TESTING)
   # the devel space's environment (generated messages) and Debian's python3.
   catkin_run_tests_target(pytest python pytest-python.xml
     COMMAND "env UWB_TOOLS_DIR=${CATKIN_DEVEL_PREFIX}/lib/${PROJECT_NAME} /usr/bin/python3 -m pytest -q -p no:cacheprovider ${PROJECT_SOURCE_DIR}/test/python --junitxml=${CATKIN_TEST_RESULTS_DIR}/${PROJECT_NAME}/pytest-python.xml"
-    DEPENDENCIES score_ranges replay_bag)
+    DEPENDENCIES score_ranges replay_bag list_parameters)
 endif()

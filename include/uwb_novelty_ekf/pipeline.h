@@ -89,6 +89,8 @@ struct ScalarParameter
   double min, max;
   double& (*field)(PipelineParams&);
   double get(const PipelineParams& p) const { return field(const_cast<PipelineParams&>(p)); }
+  /// The default: the value in a default-constructed PipelineParams (its initialisers).
+  double defaultValue() const { return get(PipelineParams{}); }
 };
 const std::vector<ScalarParameter>& scalarParameters();
 /// The entry of `key`, nullptr if `key` is not a scalar parameter of PipelineParams.

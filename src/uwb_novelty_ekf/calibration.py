@@ -33,7 +33,6 @@ PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab a
 UNFITTED_SLOPE = 0.0           # without evidence, no novelty bias (the paper's slope does not transfer)
 NOMINAL_QUANTILE = 0.99        # score_nominal: 99 % of nominal smoothed scores get the floor variance
 SATURATION_QUANTILE = 0.995    # score_saturation: of the single scores (the clip of the smoothing)
-DEFAULT_SCORE_SMOOTHING = 1.0  # s, the configuration's default (novelty_mapping.h)
 VARIANCE_RANGE = 100.0         # variance_max / variance_min (paper: 0.1 / 0.001)
 CORRELATION_WINDOW = 1.0       # s, block length of the correlation inflation (~ the filter's memory)
 MAX_INFLATION = 50.0
@@ -153,7 +152,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
                 m |= (stamps >= t0) & (stamps < t1)
         return m if m.sum() >= 50 else np.ones(len(stamps), bool)
 
-    smoothing = float(config.get("score_smoothing", DEFAULT_SCORE_SMOOTHING))
+    smoothing = float(config.get("score_smoothing", evaluation.core_parameters()["score_smoothing"]["default"]))
     plain = [replay(b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work) for b in bags]
     single = np.concatenate([r["score"][held_out_mask(i, r["stamp"])] for i, r in enumerate(plain)])
     single = single[np.isfinite(single)]

@@ -53,6 +53,20 @@ def config_value(config_path, key, default):
         return yaml.safe_load(f).get(key, default)
 
 
+_CORE_PARAMETERS = None
+
+
+def core_parameters():
+    """The core's table of scalar parameters ({key: {default, min, max}}), from the C++
+    side itself (list_parameters): the Python side keeps no copy of a default."""
+    global _CORE_PARAMETERS
+    if _CORE_PARAMETERS is None:
+        import yaml
+
+        _CORE_PARAMETERS = yaml.safe_load(subprocess.check_output([find_tool("list_parameters")], text=True))
+    return _CORE_PARAMETERS
+
+
 def run_replay_bag(bag, config, mode, overrides, base, novelty=False):
     """Runs replay_bag (mode "least_squares": its --least-squares baseline) with
     `overrides` as --set KEY=VALUE, writing base.csv and, with novelty, base_novelty.csv.
