@@ -37,6 +37,11 @@ struct NodeOptions
   /// s: when odom -> base is not yet known at the ranges' stamp, the latest one is used
   /// if it is at most this much older (the estimate is moved back to its stamp).
   double odom_max_age = 0.2;
+  /// OpenCV's thread pool for the autoencoder's forward pass, which is process-wide (the
+  /// whole nodelet manager): -1 leaves OpenCV alone (its default: all cores); 1 is
+  /// fastest for one small network per message (no pool hand-over: 7.6 -> 2.0 us per
+  /// forward pass on this machine) when nothing else in the process needs OpenCV's pool.
+  int opencv_threads = -1;
 
   void validate() const;
 };

@@ -110,6 +110,9 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"trail_length", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.node.trail_length = detail::readScalar<int>(n, w, "an integer");
        }},
+      {"opencv_threads", [](Config& c, const YAML::Node& n, const std::string& w) {
+         c.node.opencv_threads = detail::readScalar<int>(n, w, "an integer");
+       }},
   };
 }
 
@@ -177,6 +180,9 @@ void NodeOptions::validate() const
     throw ConfigError("input_error_timeout: must be >= input_timeout (" + std::to_string(input_timeout) + ")");
   if (trail_length < 0)
     throw ConfigError("trail_length: must be >= 0, got " + std::to_string(trail_length));
+  if (opencv_threads < -1 || opencv_threads > 1024)
+    throw ConfigError("opencv_threads: must be -1 (leave OpenCV alone) or 0..1024, got " +
+                      std::to_string(opencv_threads));
   if (input_type != "uwb_ranges" && input_type != "range")
     throw ConfigError("input_type: '" + input_type + "' is not one of uwb_ranges, range");
   if (!std::isfinite(odom_max_age) || odom_max_age < 0.0)

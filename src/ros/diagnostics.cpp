@@ -1,6 +1,7 @@
 #include "uwb_novelty_ekf/ros/diagnostics.h"
 
 #include <diagnostic_msgs/DiagnosticStatus.h>
+#include <opencv2/core/utility.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -106,6 +107,7 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   stat.add("model loaded", pipeline_.hasModel());
   stat.add("model", config_.model.empty() ? "(none)" : config_.model);
   stat.add("seconds since last message", silence);
+  stat.add("OpenCV threads (process-wide)", cv::getNumThreads());
   addFrames(stat, config_, frames);
   if (config_.node.input_type == "range")
     stat.add("ranges outside [min_range, max_range]", ranges_outside_limits_);

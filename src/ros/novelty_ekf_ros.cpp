@@ -7,6 +7,7 @@
 #include "uwb_novelty_ekf/ros/parameters.h"
 
 #include <Eigen/Eigenvalues>
+#include <opencv2/core/utility.hpp>
 #include <geometry_msgs/TransformStamped.h>
 #include <geometry_msgs/TwistWithCovarianceStamped.h>
 #include <nav_msgs/Odometry.h>
@@ -84,6 +85,13 @@ void NoveltyEkfRos::readConfiguration()
         throw std::runtime_error(e.what());
       }
     }
+  if (config_.node.opencv_threads >= 0)
+  {
+    // Process-wide: every nodelet of this manager that uses OpenCV gets it too.
+    cv::setNumThreads(config_.node.opencv_threads);
+    ROS_INFO("uwb_novelty_ekf: OpenCV threads set to %d for the whole process (opencv_threads)",
+             config_.node.opencv_threads);
+  }
   // An explicit tag_offset wins; otherwise the ranges' frame is looked up in tf.
   tag_offset_resolved_ = config_.explicit_keys.count("tag_offset") > 0;
   if (config_.odom_frame.empty() && config_.base.tag_offset.squaredNorm() > 0.0)

@@ -110,7 +110,7 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
                                    "bias_max: 0.4\nstatic_variance: 0.02\naccel_noise_density: 2\ngate_threshold: 16\n"
                                    "max_range: 30\ntime_jump_reset: 2\ninit_window: 0.5\ninit_velocity_stddev: 0.3\n"
                                    "divergence_variance: 50\nodom_frame: wheel_odom\ntag_height: 0.25\n"
-                                   "tag_offset: [0.3, 0.1, 0.2]\ninput_type: range\nodom_max_age: 0.5\n"
+                                   "tag_offset: [0.3, 0.1, 0.2]\ninput_type: range\nodom_max_age: 0.5\nopencv_threads: 1\n"
                                    "require_model: true\npublish_tf: false\nanchors_from_tf: true\nanchor_timeout: 3\n"
                                    "input_timeout: 0.5\ninput_error_timeout: 4\ntrail_length: 10\n",
                                "cfg.yaml", "/base");
@@ -136,6 +136,7 @@ TEST(ConfigFile, EveryKeyIsReadAndAbsoluteModelPathsAreKept)
   EXPECT_EQ(c.base.tag_offset, Eigen::Vector2d(0.3, 0.1));
   EXPECT_EQ(c.node.input_type, "range");
   EXPECT_DOUBLE_EQ(c.node.odom_max_age, 0.5);
+  EXPECT_EQ(c.node.opencv_threads, 1);
   EXPECT_TRUE(c.node.require_model);
   EXPECT_FALSE(c.node.publish_tf);
   EXPECT_TRUE(c.node.anchors_from_tf);

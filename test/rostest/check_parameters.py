@@ -61,6 +61,7 @@ class Parameters(unittest.TestCase):
         model = os.path.join(rospkg.RosPack().get_path("uwb_novelty_ekf"), "models", "lab_6_anchors.onnx")
         self.assertEqual(reports[-1][1]["model"], model)
         self.assertEqual(reports[-1][1]["model loaded"], "True")
+        self.assertEqual(reports[-1][1]["OpenCV threads (process-wide)"], "1")  # ~opencv_threads
         # ~diagnostic_period 0.25 s (the updater's default is 1 s).
         gaps = np.diff([t for t, _ in reports])
         print("diagnostics: %d reports, median period %.3f s" % (len(reports), np.median(gaps)))
