@@ -10,6 +10,8 @@ import rostest
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
+from rosgraph_msgs.msg import Log
+from rostest_support import RosoutLog, load_nodelet
 from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 
@@ -65,11 +67,28 @@ class ModelErrors(unittest.TestCase):
         master = rosgraph.Master("/check_model_errors")
         published = {t for t, _ in master.getPublishedTopics("/")}
         self.assertIn("/missing/uwb/odometry", published)
-        self.assertNotIn("/required/uwb/odometry", published)
-        self.assertNotIn("/invalid/uwb/odometry", published)
-        self.assertNotIn("/size/uwb/odometry", published)
-        self.assertNotIn("required", filters)
-        self.assertNotIn("invalid", filters)
+
+    def test_refusals_log_a_fatal_naming_the_reason(self):
+        rosout = RosoutLog()
+        rospy.sleep(1.0)  # connected to every node's /rosout before the nodelets start
+        cfg = yaml.safe_load(open(rospy.get_param("~config")))
+        models, data = rospy.get_param("~models"), rospy.get_param("~test_data")
+        cases = {
+            "required": (dict(cfg, model="/nonexistent/site.onnx", require_model=True),
+                         ["/nonexistent/site.onnx", "require_model is true, not starting"]),
+            "invalid": (dict(cfg, model=models + "/lab_6_anchors.onnx", static_variance=-1.0),
+                        ["invalid configuration, not starting", "static_variance: must be in"]),
+            "size": (dict(cfg, model=data + "/size_mismatch.onnx", require_model=True),
+                     ["size_mismatch", "require_model is true, not starting"]),
+        }
+        for ns, (params, words) in cases.items():
+            proc = load_nodelet(ns, params)
+            self.assertNotEqual(proc.returncode, 0, "%s loaded: %s" % (ns, proc.stdout + proc.stderr))
+            rosout.wait_for(self, Log.FATAL, *words)
+        rospy.sleep(1.0)
+        published = {t for t, _ in rosgraph.Master("/check_model_errors").getPublishedTopics("/")}
+        for ns in cases:
+            self.assertNotIn("/%s/uwb/odometry" % ns, published)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,6 @@
 #!/usr/bin/env python3
 """rostest: parameters of the ROS layer (see parameters.test)."""
 import os
-import subprocess
 import unittest
 
 import dynamic_reconfigure.client
@@ -12,7 +11,7 @@ import rostest
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Log
 
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, RosoutLog, Site, load_nodelet, wait_for_subscriber
 from uwb_novelty_ekf.msg import NoveltyScores, UwbRanges
 
 NS = "/params"
@@ -26,8 +25,8 @@ class Parameters(unittest.TestCase):
         cls.site = Site(rospy.get_param("~config"))
         cls.cfg = cls.site.config
         cls.lock = cls.recorder.lock
-        cls.logs, cls.novelty, cls.reports = [], [], []
-        rospy.Subscriber("/rosout", Log, lambda m: cls.recorder.store(cls.logs, m))
+        cls.novelty, cls.reports = [], []
+        cls.rosout = RosoutLog()
         rospy.Subscriber(NS + "/uwb/novelty", NoveltyScores, lambda m: cls.recorder.store(cls.novelty, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, cls.on_diagnostics)
         cls.pub = rospy.Publisher(NS + "/uwb/ranges", UwbRanges, queue_size=10)
@@ -44,10 +43,6 @@ class Parameters(unittest.TestCase):
         while rospy.Time.now() < end:
             self.pub.publish(self.site.ranges((2.0, 1.5), rospy.Time.now()))
             rospy.sleep(0.1)
-
-    def logged(self, level, *words):
-        with self.lock:
-            return [m.msg for m in self.logs if m.level == level and all(w in m.msg for w in words)]
 
     def test_diagnostic_period_and_package_url(self):
         wait_for_subscriber(self, self.pub)
@@ -78,7 +73,7 @@ class Parameters(unittest.TestCase):
         after = client.update_configuration({"accel_noise_density": 2e6})
         self.assertEqual(after["accel_noise_density"], before, "an out-of-range value was applied or clamped")
         rospy.sleep(0.5)
-        self.assertTrue(self.logged(Log.ERROR, "reconfiguration refused", "accel_noise_density"), self.logs[-5:])
+        self.rosout.wait_for(self, Log.ERROR, "reconfiguration refused", "accel_noise_density")
         # A request is refused as a whole: nothing of it changes.
         after = client.update_configuration({"gate_threshold": 9.0, "variance_max": -1.0})
         self.assertNotEqual(after["gate_threshold"], 9.0)
@@ -86,32 +81,14 @@ class Parameters(unittest.TestCase):
         # A value inside the bounds applies.
         self.assertEqual(client.update_configuration({"accel_noise_density": 2.0})["accel_noise_density"], 2.0)
 
-    def load_nodelet(self, name, **params):
-        """Loads a nodelet named /NAME/novelty_ekf with the config file and `params`."""
-        rospy.set_param("/%s/novelty_ekf" % name, dict(self.cfg, **params))
-        proc = subprocess.run(["rosrun", "nodelet", "nodelet", "load", "uwb_novelty_ekf/NoveltyEkfNodelet",
-                               "/manager", "__name:=novelty_ekf", "__ns:=/" + name],
-                              capture_output=True, text=True, timeout=30,
-                              env=dict(os.environ, PATH="/usr/bin:" + os.environ.get("PATH", "")))
-        return proc
-
-    def wait_logged(self, level, *words):
-        deadline = rospy.Time.now() + rospy.Duration(10)
-        while rospy.Time.now() < deadline:
-            found = self.logged(level, *words)
-            if found:
-                return found
-            rospy.sleep(0.2)
-        self.fail("no log at level %d with %s; last: %s" % (level, words, [m.msg for m in self.logs[-5:]]))
-
     def test_relative_model_path_and_unknown_key_refuse_to_start(self):
-        proc = self.load_nodelet("relative", model="models/lab_6_anchors.onnx")
+        proc = load_nodelet("relative", dict(self.cfg, model="models/lab_6_anchors.onnx"))
         self.assertNotEqual(proc.returncode, 0, proc.stdout + proc.stderr)
-        self.wait_logged(Log.FATAL, "/relative/novelty_ekf/model", "relative path", "package://")
+        self.rosout.wait_for(self, Log.FATAL, "/relative/novelty_ekf/model", "relative path", "package://")
         model = os.path.join(rospkg.RosPack().get_path("uwb_novelty_ekf"), "models", "lab_6_anchors.onnx")
-        proc = self.load_nodelet("unknown", no_such_key=1.0, model=model)
+        proc = load_nodelet("unknown", dict(self.cfg, no_such_key=1.0, model=model))
         self.assertNotEqual(proc.returncode, 0, proc.stdout + proc.stderr)
-        self.wait_logged(Log.FATAL, "unknown key 'no_such_key'")
+        self.rosout.wait_for(self, Log.FATAL, "unknown key 'no_such_key'")
 
 
 if __name__ == "__main__":

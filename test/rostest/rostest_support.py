@@ -1,10 +1,13 @@
 """Shared by the rostest checkers (imported from their own folder): the simulated site,
 range messages, and waiting for the nodelet."""
+import os
+import subprocess
 import threading
 
 import numpy as np
 import rospy
 import yaml
+from rosgraph_msgs.msg import Log
 
 from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
 
@@ -54,3 +57,37 @@ def wait_for_subscriber(test, publisher, seconds=20.0):
     while publisher.get_num_connections() == 0 and rospy.Time.now() < deadline:
         rospy.sleep(0.1)
     test.assertGreater(publisher.get_num_connections(), 0, "the nodelet did not subscribe to " + publisher.name)
+
+
+class RosoutLog:
+    """/rosout as it arrives, to assert what a node logged (a FATAL at start-up, ...)."""
+
+    def __init__(self):
+        self.recorder = Recorder()
+        self.messages = []
+        rospy.Subscriber("/rosout", Log, lambda m: self.recorder.store(self.messages, m))
+
+    def find(self, level, *words):
+        with self.recorder.lock:
+            return [m.msg for m in self.messages if m.level == level and all(w in m.msg for w in words)]
+
+    def wait_for(self, test, level, *words, seconds=10.0):
+        deadline = rospy.Time.now() + rospy.Duration(seconds)
+        while rospy.Time.now() < deadline:
+            found = self.find(level, *words)
+            if found:
+                return found
+            rospy.sleep(0.2)
+        with self.recorder.lock:
+            last = [m.msg for m in self.messages[-5:]]
+        test.fail("no log at level %d with %s; last: %s" % (level, words, last))
+
+
+def load_nodelet(namespace, params, manager="/manager"):
+    """Sets `params` in /NAMESPACE/novelty_ekf and loads the nodelet there into `manager`,
+    from the test (so that its start-up logs come after the test subscribed to /rosout).
+    Returns the finished `nodelet load` process (a refused nodelet exits non-zero)."""
+    rospy.set_param("/%s/novelty_ekf" % namespace, params)
+    return subprocess.run(["rosrun", "nodelet", "nodelet", "load", "uwb_novelty_ekf/NoveltyEkfNodelet", manager,
+                           "__name:=novelty_ekf", "__ns:=/" + namespace], capture_output=True, text=True, timeout=30,
+                          env=dict(os.environ, PATH="/usr/bin:" + os.environ.get("PATH", "")))
