@@ -56,6 +56,44 @@ def test_largest_jump_ignores_steps_across_a_reported_reset():
     assert evaluation.largest_jump(est) == pytest.approx(0.2)
 
 
+def test_pcrb_with_process_noise_equals_a_kalman_filters_covariance_on_a_moving_tag():
+    """q > 0 and a moving tag: the bound of the information recursion (evaluation.pcrb)
+    against the covariance recursion of a Kalman filter with the same model, linearised on
+    the true trajectory (Joseph form, written here independently), epoch by epoch; and the
+    bound tightens with the noise and loosens with q, as it must."""
+    anchors = np.array([[0, 0, 1.5], [6, 0, 1.5], [6, 3, 2.0], [0, 3, 1.0]], float)
+    t = np.linspace(0.0, 20.0, 201)
+    gt = np.column_stack([t, 3.0 + 2.0 * np.sin(0.3 * t), 1.5 + np.sin(0.6 * t)])
+    sigma, rate, q, p0 = 0.05, 10.0, 0.5, 2.0
+    _, bound = evaluation.pcrb(gt, anchors, 0.3, sigma, rate, q=q, p0=p0)
+    dt = 1.0 / rate
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt
+    Q = np.kron(np.eye(2), q * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]]))
+    Q = Q[[0, 2, 1, 3]][:, [0, 2, 1, 3]]  # the block per axis, in [x, y, vx, vy] order
+    P = np.eye(4) * p0
+    stamps = np.arange(gt[0, 0], gt[-1, 0], dt)
+    expected = []
+    for k, tk in enumerate(stamps):
+        if k:
+            P = F @ P @ F.T + Q
+        x, y = np.interp(tk, gt[:, 0], gt[:, 1]), np.interp(tk, gt[:, 0], gt[:, 2])
+        d = np.column_stack([x - anchors[:, 0], y - anchors[:, 1], 0.3 - anchors[:, 2]])
+        H = np.zeros((len(anchors), 4))
+        H[:, :2] = d[:, :2] / np.linalg.norm(d, axis=1)[:, None]
+        R = np.eye(len(anchors)) * sigma ** 2
+        K = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+        I_KH = np.eye(4) - K @ H
+        P = I_KH @ P @ I_KH.T + K @ R @ K.T
+        expected.append(np.sqrt(P[0, 0] + P[1, 1]))
+    assert len(bound) == len(expected)
+    np.testing.assert_allclose(bound, expected, rtol=1e-9)
+    assert evaluation.pcrb(gt, anchors, 0.3, 2 * sigma, rate, q=q, p0=p0)[0] > evaluation.pcrb(
+        gt, anchors, 0.3, sigma, rate, q=q, p0=p0)[0]
+    assert evaluation.pcrb(gt, anchors, 0.3, sigma, rate, q=4 * q, p0=p0)[0] > evaluation.pcrb(
+        gt, anchors, 0.3, sigma, rate, q=q, p0=p0)[0]
+
+
 def test_pcrb_at_rest_equals_the_accumulated_information():
     anchors = np.array([[0, 0, 1.5], [6, 0, 1.5], [6, 3, 2.0], [0, 3, 1.0]], float)
     gt = np.array([[0.0, 2.0, 1.0], [10.0, 2.0, 1.0]])
