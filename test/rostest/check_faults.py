@@ -108,7 +108,12 @@ class Faults(unittest.TestCase):
             del self.odom[:]
         t_warn = self.wait_level(name, DiagnosticStatus.WARN, 3)   # input_timeout 1 s
         t_error = self.wait_level(name, DiagnosticStatus.ERROR, 8)  # input_error_timeout 5 s
-        self.assertLess(t_warn, 3.0)
+        # The documented timing: WARN once input_timeout (1 s) has passed, ERROR once
+        # input_error_timeout (5 s) has, each at the next report (every 1 s).
+        self.assertGreater(t_warn, 0.9)
+        self.assertLess(t_warn, 2.6)
+        self.assertGreater(t_warn + t_error, 4.9)
+        self.assertLess(t_warn + t_error, 6.6)
         with self.lock:
             predicted = list(self.odom)
         self.assertGreater(len(predicted), 20)  # predictions published while silent
@@ -139,14 +144,14 @@ class Faults(unittest.TestCase):
         self.assertTrue(np.all(np.isfinite(during)))
         # Half the anchors off by 4-6 m: the gate (and the Huber weighting) take the burst.
         # (0.06 m seen; the paper's filter, without them, was pulled by 1.1 m.)
-        self.assertLess(max(during), 0.3)
+        self.assertLess(max(during), 0.15)
         # The corrupted ranges were rejected by the gate or de-weighted (NoveltyScores:
         # used = false, or a variance far above the calibrated floor).
         a0 = [(u, v) for m in novelty for a, u, v in zip(m.anchor_ids, m.used, m.variances) if a == "A0"]
         self.assertGreater(len(a0), 10)
         floor = min(v for m in novelty for v in m.variances)
         self.assertGreater(np.mean([(not u) or v > 10 * floor for u, v in a0]), 0.8)
-        self.assertLess(self.error_now(), 0.1)
+        self.assertLess(self.error_now(), 0.05)  # recovered: within 2 cm seen, 3 s later
         with self.lock:
             values = {kv.key: kv.value for kv in self.status["fault/novelty_ekf: filter"].values}
         self.assertEqual(values["internal errors"], "0")
