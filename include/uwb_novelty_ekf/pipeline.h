@@ -217,6 +217,7 @@ private:
   };
 
   void processUnchecked(double stamp, const std::vector<RangeInput>& ranges);
+  void processAccepted(double stamp, const std::vector<RangeInput>& ranges);
   void validateRanges(const std::vector<RangeInput>& ranges);
   void rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause);
   void bufferRanges(double stamp);

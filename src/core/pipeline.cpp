@@ -280,45 +280,49 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
     out_.outcome = MessageOutcome::kStaleStamp;
   }
   else
-  {
-    if (has_last_stamp_ && stamp < last_stamp_)
-    {
-      // A large jump backwards: a looping bag or a restarted clock. Start over.
-      ++counters_.time_jump_resets;
-      out_.reset_by_time_jump = true;
-      reset();
-    }
-    validateRanges(ranges);
-    bufferRanges(stamp);
-    if (initialised_)
-    {
-      ekf_.beginEpoch(stamp - last_stamp_);
-      computeNovelty();
-      updateFilter();
-      out_.outcome = MessageOutcome::kUpdated;
-      checkDivergence();
-      if (initialised_)
-        checkRecovery(stamp);
-    }
-    else if (tryInitialise())
-    {
-      computeNovelty();  // scores for the output; the ranges were spent on the fix
-      for (RangeOutcome& r : out_.ranges)
-        r.used = r.rejection == RangeRejection::kNone;
-      out_.outcome = MessageOutcome::kInitialised;
-      restartRecovery(stamp);
-    }
-    else
-    {
-      out_.outcome = MessageOutcome::kAwaitingInitialisation;
-    }
-    has_last_stamp_ = true;
-    last_stamp_ = stamp;
-    recordStatistics(stamp);
-  }
+    processAccepted(stamp, ranges);
   out_.initialised = initialised_;
   out_.state = ekf_.state();
   out_.covariance = ekf_.covariance();
+}
+
+// A message with a valid, not stale stamp and at least one range.
+void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges)
+{
+  if (has_last_stamp_ && stamp < last_stamp_)
+  {
+    // A large jump backwards: a looping bag or a restarted clock. Start over.
+    ++counters_.time_jump_resets;
+    out_.reset_by_time_jump = true;
+    reset();
+  }
+  validateRanges(ranges);
+  bufferRanges(stamp);
+  if (initialised_)
+  {
+    ekf_.beginEpoch(stamp - last_stamp_);
+    computeNovelty();
+    updateFilter();
+    out_.outcome = MessageOutcome::kUpdated;
+    checkDivergence();
+    if (initialised_)
+      checkRecovery(stamp);
+  }
+  else if (tryInitialise())
+  {
+    computeNovelty();  // scores for the output; the ranges were spent on the fix
+    for (RangeOutcome& r : out_.ranges)
+      r.used = r.rejection == RangeRejection::kNone;
+    out_.outcome = MessageOutcome::kInitialised;
+    restartRecovery(stamp);
+  }
+  else
+  {
+    out_.outcome = MessageOutcome::kAwaitingInitialisation;
+  }
+  has_last_stamp_ = true;
+  last_stamp_ = stamp;
+  recordStatistics(stamp);
 }
 
 void NoveltyPipeline::rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause)
