@@ -59,22 +59,28 @@ void addAnchors(const MarkerInputs& in, visualization_msgs::MarkerArray& array)
     const Anchor& a = in.anchors[i];
     const AnchorStatistics& s = in.statistics[i];
     const bool stale = !s.has_range || now - s.last_stamp > in.anchor_timeout;
+    // The score the maps used for this message's range (smoothed per anchor), when the
+    // anchor has one: the colour then says what the filter made of the anchor.
+    double variance = std::numeric_limits<double>::quiet_NaN(), effective = s.last_score;
+    for (const RangeOutcome& r : in.output.ranges)
+      if (r.anchor_id == a.id)
+      {
+        variance = r.variance;
+        if (std::isfinite(r.effective_score))
+          effective = r.effective_score;
+      }
     auto sphere = makeMarker(in, "anchors", static_cast<int>(i), visualization_msgs::Marker::SPHERE);
     sphere.pose.position = point(a.position.x(), a.position.y(), a.position.z());
     sphere.scale.x = sphere.scale.y = sphere.scale.z = 0.25;
-    sphere.color = scoreColour(stale ? std::numeric_limits<double>::quiet_NaN() : s.last_score, in.mapping);
+    sphere.color = scoreColour(stale ? std::numeric_limits<double>::quiet_NaN() : effective, in.mapping);
     array.markers.push_back(sphere);
     auto label = makeMarker(in, "labels", static_cast<int>(i), visualization_msgs::Marker::TEXT_VIEW_FACING);
     label.pose.position = point(a.position.x(), a.position.y(), a.position.z() + 0.35);
     label.scale.z = 0.15;
     label.color.r = label.color.g = label.color.b = label.color.a = 1.0f;
-    double variance = std::numeric_limits<double>::quiet_NaN();
-    for (const RangeOutcome& r : in.output.ranges)
-      if (r.anchor_id == a.id)
-        variance = r.variance;
-    char text[128];
-    std::snprintf(text, sizeof(text), "%s%s\nscore %.3f\nvar %.4f", a.id.c_str(), stale ? " (stale)" : "",
-                  s.last_score, variance);
+    char text[160];
+    std::snprintf(text, sizeof(text), "%s%s\nscore %.3f (smoothed %.3f)\nvar %.4f", a.id.c_str(),
+                  stale ? " (stale)" : "", s.last_score, effective, variance);
     label.text = text;
     array.markers.push_back(label);
   }

@@ -26,6 +26,7 @@ RangeOutcome range(const std::string& id, double score, bool used)
   RangeOutcome r;
   r.anchor_id = id;
   r.score = score;
+  r.effective_score = score;
   r.used = used;
   r.variance = 0.01;
   return r;
@@ -86,6 +87,14 @@ TEST(Markers, AnchorsRaysEllipseAndTrailFromTheOutput)
   EXPECT_DOUBLE_EQ(ellipse.pose.position.x, 1.8);
   EXPECT_NEAR(std::abs(ellipse.pose.orientation.z), 0.0, 1e-9);
   EXPECT_EQ(find(a, "trail").points.size(), 2u);
+
+  // The colour is the score the maps used (smoothed): a nominal single score on an anchor
+  // whose smoothed score is saturated is drawn red, and the label shows both.
+  out.ranges[0].effective_score = 0.5;
+  const auto smoothed = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
+  EXPECT_FLOAT_EQ(find(smoothed, "anchors", 0).color.r, 1.0f);
+  EXPECT_NE(find(smoothed, "labels", 0).text.find("score 0.010 (smoothed 0.500)"), std::string::npos)
+      << find(smoothed, "labels", 0).text;
 
   // No used range: the rays line list is deleted, not sent empty.
   out.ranges = {range("A0", 0.01, false)};
