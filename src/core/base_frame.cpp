@@ -40,7 +40,8 @@ double wrapAngle(double a)
 
 void OdometryTrack::add(double stamp, const Pose2D& pose)
 {
-  if (!std::isfinite(stamp) || (!stamps_.empty() && stamp < stamps_.back()))
+  if (!std::isfinite(stamp) || !std::isfinite(pose.x) || !std::isfinite(pose.y) || !std::isfinite(pose.yaw) ||
+      (!stamps_.empty() && stamp < stamps_.back()))
     return;
   stamps_.push_back(stamp);
   poses_.push_back(pose);
@@ -102,19 +103,24 @@ const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector
   out.stamp = stamp;
   out.covariance = tag_covariance;
   out.velocity = tag_state.tail<2>();
-  out.has_odom = odom_base.has_value();
-  if (odom_base)
-    recordOdometry(*odom_base, odom_stamp, tag_state, tag_covariance, stamp);
+  // Bad odometry (non-finite, or a stamp far from the estimate's) is no odometry: it must
+  // not reach the fit or the published transform.
+  const bool odom_ok = odom_base && std::isfinite(odom_base->x) && std::isfinite(odom_base->y) &&
+                       std::isfinite(odom_base->yaw) && std::isfinite(odom_stamp);
+  const std::optional<Pose2D> odom = odom_ok ? odom_base : std::nullopt;
+  out.has_odom = odom.has_value();
+  if (odom)
+    recordOdometry(*odom, odom_stamp, tag_state, tag_covariance, stamp);
   else
     odom_stamp = stamp;
   // The estimate at odometry's instant (no-op when equal), where the heading applies.
   const Eigen::Vector2d shift = out.velocity * (odom_stamp - stamp);
   Eigen::Vector2d base = tag_state.head<2>() + shift;
   out.yaw_rate = has_last_odom_ ? yaw_rate_ : 0.0;
-  if (fit_trusted_ && odom_base)
+  if (fit_trusted_ && odom)
   {
     out.heading_known = true;
-    out.yaw = wrapAngle(fit_yaw_ + odom_base->yaw);
+    out.yaw = wrapAngle(fit_yaw_ + odom->yaw);
     out.yaw_variance = fit_variance_;
   }
   else if (fit_trusted_ && has_last_odom_ && stamp - last_odom_stamp_ <= kHeadingCoast)
@@ -137,12 +143,12 @@ const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector
     out.covariance.topLeftCorner<2, 2>() += d_base * d_base.transpose() * out.yaw_variance;
     out.lever_arm_applied = params_.tag_offset.squaredNorm() > 0.0;
   }
-  if (odom_base)
+  if (odom)
   {
     // world -> odom: the fitted rotation (0 until there is a fit), and the translation
     // that maps odom's base position onto the estimate.
     out.world_to_odom.yaw = has_fit_ ? fit_yaw_ : 0.0;
-    const Eigen::Vector2d t = base - rotate(out.world_to_odom.yaw, Eigen::Vector2d(odom_base->x, odom_base->y));
+    const Eigen::Vector2d t = base - rotate(out.world_to_odom.yaw, Eigen::Vector2d(odom->x, odom->y));
     out.world_to_odom.x = t.x();
     out.world_to_odom.y = t.y();
   }

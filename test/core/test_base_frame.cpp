@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 using namespace uwb_novelty_ekf;
@@ -212,4 +213,27 @@ TEST(BaseFrame, AMissedOdometryCoastsOnTheLastHeadingForASecond)
   const BaseEstimate& lost = e.update(42.0, tagState(later), tagCovariance(), std::nullopt, 0.0);
   EXPECT_FALSE(lost.heading_known);
   EXPECT_LT((lost.position - later.tag).norm(), 1e-12);
+}
+
+TEST(BaseFrame, NonFiniteOdometryIsIgnored)
+{
+  BaseFrameEstimator e(armParams());
+  driveExactly(e, 40.0);
+  const Truth s = truthAt(40.1);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const BaseEstimate& out = e.update(40.1, tagState(s), tagCovariance(), Pose2D{nan, 0.0, 0.0}, 40.1);
+  EXPECT_FALSE(out.has_odom);
+  EXPECT_TRUE(out.position.allFinite());
+  EXPECT_TRUE(out.heading_known) << "the last good heading is coasted on";
+  EXPECT_LT((out.position - s.base).norm(), 1e-3);
+  const BaseEstimate& bad_stamp = e.update(40.2, tagState(truthAt(40.2)), tagCovariance(), truthAt(40.2).odom_base, nan);
+  EXPECT_FALSE(bad_stamp.has_odom);
+  EXPECT_TRUE(bad_stamp.position.allFinite());
+  OdometryTrack track;
+  track.add(1.0, {0.0, 0.0, 0.0});
+  track.add(2.0, {nan, 0.0, 0.0});
+  track.add(3.0, {2.0, 0.0, 0.0});
+  ASSERT_TRUE(track.at(2.0, 0.1).has_value());
+  EXPECT_DOUBLE_EQ(track.at(2.0, 0.1)->first.x, 1.0);  // interpolated over the good poses
+  EXPECT_EQ(track.size(), 2u);
 }
