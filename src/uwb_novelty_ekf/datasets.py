@@ -220,10 +220,14 @@ def write_labyrinth_bag(folder, bag_path, config_path=None, model=None, start=No
     if len(gt):
         x, y = gt_start[1], gt_start[2]
     prev = None
-    for t, vr, vl, base in [o for o in odom if lo <= o[0] < hi]:
+    for t, v_first, v_second, wheelbase in [o for o in odom if lo <= o[0] < hi]:
+        # The dataset authors' own model (libRSF's Odom2Diff factor): the two wheel speeds
+        # are v - b w and v + b w with b the file's "distance between wheels" (a half
+        # track), so w = (second - first) / (2 b). Reading the columns as ROS's
+        # (v_right - v_left) / track turned the robot the wrong way, 2x too fast.
+        v, w = 0.5 * (v_first + v_second), (v_second - v_first) / (2.0 * wheelbase)
         if prev is not None:
             dt = t - prev
-            v, w = 0.5 * (vr + vl), (vr - vl) / base
             x += v * np.cos(th) * dt
             y += v * np.sin(th) * dt
             th += w * dt
@@ -233,8 +237,8 @@ def write_labyrinth_bag(folder, bag_path, config_path=None, model=None, start=No
         m.header.frame_id, m.child_frame_id = "odom", "base_link"
         m.pose.pose.position.x, m.pose.pose.position.y = x, y
         m.pose.pose.orientation.z, m.pose.pose.orientation.w = np.sin(th / 2), np.cos(th / 2)
-        m.twist.twist.linear.x = 0.5 * (vr + vl)
-        m.twist.twist.angular.z = (vr - vl) / base
+        m.twist.twist.linear.x = v
+        m.twist.twist.angular.z = w
         out.append((t, "/odom", m))
     for t, gx, gy in gt:
         out.append((t, "/ground_truth/pose", _pose_msg(t + 1.0, gx, gy, 0.0)))

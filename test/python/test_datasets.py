@@ -63,3 +63,37 @@ def test_labyrinth_full_splits_into_a_training_and_a_test_part(tmp_path):
     assert train["span_s"][1] < 300 <= test["span_s"][0] and test["span_s"][1] > 900
     gt = bag_io.read_ground_truth(str(tmp_path / "test.bag"))
     assert len(gt) == test["ground_truth"] and gt[0, 0] >= 300
+
+
+@needs_data
+def test_labyrinth_odometry_turns_the_way_the_ground_truth_does(tmp_path):
+    """The imported wheel odometry's turn rate against the ground truth's (the heading of
+    its motion over 0.5 s steps, while moving): the same sign and about the same scale.
+    (Read as ROS's (v_right - v_left) / track, it had the wrong sign and twice the rate.)"""
+    import math
+
+    import rosbag
+
+    bag = str(tmp_path / "part.bag")
+    datasets.write_labyrinth_bag(os.path.join(DATA, "labyrinth_full"), bag, start=300, end=600)
+    odom, gt = [], []
+    with rosbag.Bag(bag) as b:
+        for topic, m, _ in b.read_messages(topics=["/odom", "/ground_truth/pose"]):
+            if topic == "/odom":
+                q = m.pose.pose.orientation
+                odom.append((m.header.stamp.to_sec(), 2 * math.atan2(q.z, q.w)))
+            else:
+                gt.append((m.header.stamp.to_sec(), m.pose.position.x, m.pose.position.y))
+    odom, gt = np.array(odom), np.array(gt)
+    t = np.arange(gt[0, 0] + 1.0, gt[-1, 0] - 1.0, 0.5)
+    gx, gy = np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+    speed = np.hypot(np.gradient(gx), np.gradient(gy)) / 0.5
+    gt_rate = np.gradient(np.unwrap(np.arctan2(np.gradient(gy), np.gradient(gx)))) / 0.5
+    odom_rate = np.gradient(np.interp(t, odom[:, 0], np.unwrap(odom[:, 1]))) / 0.5
+    moving = (speed > 0.2) & (np.abs(gt_rate) < 3.0)
+    # Both rates are noisy (the ground truth's heading is that of its motion): the true
+    # scale lies between the two regression slopes; measured 0.72 and 1 / 1.05 (the
+    # former reading: correlation -0.95, slope -0.42).
+    assert np.corrcoef(odom_rate[moving], gt_rate[moving])[0, 1] > 0.8
+    assert 0.6 < np.polyfit(odom_rate[moving], gt_rate[moving], 1)[0] < 1.2
+    assert 0.8 < np.polyfit(gt_rate[moving], odom_rate[moving], 1)[0] < 1.4
