@@ -47,7 +47,6 @@ struct BaseFrameParams
 
 struct BaseEstimate
 {
-  double stamp = 0.0;
   Eigen::Vector2d position = Eigen::Vector2d::Zero();  ///< m, the base in the world frame
   Eigen::Vector2d velocity = Eigen::Vector2d::Zero();  ///< m/s, the base's, world frame
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();  ///< of [x, y, vx, vy]
@@ -82,8 +81,6 @@ public:
   void reset();
 
   const BaseFrameParams& params() const { return params_; }
-  /// Samples in the fit's window.
-  std::size_t samples() const { return samples_.size(); }
 
 private:
   struct Sample
@@ -124,7 +121,8 @@ private:
   std::vector<Pose2D> poses_;
 };
 
-/// `a` rotated by `yaw`.
+/// The rotation by `yaw`, and `a` rotated by it.
+Eigen::Matrix2d rotate(double yaw);
 Eigen::Vector2d rotate(double yaw, const Eigen::Vector2d& a);
 /// The angle in (-pi, pi].
 double wrapAngle(double a);

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+
+#include <Eigen/Geometry>
 #include <string>
 
 namespace uwb_novelty_ekf
@@ -26,10 +28,14 @@ constexpr double kCoastYawRateStddev = 0.5;  // rad/s
 constexpr double kTrustHysteresis = 2.0;
 }  // namespace
 
+Eigen::Matrix2d rotate(double yaw)
+{
+  return Eigen::Rotation2Dd(yaw).toRotationMatrix();
+}
+
 Eigen::Vector2d rotate(double yaw, const Eigen::Vector2d& a)
 {
-  const double c = std::cos(yaw), s = std::sin(yaw);
-  return {c * a.x() - s * a.y(), s * a.x() + c * a.y()};
+  return rotate(yaw) * a;
 }
 
 double wrapAngle(double a)
@@ -100,11 +106,10 @@ const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector
 {
   BaseEstimate& out = out_;
   out = BaseEstimate{};
-  out.stamp = stamp;
   out.covariance = tag_covariance;
   out.velocity = tag_state.tail<2>();
-  // Bad odometry (non-finite, or a stamp far from the estimate's) is no odometry: it must
-  // not reach the fit or the published transform.
+  // Non-finite odometry (pose or stamp) is no odometry: it must not reach the fit or the
+  // published transform.
   const bool odom_ok = odom_base && std::isfinite(odom_base->x) && std::isfinite(odom_base->y) &&
                        std::isfinite(odom_base->yaw) && std::isfinite(odom_stamp);
   const std::optional<Pose2D> odom = odom_ok ? odom_base : std::nullopt;
@@ -191,47 +196,40 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
 void BaseFrameEstimator::fit()
 {
   // The rotation (about the centroids) that best maps the odom-frame path onto the world
-  // path: 2D Procrustes, atan2 of the summed cross and dot products.
+  // path: Eigen's Umeyama fit without scaling (2D Procrustes).
   if (samples_.size() < 3)
   {
     fit_trusted_ = false;
     return;
   }
-  Eigen::Vector2d mean_w = Eigen::Vector2d::Zero(), mean_o = Eigen::Vector2d::Zero();
-  for (const Sample& s : samples_)
+  const Eigen::Index n = static_cast<Eigen::Index>(samples_.size());
+  Eigen::Matrix2Xd world(2, n), odom(2, n);
+  for (Eigen::Index i = 0; i < n; ++i)
   {
-    mean_w += s.world;
-    mean_o += s.odom;
+    world.col(i) = samples_[static_cast<std::size_t>(i)].world;
+    odom.col(i) = samples_[static_cast<std::size_t>(i)].odom;
   }
-  const double n = static_cast<double>(samples_.size());
-  mean_w /= n;
-  mean_o /= n;
-  double dot = 0.0, cross = 0.0, spread2 = 0.0;
-  for (const Sample& s : samples_)
-  {
-    const Eigen::Vector2d o = s.odom - mean_o, w = s.world - mean_w;
-    dot += o.dot(w);
-    cross += o.x() * w.y() - o.y() * w.x();
-    spread2 += o.squaredNorm();
-  }
-  if (!(spread2 > 0.0))
+  const Eigen::Matrix3d odom_to_world = Eigen::umeyama(odom, world, false);
+  const double yaw = std::atan2(odom_to_world(1, 0), odom_to_world(0, 0));
+  const Eigen::Matrix2Xd centred = odom.colwise() - odom.rowwise().mean();
+  const double spread2 = centred.squaredNorm();
+  if (!(spread2 > 0.0) || !std::isfinite(yaw))
   {
     fit_trusted_ = false;
     return;
   }
-  const double yaw = std::atan2(cross, dot);
-  double residual2 = 0.0;
-  for (const Sample& s : samples_)
-    residual2 += (s.world - mean_w - rotate(yaw, s.odom - mean_o)).squaredNorm();
+  // What the rotation leaves unexplained, about the centroids.
+  const Eigen::Matrix2Xd residual = (world.colwise() - world.rowwise().mean()) - rotate(yaw) * centred;
+  const double residual2 = residual.squaredNorm();
   // Per-axis residual variance over the path's moment of inertia, inflated for the
   // samples' correlation; floored at the filter's own noise (a perfect fit of three
   // samples is not a certain heading).
-  const double axis_variance = std::max(residual2 / (2.0 * std::max(n - 1.0, 1.0)), 1e-4);
+  const double axis_variance = std::max(residual2 / (2.0 * static_cast<double>(n - 1)), 1e-4);
   fit_yaw_ = yaw;
   fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
   has_fit_ = true;
   const double slack = fit_trusted_ ? kTrustHysteresis : 1.0;
-  fit_trusted_ = std::sqrt(spread2 / n) * slack >= params_.alignment_min_spread &&
+  fit_trusted_ = std::sqrt(spread2 / static_cast<double>(n)) * slack >= params_.alignment_min_spread &&
                  std::sqrt(fit_variance_) <= params_.alignment_max_stddev * slack;
 }
 }  // namespace uwb_novelty_ekf

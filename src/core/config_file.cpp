@@ -163,6 +163,14 @@ void applyPaperConstants(Config& config)
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
 
+std::vector<std::string> anchorIds(const Config& config)
+{
+  std::vector<std::string> ids;
+  for (const Anchor& a : config.anchors)
+    ids.push_back(a.id);
+  return ids;
+}
+
 std::string dirName(const std::string& path)
 {
   const std::size_t slash = path.find_last_of('/');
@@ -254,10 +262,7 @@ std::optional<Autoencoder> loadConfiguredModel(const Config& config)
   if (config.model.empty())
     return std::nullopt;
   Autoencoder model = Autoencoder::load(config.model);
-  std::vector<std::string> ids;
-  for (const Anchor& a : config.anchors)
-    ids.push_back(a.id);
-  model.checkAnchors(ids);
+  model.checkAnchors(anchorIds(config));
   return model;
 }
 
@@ -303,10 +308,7 @@ std::vector<std::string> applySidecarCalibrationOnly(Config& config)
   try
   {
     const AutoencoderMetadata meta = Autoencoder::readMetadata(Autoencoder::defaultSidecarPath(config.model));
-    std::vector<std::string> ids;
-    for (const Anchor& a : config.anchors)
-      ids.push_back(a.id);
-    if (meta.anchor_ids == ids)
+    if (meta.anchor_ids == anchorIds(config))
       return applyModelCalibration(config, meta);
   }
   catch (const ModelError&)

@@ -11,6 +11,8 @@
 #include <opencv2/core/utility.hpp>
 #include <rosbag/bag.h>
 #include <rosbag/view.h>
+#include <tf2/utils.h>
+#include <tf2_geometry_msgs/tf2_geometry_msgs.h>
 
 #include <chrono>
 #include <cmath>
@@ -159,9 +161,8 @@ OdometryTrack readOdometry(rosbag::Bag& bag, const std::string& topic)
   for (const rosbag::MessageInstance& m : rosbag::View(bag, rosbag::TopicQuery(topic)))
     if (const nav_msgs::Odometry::ConstPtr o = m.instantiate<nav_msgs::Odometry>())
     {
-      const auto& q = o->pose.pose.orientation;
-      const double yaw = std::atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z));
-      track.add(o->header.stamp.toSec(), Pose2D{o->pose.pose.position.x, o->pose.pose.position.y, yaw});
+      track.add(o->header.stamp.toSec(),
+                Pose2D{o->pose.pose.position.x, o->pose.pose.position.y, tf2::getYaw(o->pose.pose.orientation)});
     }
   return track;
 }

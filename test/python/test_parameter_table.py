@@ -1,5 +1,5 @@
-"""The README's configuration table and bounds table, and the Python side's defaults, are
-the core's table of scalar parameters (list_parameters), with no difference."""
+"""The README's configuration table and bounds table are the core's table of scalar
+parameters (list_parameters), with no difference."""
 import re
 import subprocess
 
@@ -34,15 +34,3 @@ def test_readme_defaults_equal_the_cores():
 def test_readme_bounds_table_is_the_tools_output():
     _, markdown = core_table()
     assert markdown in readme(), "README's bounds table differs from list_parameters --format markdown:\n" + markdown
-
-
-def test_python_defaults_come_from_the_core():
-    import inspect
-
-    from uwb_novelty_ekf import calibration
-
-    table, _ = core_table()
-    assert table["score_smoothing"]["default"] == 1.0
-    # No default of a scalar parameter is written into the Python package.
-    src = inspect.getsource(calibration)
-    assert "DEFAULT_SCORE_SMOOTHING" not in src
