@@ -78,9 +78,24 @@ struct PipelineParams
   double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
 };
 
+/// dynamic_reconfigure level bits of cfg/NoveltyEkf.cfg: which part of the filter a change
+/// touches (all of them apply from the next range message). kNotReconfigurable: the key is
+/// read at start-up only.
+enum ReconfigureLevel : int
+{
+  kNotReconfigurable = 0,
+  kLevelMode = 1,
+  kLevelMapping = 2,
+  kLevelStatic = 4,
+  kLevelProcess = 8,
+  kLevelGate = 16,
+};
+
 /// One scalar (real-valued) parameter of PipelineParams: its configuration key, its
-/// valid closed range and where it lives. The one table of them serves validate(), the
-/// configuration's key-by-key access, and dynamic_reconfigure's ranges in the ROS layer.
+/// valid closed range, where it lives, and what a user reads about it. The one table of
+/// them serves validate(), the configuration's key-by-key access, paper_defaults, the
+/// sidecar's calibration keys, dynamic_reconfigure's ranges in the ROS layer, and
+/// list_parameters (the README's table); tests check cfg/NoveltyEkf.cfg against it.
 /// The bounds keep every product of the filter far from overflow and underflow; they are
 /// orders of magnitude beyond any sensible value.
 struct ScalarParameter
@@ -88,9 +103,15 @@ struct ScalarParameter
   const char* key;
   double min, max;
   double& (*field)(PipelineParams&);
+  const char* unit;  ///< "m", "m^2", "s", ...; "" when dimensionless
+  const char* doc;   ///< one line
+  int level;         ///< ReconfigureLevel
+  double paper;      ///< the paper's value, which paper_defaults restores; NaN: not one of its constants
+  bool calibrated;   ///< a model's site calibration (its sidecar) may set it
   double get(const PipelineParams& p) const { return field(const_cast<PipelineParams&>(p)); }
   /// The default: the value in a default-constructed PipelineParams (its initialisers).
   double defaultValue() const { return get(PipelineParams{}); }
+  bool isPaperConstant() const { return paper == paper; }  // not NaN
 };
 const std::vector<ScalarParameter>& scalarParameters();
 /// The entry of `key`, nullptr if `key` is not a scalar parameter of PipelineParams.

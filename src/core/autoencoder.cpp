@@ -1,6 +1,7 @@
 #include "uwb_novelty_ekf/autoencoder.h"
 
 #include "uwb_novelty_ekf/errors.h"
+#include "uwb_novelty_ekf/pipeline.h"
 #include "yaml_values.h"
 
 #include <opencv2/core.hpp>
@@ -110,9 +111,13 @@ AutoencoderMetadata readSidecar(const std::string& path)
 
 const std::vector<std::string>& calibratedKeys()
 {
-  static const std::vector<std::string> keys = {"score_nominal", "score_saturation", "variance_min", "variance_max",
-                                                "bias_slope", "bias_offset", "bias_max", "static_variance",
-                                                "static_bias"};
+  static const std::vector<std::string> keys = [] {
+    std::vector<std::string> out;
+    for (const ScalarParameter& p : scalarParameters())
+      if (p.calibrated)
+        out.emplace_back(p.key);
+    return out;
+  }();
   return keys;
 }
 

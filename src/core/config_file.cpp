@@ -131,18 +131,6 @@ const Setter* findSetter(const std::string& key)
   return it == table.end() ? nullptr : &it->second;
 }
 
-// The paper's constants (its lab) and behaviour: what paper_defaults restores.
-const std::vector<std::pair<std::string, std::string>>& paperConstants()
-{
-  static const std::vector<std::pair<std::string, std::string>> table = {
-      {"score_nominal", "0.025"}, {"score_saturation", "0.10"}, {"variance_min", "0.001"}, {"variance_max", "0.1"},
-      {"bias_slope", "0.885"},    {"bias_offset", "0.115"},     {"bias_max", "0.5"},      {"static_variance", "0.01"},
-      {"static_bias", "0.0"},     {"gate_threshold", "0"}, {"score_smoothing", "0"},      {"robust_threshold", "0"}, {"recovery_timeout", "0"},
-      {"anchor_bias", "[]"},
-  };
-  return table;
-}
-
 // Sets one key as the file would; `mark_explicit`: as if the file had it.
 void setKey(Config& config, const std::string& key, const YAML::Node& value, bool mark_explicit)
 {
@@ -154,11 +142,15 @@ void setKey(Config& config, const std::string& key, const YAML::Node& value, boo
     config.explicit_keys.insert(key);
 }
 
+// The paper's constants (its lab) and behaviour (the table's `paper` column, and no
+// per-anchor bias): what paper_defaults restores for every key the file does not set.
 void applyPaperConstants(Config& config)
 {
-  for (const auto& [key, value] : paperConstants())
-    if (!config.explicit_keys.count(key))
-      setKey(config, key, detail::parseYaml(value, "paper constant " + key), false);
+  for (const ScalarParameter& p : scalarParameters())
+    if (p.isPaperConstant() && !config.explicit_keys.count(p.key))
+      p.field(config.params) = p.paper;
+  if (!config.explicit_keys.count("anchor_bias"))
+    config.params.anchor_bias.clear();
 }
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }

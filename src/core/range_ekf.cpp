@@ -37,7 +37,7 @@ RangeEkf::Matrix4 processNoise(double q, double dt)
 
 RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
 {
-  KF_options.method = mrpt::bayes::kfEKFNaive;
+  KF_options.method = mrpt::bayes::kfEKFAlaDavison;
   KF_options.enable_profiler = false;
   KF_options.use_analytic_transition_jacobian = true;
   KF_options.use_analytic_observation_jacobian = true;
@@ -59,6 +59,9 @@ void RangeEkf::reset(const Vector4& x, const Matrix4& P)
 
 void RangeEkf::beginEpoch(double dt)
 {
+  // The full check (a 4x4 Cholesky costs as much as a range update) once per epoch;
+  // OnPostIteration() only checks the diagonal after each range.
+  keepCovarianceSymmetricPositiveDefinite();
   pending_dt_ = dt;
   linearisation_point_ = state();
 }
@@ -202,8 +205,15 @@ void RangeEkf::OnObservationJacobians(size_t /*idx_landmark_to_predict*/, KFMatr
 
 void RangeEkf::OnPostIteration()
 {
-  // MRPT updates P = (I - K H) P, which drifts from symmetry in floating point.
-  keepCovarianceSymmetricPositiveDefinite();
+  // MRPT's scalar update (kfEKFAlaDavison) writes P - S K K^T into both triangles, so P
+  // stays symmetric, and with R > 0 positive definite in exact arithmetic. Per range only
+  // the necessary condition is checked; a non-positive diagonal is repaired at once.
+  for (int i = 0; i < 4; ++i)
+    if (!(m_pkk(i, i) > 0.0))
+    {
+      keepCovarianceSymmetricPositiveDefinite();
+      return;
+    }
 }
 
 void RangeEkf::keepCovarianceSymmetricPositiveDefinite()

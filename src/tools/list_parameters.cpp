@@ -1,14 +1,61 @@
-// list_parameters: the core's table of scalar parameters (key, default, bounds), which the
-// validation, the configuration reader and dynamic_reconfigure read. The README's bounds
-// table is this tool's Markdown output, and the Python side reads its defaults from here;
-// a pytest checks both.
+// list_parameters: the core's table of scalar parameters (key, default, bounds, unit,
+// reconfigure level, the paper's value, whether the site calibration sets it, one line of
+// doc), which the validation, the configuration reader, paper_defaults and
+// dynamic_reconfigure read. The README's parameter table is this tool's Markdown output,
+// and the Python side reads its defaults from here; a pytest checks both.
 #include "uwb_novelty_ekf/pipeline.h"
 
 #include <boost/program_options.hpp>
+#include <yaml-cpp/yaml.h>
 
 #include <cstdio>
 #include <iostream>
 #include <string>
+
+namespace
+{
+using uwb_novelty_ekf::ScalarParameter;
+using uwb_novelty_ekf::scalarParameters;
+
+std::string unitOrDash(const ScalarParameter& p) { return *p.unit ? p.unit : "-"; }
+
+void printMarkdown()
+{
+  std::printf("| key | default | min | max | unit | reconfigure level | paper | cal. | meaning |\n"
+              "|---|---|---|---|---|---|---|---|---|\n");
+  for (const ScalarParameter& p : scalarParameters())
+  {
+    const std::string level = p.level ? std::to_string(p.level) : "start-up";
+    char paper[32] = "-";
+    if (p.isPaperConstant())
+      std::snprintf(paper, sizeof paper, "%g", p.paper);
+    std::printf("| `%s` | %g | %g | %g | %s | %s | %s | %s | %s |\n", p.key, p.defaultValue(), p.min, p.max,
+                unitOrDash(p).c_str(), level.c_str(), paper, p.calibrated ? "yes" : "", p.doc);
+  }
+}
+
+void printYaml()
+{
+  YAML::Emitter out;
+  out.SetDoublePrecision(17);
+  out << YAML::BeginMap;
+  for (const ScalarParameter& p : scalarParameters())
+  {
+    out << YAML::Key << p.key << YAML::Value << YAML::Flow << YAML::BeginMap;
+    out << YAML::Key << "default" << YAML::Value << p.defaultValue() << YAML::Key << "min" << YAML::Value << p.min
+        << YAML::Key << "max" << YAML::Value << p.max << YAML::Key << "unit" << YAML::Value << p.unit << YAML::Key
+        << "level" << YAML::Value << p.level << YAML::Key << "paper" << YAML::Value;
+    if (p.isPaperConstant())
+      out << p.paper;
+    else
+      out << YAML::Null;
+    out << YAML::Key << "calibrated" << YAML::Value << p.calibrated << YAML::Key << "doc" << YAML::Value << p.doc
+        << YAML::EndMap;
+  }
+  out << YAML::EndMap;
+  std::printf("%s\n", out.c_str());
+}
+}  // namespace
 
 int main(int argc, char** argv)
 {
@@ -17,7 +64,7 @@ int main(int argc, char** argv)
   po::options_description d("options");
   d.add_options()("help,h", "this text")(
       "format", po::value(&format)->default_value("yaml")->value_name("yaml|markdown"),
-      "yaml: KEY: {default: D, min: LO, max: HI} per line; markdown: a table");
+      "yaml: KEY: {default, min, max, unit, level, paper, calibrated, doc} per key; markdown: the README's table");
   po::variables_map vm;
   try
   {
@@ -32,16 +79,16 @@ int main(int argc, char** argv)
   if (vm.count("help") || (format != "yaml" && format != "markdown"))
   {
     std::cout << "usage: list_parameters [--format yaml|markdown]\n\n"
-                 "The scalar configuration parameters of the core: default and valid (closed) range.\n\n"
+                 "The scalar configuration parameters of the core: default, valid (closed) range, unit,\n"
+                 "dynamic_reconfigure level (0: read at start-up only), the paper's value (what\n"
+                 "paper_defaults restores; none: not one of its constants), whether a model's site\n"
+                 "calibration sets it, and what it means.\n\n"
               << d;
     return vm.count("help") ? 0 : 2;
   }
   if (format == "markdown")
-    std::printf("| key | default | min | max |\n|---|---|---|---|\n");
-  for (const uwb_novelty_ekf::ScalarParameter& p : uwb_novelty_ekf::scalarParameters())
-    if (format == "markdown")
-      std::printf("| `%s` | %g | %g | %g |\n", p.key, p.defaultValue(), p.min, p.max);
-    else
-      std::printf("%s: {default: %.17g, min: %.17g, max: %.17g}\n", p.key, p.defaultValue(), p.min, p.max);
+    printMarkdown();
+  else
+    printYaml();
   return 0;
 }

@@ -31,9 +31,9 @@ class ConstantVelocityKf : public mrpt::bayes::CKalmanFilterCapable<4, O, 0, 1>
   using Base = mrpt::bayes::CKalmanFilterCapable<4, O, 0, 1>;
 
 public:
-  ConstantVelocityKf()
+  ConstantVelocityKf(mrpt::bayes::TKFMethod method, bool observe) : observe_(observe)
   {
-    this->KF_options.method = mrpt::bayes::kfEKFNaive;
+    this->KF_options.method = method;
     this->KF_options.enable_profiler = false;
     this->KF_options.use_analytic_transition_jacobian = true;
     this->KF_options.use_analytic_observation_jacobian = true;
@@ -70,6 +70,8 @@ protected:
   {
     z.clear();
     da.clear();
+    if (!observe_)
+      return;
     typename Base::KFArray_OBS o;
     for (std::size_t i = 0; i < O; ++i)
       o[i] = 1.0 + 0.01 * static_cast<double>(i);
@@ -87,12 +89,17 @@ protected:
     for (std::size_t i = 0; i < O; ++i)
       H(i, i % 2) = 1.0;
   }
+
+private:
+  bool observe_;
 };
 
-template <std::size_t O, int Iterations>
+// Method: MRPT's TKFMethod (kfEKFNaive = 0, kfEKFAlaDavison = 1); Observe = false runs
+// the prediction alone (no observation returned).
+template <std::size_t O, int Iterations, int Method = mrpt::bayes::kfEKFNaive, bool Observe = true>
 void BM_MrptIterationsPerMessage(benchmark::State& state)
 {
-  ConstantVelocityKf<O> kf;
+  ConstantVelocityKf<O> kf(static_cast<mrpt::bayes::TKFMethod>(Method), Observe);
   for (auto _ : state)
     for (int i = 0; i < Iterations; ++i)
       kf.iterate();
@@ -102,3 +109,5 @@ void BM_MrptIterationsPerMessage(benchmark::State& state)
 BENCHMARK_TEMPLATE(BM_MrptIterationsPerMessage, 1, 6)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_MrptIterationsPerMessage, 6, 1)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_MrptIterationsPerMessage, 8, 1)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_MrptIterationsPerMessage, 1, 6, mrpt::bayes::kfEKFAlaDavison)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_MrptIterationsPerMessage, 1, 1, mrpt::bayes::kfEKFNaive, false)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);

@@ -94,6 +94,8 @@ TEST(RangeEkf, WithoutGateTheOutlierIsApplied)
 
 // Sequential scalar updates (one MRPT iteration per range) against a batch EKF update with
 // a diagonal R, written out with Eigen.
+// Sequential scalar updates (one MRPT iteration per range) against a batch EKF update with
+// a diagonal R, written out with Eigen.
 TEST(RangeEkf, SequentialUpdatesEqualOneBatchUpdate)
 {
   const EkfParams p = params();
@@ -243,4 +245,58 @@ TEST(RangeEkf, RobustThresholdIsValidated)
   EXPECT_THROW(p.validate(), ConfigError);
   p.ekf.robust_threshold = std::numeric_limits<double>::quiet_NaN();
   EXPECT_THROW(p.validate(), ConfigError);
+}
+
+// The filter runs MRPT's scalar-at-a-time update (kfEKFAlaDavison: P - S K K^T, no
+// dynamic-size matrices) instead of its generic one (kfEKFNaive: K = P H^T S^-1 and
+// P = (I - K H) P with dynamic-size temporaries), which the filter used before and which
+// costs three times as much per range. Both, side by side over 60 s with a gate, the
+// Huber weighting, gross outliers, per-range variances and epochs without ranges, give the
+// same decisions, state and covariance.
+TEST(RangeEkf, ScalarUpdateEqualsMrptsGenericUpdate)
+{
+  RangeEkf fast(params(/*gate=*/25.0, /*robust=*/1.5));
+  RangeEkf generic(params(/*gate=*/25.0, /*robust=*/1.5));
+  ASSERT_EQ(fast.KF_options.method, mrpt::bayes::kfEKFAlaDavison);
+  generic.KF_options.method = mrpt::bayes::kfEKFNaive;
+  const Eigen::Vector4d x0(test::figureEight(0).x() + 0.5, test::figureEight(0).y() - 0.4, 0, 0);
+  fast.reset(x0, Eigen::Matrix4d::Identity());
+  generic.reset(x0, Eigen::Matrix4d::Identity());
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  int gated = 0, down_weighted = 0;
+  double max_state = 0.0, max_cov = 0.0;
+  for (int k = 1; k <= 600; ++k)
+  {
+    const Eigen::Vector2d truth = test::figureEight(0.1 * k);
+    fast.beginEpoch(0.1);
+    generic.beginEpoch(0.1);
+    if (k % 17 == 0)  // an epoch without ranges
+    {
+      fast.predictOnly();
+      generic.predictOnly();
+    }
+    else
+      for (std::size_t i = 0; i < kAnchors.size(); ++i)
+      {
+        const double outlier = (k % 23 == 0 && i == 2) ? 3.0 : (k % 11 == 0 && i == 4) ? 0.4 : 0.0;
+        const double z = trueRange(truth, kAnchors[i]) + noise(rng) + outlier;
+        const double var = 0.0025 * (1.0 + static_cast<double>(i));
+        const RangeUpdate a = fast.update(kAnchors[i], z, var);
+        const RangeUpdate b = generic.update(kAnchors[i], z, var);
+        ASSERT_EQ(a.applied, b.applied) << "epoch " << k << " range " << i;
+        ASSERT_EQ(a.down_weighted, b.down_weighted) << "epoch " << k << " range " << i;
+        EXPECT_NEAR(a.variance, b.variance, 1e-9);
+        gated += !a.applied;
+        down_weighted += a.down_weighted;
+      }
+    max_state = std::max(max_state, (fast.state() - generic.state()).cwiseAbs().maxCoeff());
+    max_cov = std::max(max_cov, (fast.covariance() - generic.covariance()).cwiseAbs().maxCoeff());
+  }
+  EXPECT_LT(max_state, 1e-9);
+  EXPECT_LT(max_cov, 1e-9);
+  // Not vacuous: outliers were gated and down-weighted on the way.
+  EXPECT_GT(gated, 10);
+  EXPECT_GT(down_weighted, 10);
+  EXPECT_LT((fast.state().head<2>() - test::figureEight(60.0)).norm(), 0.1);
 }

@@ -1,5 +1,5 @@
-"""The README's configuration table and bounds table are the core's table of scalar
-parameters (list_parameters), with no difference."""
+"""The README's table of the numeric keys is the core's table of scalar parameters
+(list_parameters), with no difference, and no other README table lists a numeric key."""
 import re
 import subprocess
 
@@ -18,19 +18,28 @@ def readme():
         return f.read()
 
 
-def test_readme_defaults_equal_the_cores():
-    table, _ = core_table()
-    rows = {}
-    for line in readme().splitlines():
-        m = re.match(r"\| `([a-z_]+)` \| `([^`]*)`", line)
-        if m and m.group(1) in table:
-            rows.setdefault(m.group(1), m.group(2))
-    missing = sorted(set(table) - set(rows))
-    assert not missing, "keys of the core missing from the README's configuration table: %s" % missing
+def test_readme_parameter_table_is_the_tools_output():
+    table, markdown = core_table()
+    assert markdown in readme(), "README's parameter table differs from list_parameters --format markdown:\n" + markdown
+    # The tool's table is complete: one row per key of the core, with its default.
+    rows = dict(re.findall(r"^\| `([a-z_]+)` \| ([^ |]+) \|", markdown, re.M))
+    assert sorted(rows) == sorted(table)
     for key, text in rows.items():
-        assert float(text) == table[key]["default"], "%s: README %s, core %s" % (key, text, table[key]["default"])
+        assert float(text) == table[key]["default"], key
 
 
-def test_readme_bounds_table_is_the_tools_output():
-    _, markdown = core_table()
-    assert markdown in readme(), "README's bounds table differs from list_parameters --format markdown:\n" + markdown
+def test_no_second_table_of_the_numeric_keys():
+    table, markdown = core_table()
+    rest = readme().replace(markdown, "")
+    copies = sorted({m for m in re.findall(r"^\| `([a-z_]+)` \|", rest, re.M) if m in table})
+    assert not copies, "README lists numeric keys outside the generated table: %s" % copies
+
+
+def test_yaml_output_carries_the_whole_table():
+    table, _ = core_table()
+    for key, row in table.items():
+        assert set(row) == {"default", "min", "max", "unit", "level", "paper", "calibrated", "doc"}, key
+        assert row["min"] <= row["default"] <= row["max"], key
+        assert row["doc"], key
+    assert table["variance_min"]["unit"] == "m^2" and table["variance_min"]["calibrated"] is True
+    assert table["gate_threshold"]["paper"] == 0 and table["tag_height"]["paper"] is None

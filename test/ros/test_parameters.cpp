@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 using namespace uwb_novelty_ekf;
 
 namespace
@@ -36,11 +38,20 @@ TEST(ReconfigureSchema, EveryNumericEntryIsACoreParameterWithTheCoresBoundsAndDe
     EXPECT_EQ(lo.*(d->field), p->min);
     EXPECT_EQ(hi.*(d->field), p->max);
     EXPECT_DOUBLE_EQ(dflt.*(d->field), p->get(core_defaults)) << "the .cfg's default differs from the core's";
+    EXPECT_EQ(static_cast<int>(d->level), p->level) << "the .cfg's level differs from the core table's";
+    const std::string unit = *p->unit ? std::string(" [") + p->unit + "]" : std::string();
+    EXPECT_EQ(d->description, p->doc + unit) << "the .cfg's description differs from the core table's";
     // The .cfg itself declares no range: the server must never clamp a request.
     EXPECT_EQ(NoveltyEkfConfig::__getMax__().*(d->field), std::numeric_limits<double>::infinity());
     EXPECT_EQ(NoveltyEkfConfig::__getMin__().*(d->field), -std::numeric_limits<double>::infinity());
   }
   EXPECT_EQ(dflt.mode, toString(core_defaults.mode));
+  // And every reconfigurable key of the table is in the .cfg.
+  for (const ScalarParameter& p : scalarParameters())
+  {
+    const bool in_cfg = std::any_of(entries.begin(), entries.end(), [&](const auto& d) { return d->name == p.key; });
+    EXPECT_EQ(in_cfg, p.level != kNotReconfigurable) << p.key << ": in cfg/NoveltyEkf.cfg exactly when reconfigurable";
+  }
 }
 
 TEST(ReconfigureSchema, CopiesByKeyRoundTrip)
