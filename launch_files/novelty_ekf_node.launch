@@ -7,12 +7,15 @@
        doc="REP-105: tf is world -> odom, from the robot's own odom -> base; empty for a robot without odometry (tf world -> base)"/>
   <arg name="ranges_topic" default="uwb/ranges"/>
   <arg name="node_name" default="novelty_ekf"/>
+  <arg name="opencv_threads" default="1"
+       doc="OpenCV's thread pool: the process is this node's own, and one thread is fastest for one small network per message; -1 leaves OpenCV alone"/>
 
   <group ns="$(arg ns)">
     <node pkg="uwb_novelty_ekf" type="novelty_ekf_node" name="$(arg node_name)" output="screen">
       <rosparam command="load" file="$(arg config)"/>
       <param if="$(eval model != '')" name="model" value="$(arg model)"/>
       <param name="odom_frame" value="$(arg odom_frame)"/>
+      <param name="opencv_threads" value="$(arg opencv_threads)"/>
       <remap from="uwb/ranges" to="$(arg ranges_topic)"/>
     </node>
   </group>

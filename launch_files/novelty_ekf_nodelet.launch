@@ -11,6 +11,8 @@
        doc="REP-105: tf is world -> odom, from the robot's own odom -> base; empty for a robot without odometry (tf world -> base)"/>
   <arg name="ranges_topic" default="uwb/ranges" doc="the UWB driver's UwbRanges topic"/>
   <arg name="nodelet_name" default="novelty_ekf"/>
+  <arg name="opencv_threads" default="-1"
+       doc="OpenCV's thread pool, process-wide (the whole manager): -1 leaves it alone; 1 is fastest for this network"/>
   <arg name="manager_name" value="$(eval manager if manager != '' else 'uwb_nodelet_manager')"/>
 
   <group ns="$(arg ns)">
@@ -21,6 +23,7 @@
       <rosparam command="load" file="$(arg config)"/>
       <param if="$(eval model != '')" name="model" value="$(arg model)"/>
       <param name="odom_frame" value="$(arg odom_frame)"/>
+      <param name="opencv_threads" value="$(arg opencv_threads)"/>
       <remap from="uwb/ranges" to="$(arg ranges_topic)"/>
     </node>
   </group>

@@ -48,6 +48,8 @@ NodeDiagnostics::NodeDiagnostics(const Config& config, const NoveltyPipeline& pi
 
 void NodeDiagnostics::recordMessage(const PipelineOutput& out, ros::WallTime received, ros::Time stamp)
 {
+  if (filter_us_.size() < 100000)  // bounded even if diagnostics stop
+    filter_us_.push_back(1e6 * (ros::WallTime::now() - received).toSec());
   for (const RangeOutcome& r : out.ranges)
   {
     if (std::isfinite(r.nis))
@@ -72,15 +74,20 @@ void NodeDiagnostics::recordCallback(ros::WallTime start)
 
 void NodeDiagnostics::addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapper& stat)
 {
-  if (callback_us_.empty())
-    return;
-  std::sort(callback_us_.begin(), callback_us_.end());
-  auto pct = [this](double p) { return callback_us_[static_cast<std::size_t>(p * (callback_us_.size() - 1))]; };
-  stat.add("callback time p50 (us)", pct(0.5));
-  stat.add("callback time p99 (us)", pct(0.99));
-  stat.add("callback time max (us)", callback_us_.back());
-  stat.add("callbacks (since last report)", callback_us_.size());
-  callback_us_.clear();
+  auto add = [&stat](std::vector<double>& us, const std::string& what) {
+    if (us.empty())
+      return;
+    std::sort(us.begin(), us.end());
+    auto pct = [&us](double p) { return us[static_cast<std::size_t>(p * static_cast<double>(us.size() - 1))]; };
+    stat.add(what + " p50 (us)", pct(0.5));
+    stat.add(what + " p99 (us)", pct(0.99));
+    stat.add(what + " max (us)", us.back());
+    us.clear();
+  };
+  if (!callback_us_.empty())
+    stat.add("callbacks (since last report)", callback_us_.size());
+  add(callback_us_, "callback time");
+  add(filter_us_, "filter time");  // the pipeline's share of the callback
 }
 
 void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,

@@ -164,11 +164,25 @@ def save_loss_curve(path, history, title):
     plt.close(fig)
 
 
+# The denoising corruption's largest error, as a share of the site's range span (the median
+# over anchors of the normalisation span): an NLoS excess path grows with the size of the
+# site and of its obstacles, so a fixed number of metres would be tuned for one site. On
+# the paper's lab (median span 4.9 m) it is 0.98 m, close to the 1.0 m used before.
+DENOISE_SPAN_FRACTION = 0.2
+
+
+def denoising_amplitude(range_min, range_max, fraction=DENOISE_SPAN_FRACTION):
+    """m: the largest corruption of the denoising training for this site."""
+    return float(fraction * np.median(np.asarray(range_max) - np.asarray(range_min)))
+
+
 def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=200, batch=32, lr=3e-3,
           e1=20, e2=40, val_fraction=0.2, seed=0, grid_search=False, normalization="per-anchor", hold=None,
-          log=print, config=None, calibrate=True, use_ground_truth=True, slope_bags=(), corruption=1.0,
+          log=print, config=None, calibrate=True, use_ground_truth=True, slope_bags=(), corruption=None,
           corruption_fraction=0.5):
-    """Trains, exports OUTPUT (.onnx) and its sidecar, checks the export; returns a summary."""
+    """Trains, exports OUTPUT (.onnx) and its sidecar, checks the export; returns a summary.
+    corruption: m, the denoising corruption's largest error; None: from the site's range
+    span (denoising_amplitude); 0: the paper's plain autoencoder."""
     from tqdm import tqdm
 
     ranges, truth, per_bag, stamps = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold,
@@ -197,6 +211,10 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
                          % (len(train_idx), len(val_idx)))
     x_train, x_val = x_all[train_idx], x_all[val_idx]
     spans_t = torch.tensor(range_max - range_min, dtype=torch.float32)
+    if corruption is None:
+        corruption = denoising_amplitude(range_min, range_max)
+        log("denoising: corruptions up to %.2f m (%.2f of the median range span, %.2f m)"
+            % (corruption, DENOISE_SPAN_FRACTION, corruption / DENOISE_SPAN_FRACTION))
     log("training data: %d vectors from %d bags (%d training, %d validation in %d blocks of %.0f s), %d anchors"
         % (len(x_all), len(bag_paths), len(train_idx), len(val_idx), len(val_intervals), VALIDATION_BLOCK,
            len(anchor_ids)))

@@ -1,7 +1,8 @@
-// What one MRPT CKalmanFilterCapable iteration costs with a 4-state constant-velocity model,
-// as six scalar iterations (how RangeEkf updates six ranges) against one iteration with a
-// fixed observation size of 6 or 8 (the whitened, zero-padded batch formulation issue #11
-// proposed). The observation model is trivial, so the figures are MRPT's own overhead.
+// What one MRPT CKalmanFilterCapable iteration costs with a 4-state constant-velocity model:
+// six scalar iterations in MRPT's generic update (kfEKFNaive) and in its scalar-at-a-time
+// one (kfEKFAlaDavison, what RangeEkf runs), one iteration with a fixed observation size
+// of 6 or 8 (the whitened, zero-padded batch formulation issue #11 proposed), and a
+// prediction alone. The models are trivial, so the figures are MRPT's own overhead.
 #include "uwb_novelty_ekf/range_ekf.h"  // the lazy MRPT_LOG_DEBUG and the 1x1 instantiation
 
 #include <benchmark/benchmark.h>

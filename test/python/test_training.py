@@ -41,6 +41,18 @@ def test_training_writes_model_sidecar_and_loss_curve(tiny_model):
     assert result["opencv_max_abs_diff"] <= 1e-5
 
 
+def test_denoising_amplitude_comes_from_the_sites_range_span(tiny_model):
+    # Not a number of metres tuned for one site: a fifth of the median normalisation span,
+    # so a site five times larger gets corruptions five times larger.
+    _, result, _, _ = tiny_model
+    side = yaml.safe_load(open(result["sidecar"]))
+    span = np.median(np.array(side["normalization"]["range_max"]) - np.array(side["normalization"]["range_min"]))
+    assert side["training"]["denoising_max_error_m"] == pytest.approx(0.2 * span, rel=1e-9)
+    assert 0.3 < side["training"]["denoising_max_error_m"] < 2.0
+    lo, hi = np.array([1.0, 2.0, 3.0]), np.array([5.0, 4.0, 8.0])
+    assert training.denoising_amplitude(5 * lo, 5 * hi) == pytest.approx(5 * training.denoising_amplitude(lo, hi))
+
+
 def test_cpp_runner_reproduces_pytorch(tiny_model, tmp_path):
     out, result, ids, epochs = tiny_model
     side = yaml.safe_load(open(result["sidecar"]))

@@ -30,7 +30,8 @@ public:
   /// Keeps references to both: they outlive it (members of the same NoveltyEkfRos).
   NodeDiagnostics(const Config& config, const NoveltyPipeline& pipeline);
 
-  /// After each processed message: its outcome, when it arrived (wall clock), its stamp.
+  /// After each processed message: its outcome, when it arrived (wall clock, just before
+  /// the pipeline ran: the time since is the filter's share of the callback), its stamp.
   void recordMessage(const PipelineOutput& out, ros::WallTime received, ros::Time stamp);
   /// The range callback took from `start` until now.
   void recordCallback(ros::WallTime start);
@@ -60,6 +61,8 @@ private:
   std::uint64_t nis_count_ = 0;
   std::uint64_t divergences_reported_ = 0;
   std::uint64_t ranges_outside_limits_ = 0;
-  std::vector<double> callback_us_;  // range-callback durations since the last report (us)
+  // Durations since the last report (us): the whole range callback, and the pipeline in it
+  // (the rest is building and publishing the outputs and tf).
+  std::vector<double> callback_us_, filter_us_;
 };
 }  // namespace uwb_novelty_ekf
