@@ -43,8 +43,27 @@ struct NodeOptions
   /// forward pass on this machine) when nothing else in the process needs OpenCV's pool.
   int opencv_threads = -1;
 
+  /// Throws ConfigError naming the first invalid option: a numeric one outside its bounds
+  /// (nodeParameters()), input_error_timeout < input_timeout, an unknown input_type.
   void validate() const;
 };
+
+/// One numeric option of the nodelet and the node (NodeOptions): its key, valid closed
+/// range, whether it is an integer, unit and one line of doc. The table serves the
+/// configuration reader, NodeOptions::validate() and list_parameters --node (the README's
+/// table of these options is its output).
+struct NodeParameter
+{
+  const char* key;
+  double min, max;
+  bool integer;
+  const char* unit;  ///< "" when dimensionless
+  const char* doc;
+  double (*get)(const NodeOptions&);
+  void (*set)(NodeOptions&, double);
+  double defaultValue() const { return get(NodeOptions{}); }
+};
+const std::vector<NodeParameter>& nodeParameters();
 
 struct Config
 {

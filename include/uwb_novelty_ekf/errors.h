@@ -2,6 +2,8 @@
 // (parameter, anchor, file) and the reason, so that a driver can print it as is.
 #pragma once
 
+#include <cmath>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
@@ -14,6 +16,22 @@ class ConfigError : public std::invalid_argument
 public:
   using std::invalid_argument::invalid_argument;
 };
+
+/// A number as error messages show it (6 significant digits).
+inline std::string numberForMessage(double v)
+{
+  char text[32];
+  std::snprintf(text, sizeof text, "%.6g", v);
+  return text;
+}
+
+/// Throws ConfigError unless v is finite and in the closed range [lo, hi].
+inline void requireInRange(const std::string& name, double v, double lo, double hi)
+{
+  if (!std::isfinite(v) || !(v >= lo) || !(v <= hi))
+    throw ConfigError(name + ": must be in [" + numberForMessage(lo) + ", " + numberForMessage(hi) + "], got " +
+                      numberForMessage(v));
+}
 
 /// An autoencoder model that cannot be used: missing file, malformed sidecar, input size
 /// or anchor ids that do not match the configured anchors.

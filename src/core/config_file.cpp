@@ -29,10 +29,6 @@ Setter nodeFlag(bool NodeOptions::*field)
     c.node.*field = detail::readScalar<bool>(n, w, "true or false");
   };
 }
-Setter nodeNumber(double NodeOptions::*field)
-{
-  return [field](Config& c, const YAML::Node& n, const std::string& w) { c.node.*field = readNumber(n, w); };
-}
 
 Setter text(std::string Config::*field)
 {
@@ -102,21 +98,12 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"require_model", nodeFlag(&NodeOptions::require_model)},
       {"publish_tf", nodeFlag(&NodeOptions::publish_tf)},
       {"anchors_from_tf", nodeFlag(&NodeOptions::anchors_from_tf)},
-      {"anchor_timeout", nodeNumber(&NodeOptions::anchor_timeout)},
-      {"input_timeout", nodeNumber(&NodeOptions::input_timeout)},
-      {"input_error_timeout", nodeNumber(&NodeOptions::input_error_timeout)},
-      {"odom_max_age", nodeNumber(&NodeOptions::odom_max_age)},
       {"input_type", [](Config& c, const YAML::Node& n, const std::string& w) { c.node.input_type = readString(n, w); }},
-      {"trail_length", [](Config& c, const YAML::Node& n, const std::string& w) {
-         c.node.trail_length = detail::readScalar<int>(n, w, "an integer");
-       }},
-      {"opencv_threads", [](Config& c, const YAML::Node& n, const std::string& w) {
-         c.node.opencv_threads = detail::readScalar<int>(n, w, "an integer");
-       }},
   };
 }
 
-// The entry of `key`: the schema's own, or a scalar parameter of the pipeline.
+// The entry of `key`: the schema's own, a scalar parameter of the pipeline, or a numeric
+// option of the node.
 const Setter* findSetter(const std::string& key)
 {
   static const std::vector<std::pair<std::string, Setter>> table = [] {
@@ -124,6 +111,10 @@ const Setter* findSetter(const std::string& key)
     for (const ScalarParameter& p : scalarParameters())
       all.emplace_back(p.key, [&p](Config& c, const YAML::Node& n, const std::string& w) {
         p.field(c.params) = readNumber(n, w);
+      });
+    for (const NodeParameter& p : nodeParameters())
+      all.emplace_back(p.key, [&p](Config& c, const YAML::Node& n, const std::string& w) {
+        p.set(c.node, p.integer ? detail::readScalar<int>(n, w, "an integer") : readNumber(n, w));
       });
     return all;
   }();
@@ -170,23 +161,38 @@ std::string dirName(const std::string& path)
 }
 }  // namespace
 
+#define UWB_NODE_OPTION(member, type)                                        \
+  [](const NodeOptions& o) { return static_cast<double>(o.member); },       \
+      [](NodeOptions& o, double v) { o.member = static_cast<type>(v); }
+
+const std::vector<NodeParameter>& nodeParameters()
+{
+  static const std::vector<NodeParameter> table = {
+      {"anchor_timeout", 1e-3, 1e6, false, "s", "without a valid range from an anchor: WARN",
+       UWB_NODE_OPTION(anchor_timeout, double)},
+      {"input_timeout", 1e-3, 1e6, false, "s", "without any range message: WARN", UWB_NODE_OPTION(input_timeout, double)},
+      {"input_error_timeout", 1e-3, 1e6, false, "s", "without any range message: ERROR (at least input_timeout)",
+       UWB_NODE_OPTION(input_error_timeout, double)},
+      {"odom_max_age", 0.0, 1e3, false, "s",
+       "when odom -> base is not yet known at the ranges' stamp, the latest is used if at most this much older",
+       UWB_NODE_OPTION(odom_max_age, double)},
+      {"trail_length", 0.0, 1e6, true, "", "estimates in the rviz trail", UWB_NODE_OPTION(trail_length, int)},
+      {"opencv_threads", -1.0, 1024.0, true, "",
+       "OpenCV's thread pool, process-wide: -1 leaves OpenCV alone, 1 is fastest for this network",
+       UWB_NODE_OPTION(opencv_threads, int)},
+  };
+  return table;
+}
+#undef UWB_NODE_OPTION
+
 void NodeOptions::validate() const
 {
-  for (const auto& [name, v] : {std::pair<const char*, double>{"anchor_timeout", anchor_timeout},
-                                {"input_timeout", input_timeout}, {"input_error_timeout", input_error_timeout}})
-    if (!std::isfinite(v) || !(v > 0.0))
-      throw ConfigError(std::string(name) + ": must be finite and > 0, got " + std::to_string(v));
+  for (const NodeParameter& p : nodeParameters())
+    requireInRange(p.key, p.get(*this), p.min, p.max);
   if (input_error_timeout < input_timeout)
     throw ConfigError("input_error_timeout: must be >= input_timeout (" + std::to_string(input_timeout) + ")");
-  if (trail_length < 0)
-    throw ConfigError("trail_length: must be >= 0, got " + std::to_string(trail_length));
-  if (opencv_threads < -1 || opencv_threads > 1024)
-    throw ConfigError("opencv_threads: must be -1 (leave OpenCV alone) or 0..1024, got " +
-                      std::to_string(opencv_threads));
   if (input_type != "uwb_ranges" && input_type != "range")
     throw ConfigError("input_type: '" + input_type + "' is not one of uwb_ranges, range");
-  if (!std::isfinite(odom_max_age) || odom_max_age < 0.0)
-    throw ConfigError("odom_max_age: must be finite and >= 0, got " + std::to_string(odom_max_age));
 }
 
 Config parseConfig(const std::string& yaml_text, const std::string& origin, const std::string& base_dir)

@@ -16,19 +16,6 @@ namespace
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kUnknown = std::numeric_limits<std::size_t>::max();
 
-std::string number(double v)
-{
-  char text[32];
-  std::snprintf(text, sizeof text, "%.6g", v);
-  return text;
-}
-
-void requireInRange(const std::string& name, double v, double lo, double hi)
-{
-  if (!std::isfinite(v) || !(v >= lo) || !(v <= hi))
-    throw ConfigError(name + ": must be in [" + number(lo) + ", " + number(hi) + "], got " + number(v));
-}
-
 #define UWB_FIELD(expr) [](PipelineParams& p) -> double& { return p.expr; }
 }  // namespace
 
@@ -149,11 +136,11 @@ void PipelineParams::validate() const
   for (const ScalarParameter& p : scalarParameters())
     requireInRange(p.key, p.get(*this), p.min, p.max);
   if (!(mapping.score_saturation > mapping.score_nominal))
-    throw ConfigError("score_saturation: must be greater than score_nominal (" + number(mapping.score_nominal) +
-                      "), got " + number(mapping.score_saturation));
+    throw ConfigError("score_saturation: must be greater than score_nominal (" + numberForMessage(mapping.score_nominal) +
+                      "), got " + numberForMessage(mapping.score_saturation));
   if (!(mapping.variance_max >= mapping.variance_min))
-    throw ConfigError("variance_max: must be at least variance_min (" + number(mapping.variance_min) + "), got " +
-                      number(mapping.variance_max));
+    throw ConfigError("variance_max: must be at least variance_min (" + numberForMessage(mapping.variance_min) + "), got " +
+                      numberForMessage(mapping.variance_max));
   for (std::size_t i = 0; i < anchor_bias.size(); ++i)
     requireInRange("anchor_bias[" + std::to_string(i) + "]", anchor_bias[i], -100.0, 100.0);
 }

@@ -1,8 +1,10 @@
 // list_parameters: the core's table of scalar parameters (key, default, bounds, unit,
 // reconfigure level, the paper's value, whether the site calibration sets it, one line of
 // doc), which the validation, the configuration reader, paper_defaults and
-// dynamic_reconfigure read. The README's parameter table is this tool's Markdown output,
-// and the Python side reads its defaults from here; a pytest checks both.
+// dynamic_reconfigure read; with --node, the table of the nodelet's and node's numeric
+// options. The README's two tables are this tool's Markdown output, and the Python side
+// reads its defaults from here; a pytest checks both.
+#include "uwb_novelty_ekf/config_file.h"
 #include "uwb_novelty_ekf/pipeline.h"
 
 #include <boost/program_options.hpp>
@@ -14,10 +16,12 @@
 
 namespace
 {
+using uwb_novelty_ekf::NodeParameter;
+using uwb_novelty_ekf::nodeParameters;
 using uwb_novelty_ekf::ScalarParameter;
 using uwb_novelty_ekf::scalarParameters;
 
-std::string unitOrDash(const ScalarParameter& p) { return *p.unit ? p.unit : "-"; }
+std::string unitOrDash(const char* unit) { return *unit ? unit : "-"; }
 
 void printMarkdown()
 {
@@ -30,7 +34,7 @@ void printMarkdown()
     if (p.isPaperConstant())
       std::snprintf(paper, sizeof paper, "%g", p.paper);
     std::printf("| `%s` | %g | %g | %g | %s | %s | %s | %s | %s |\n", p.key, p.defaultValue(), p.min, p.max,
-                unitOrDash(p).c_str(), level.c_str(), paper, p.calibrated ? "yes" : "", p.doc);
+                unitOrDash(p.unit).c_str(), level.c_str(), paper, p.calibrated ? "yes" : "", p.doc);
   }
 }
 
@@ -55,6 +59,27 @@ void printYaml()
   out << YAML::EndMap;
   std::printf("%s\n", out.c_str());
 }
+void printNodeMarkdown()
+{
+  std::printf("| key | default | min | max | unit | meaning |\n|---|---|---|---|---|---|\n");
+  for (const NodeParameter& p : nodeParameters())
+    std::printf("| `%s` | %g | %g | %g | %s | %s |\n", p.key, p.defaultValue(), p.min, p.max, unitOrDash(p.unit).c_str(),
+                p.doc);
+}
+
+void printNodeYaml()
+{
+  YAML::Emitter out;
+  out.SetDoublePrecision(17);
+  out << YAML::BeginMap;
+  for (const NodeParameter& p : nodeParameters())
+    out << YAML::Key << p.key << YAML::Value << YAML::Flow << YAML::BeginMap << YAML::Key << "default" << YAML::Value
+        << p.defaultValue() << YAML::Key << "min" << YAML::Value << p.min << YAML::Key << "max" << YAML::Value << p.max
+        << YAML::Key << "integer" << YAML::Value << p.integer << YAML::Key << "unit" << YAML::Value << p.unit
+        << YAML::Key << "doc" << YAML::Value << p.doc << YAML::EndMap;
+  out << YAML::EndMap;
+  std::printf("%s\n", out.c_str());
+}
 }  // namespace
 
 int main(int argc, char** argv)
@@ -64,7 +89,8 @@ int main(int argc, char** argv)
   po::options_description d("options");
   d.add_options()("help,h", "this text")(
       "format", po::value(&format)->default_value("yaml")->value_name("yaml|markdown"),
-      "yaml: KEY: {default, min, max, unit, level, paper, calibrated, doc} per key; markdown: the README's table");
+      "yaml: KEY: {default, min, max, unit, level, paper, calibrated, doc} per key; markdown: the README's table")(
+      "node", "the nodelet's and node's numeric options instead (yaml: {default, min, max, integer, unit, doc})");
   po::variables_map vm;
   try
   {
@@ -78,17 +104,19 @@ int main(int argc, char** argv)
   }
   if (vm.count("help") || (format != "yaml" && format != "markdown"))
   {
-    std::cout << "usage: list_parameters [--format yaml|markdown]\n\n"
+    std::cout << "usage: list_parameters [--format yaml|markdown] [--node]\n\n"
                  "The scalar configuration parameters of the core: default, valid (closed) range, unit,\n"
                  "dynamic_reconfigure level (0: read at start-up only), the paper's value (what\n"
                  "paper_defaults restores; none: not one of its constants), whether a model's site\n"
-                 "calibration sets it, and what it means.\n\n"
+                 "calibration sets it, and what it means. --node: the nodelet's and node's numeric options\n"
+                 "(default, closed range, integer or not, unit, meaning).\n\n"
               << d;
     return vm.count("help") ? 0 : 2;
   }
+  const bool node = vm.count("node") > 0;
   if (format == "markdown")
-    printMarkdown();
+    node ? printNodeMarkdown() : printMarkdown();
   else
-    printYaml();
+    node ? printNodeYaml() : printYaml();
   return 0;
 }

@@ -57,6 +57,37 @@ TEST(ConfigFile, DefaultsWhenKeysAreAbsent)
   EXPECT_EQ(c.node.input_type, "uwb_ranges");
 }
 
+TEST(ConfigFile, EveryNumericNodeOptionIsReadAndBoundedByItsTable)
+{
+  for (const NodeParameter& p : nodeParameters())
+  {
+    SCOPED_TRACE(p.key);
+    const std::string key = p.key;
+    // input_error_timeout must stay at or above input_timeout.
+    const std::string context = key == "input_timeout" ? "input_error_timeout: 1e6\n"
+                                : key == "input_error_timeout" ? "input_timeout: 1e-3\n" : "";
+    auto parse = [&](double v) {
+      char text[64];
+      std::snprintf(text, sizeof text, p.integer ? "%s: %.0f\n" : "%s: %.17g\n", p.key, v);
+      return parseConfig(kAnchors + context + text, "cfg.yaml", "/base");
+    };
+    EXPECT_DOUBLE_EQ(p.get(parse(p.min).node), p.min);
+    EXPECT_DOUBLE_EQ(p.get(parse(p.max).node), p.max);
+    EXPECT_GE(p.defaultValue(), p.min);
+    EXPECT_LE(p.defaultValue(), p.max);
+    for (double outside : {p.min - 1.0, p.max + 1.0})
+      try
+      {
+        parse(outside);
+        ADD_FAILURE() << "accepted " << outside;
+      }
+      catch (const ConfigError& e)
+      {
+        EXPECT_NE(std::string(e.what()).find(key + ": must be in ["), std::string::npos) << e.what();
+      }
+  }
+}
+
 TEST(ConfigFile, EveryScalarParameterIsReadAndBoundedByItsTable)
 {
   // The table is what dynamic_reconfigure's ranges are made of: each bound itself is

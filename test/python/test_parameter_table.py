@@ -1,5 +1,6 @@
-"""The README's table of the numeric keys is the core's table of scalar parameters
-(list_parameters), with no difference, and no other README table lists a numeric key."""
+"""The README's tables of the numeric keys are the core's tables (list_parameters: the
+pipeline's scalar parameters, and with --node the nodelet's numeric options), with no
+difference, and no other README table lists a numeric key."""
 import re
 import subprocess
 
@@ -43,3 +44,27 @@ def test_yaml_output_carries_the_whole_table():
         assert row["doc"], key
     assert table["variance_min"]["unit"] == "m^2" and table["variance_min"]["calibrated"] is True
     assert table["gate_threshold"]["paper"] == 0 and table["tag_height"]["paper"] is None
+
+
+def node_table():
+    import yaml
+    from uwb_novelty_ekf.evaluation import find_tool
+
+    tool = find_tool("list_parameters")
+    table = yaml.safe_load(subprocess.check_output([tool, "--node"], text=True))
+    markdown = subprocess.check_output([tool, "--node", "--format", "markdown"], text=True)
+    return table, markdown
+
+
+def test_readme_node_option_table_is_the_tools_output():
+    table, markdown = node_table()
+    text = readme()
+    assert markdown in text, "README's node option table differs from list_parameters --node:\n" + markdown
+    rows = dict(re.findall(r"^\| `([a-z_]+)` \| ([^ |]+) \|", markdown, re.M))
+    assert sorted(rows) == sorted(table) and "opencv_threads" in rows
+    copies = sorted({m for m in re.findall(r"^\| `([a-z_]+)` \|", text.replace(markdown, ""), re.M) if m in table})
+    assert not copies, "README lists numeric node options outside the generated table: %s" % copies
+    for key, row in table.items():
+        assert row["min"] <= row["default"] <= row["max"], key
+    assert table["trail_length"]["integer"] is True and table["odom_max_age"]["unit"] == "s"
+
