@@ -52,6 +52,14 @@ struct EkfParams
   /// the estimate as far as an innovation of exactly k would. A single gross outlier then
   /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
   double robust_threshold = 1.5;
+  /// In [0, 1]: how far a range's raised (novelty) variance is limited to what its own
+  /// innovation supports: the variance used is nominal + min(raised - nominal,
+  /// max(0, innovation^2 - (H P H^T + nominal))) at 1 (the default), the raised one at 0
+  /// (the paper), a blend between. A high score on an anchor that agrees with the estimate
+  /// then does not de-weight it (an autoencoder can blame the wrong anchor): measured over
+  /// six training seeds, it keeps the default Nov-EKF within 1.02x of the best baseline in
+  /// every scenario with 6 and 5 anchors (README, Results).
+  double innovation_agreement = 1.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 
@@ -92,7 +100,10 @@ public:
   /// Applies the epoch's pending prediction without an observation.
   void predictOnly();
   /// One range update: `corrected_range` = raw range - bias, with its variance (m^2).
-  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance);
+  /// `nominal_variance` > 0: the range's variance without novelty, for
+  /// EkfParams::innovation_agreement (0: no such limit).
+  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                     double nominal_variance = 0.0);
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector4 state() const;

@@ -54,6 +54,9 @@ const std::vector<ScalarParameter>& scalarParameters()
        "NIS threshold of the innovation gate (25 = 5 sigma), 0 = off (paper)", kLevelGate, 0.0, kFixed},
       {"robust_threshold", 0.0, 1e3, UWB_FIELD(ekf.robust_threshold), "",
        "Huber threshold in innovation sigmas, 0 = off (paper)", kLevelGate, 0.0, kFixed},
+      {"innovation_agreement", 0.0, 1.0, UWB_FIELD(ekf.innovation_agreement), "",
+       "1: a raised (novelty) variance only as far as the range's own innovation supports it; 0 = off (paper)",
+       kLevelGate, 0.0, kFixed},
       {"recovery_timeout", 0.0, 1e6, UWB_FIELD(recovery_timeout), "s",
        "time constant of the recovery rule (re-initialise when most ranges disagree), 0 = off (paper)", kLevelGate,
        0.0, kFixed},
@@ -537,7 +540,9 @@ void NoveltyPipeline::updateFilter()
     RangeOutcome& r = out_.ranges[i];
     if (r.rejection != RangeRejection::kNone)
       continue;
-    const RangeUpdate u = ekf_.update(anchors_[anchor_of_range_[i]].position, r.range - r.bias, r.variance);
+    // The variance without novelty, for the innovation agreement (novelty modes only).
+    const double nominal = params_.mode == FilterMode::kStatic ? 0.0 : params_.mapping.variance_min;
+    const RangeUpdate u = ekf_.update(anchors_[anchor_of_range_[i]].position, r.range - r.bias, r.variance, nominal);
     any = true;
     r.nis = u.nis;
     r.innovation = u.innovation;

@@ -5,6 +5,7 @@
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
@@ -75,7 +76,8 @@ void RangeEkf::predictOnly()
   pending_dt_ = 0.0;
 }
 
-RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance)
+RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                             double nominal_variance)
 {
   linearise(anchor);
   // The innovation and its variance at the predicted state, before MRPT runs: the gate
@@ -94,6 +96,13 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
   }
   RangeUpdate u;
   u.innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
+  const double a = params_.innovation_agreement;
+  if (a > 0.0 && nominal_variance > 0.0 && variance > nominal_variance)
+  {
+    const double excess = std::max(0.0, u.innovation * u.innovation - (hph + nominal_variance));
+    const double agreed = nominal_variance + std::min(variance - nominal_variance, excess);
+    variance -= a * (variance - agreed);
+  }
   const double S = hph + variance;
   u.nis = u.innovation * u.innovation / S;
   u.variance = variance;

@@ -29,6 +29,16 @@ METHODS = {
     "novelty_full_paper": ("novelty_full", PAPER, "Nov-EKF (paper)"),
     "novelty_full": ("novelty_full", {}, "Nov-EKF (default: calibrated + robust)"),
 }
+
+
+def override_default_filter(overrides):
+    """evaluate --set: configuration keys (KEY -> VALUE text) for the default Nov-EKF only,
+    e.g. to judge a setting against the unchanged baselines. Call before run_jobs (the
+    worker processes are forked and inherit METHODS)."""
+    mode, base, label = METHODS["novelty_full"]
+    METHODS["novelty_full"] = (mode, dict(base, **overrides), label)
+
+
 # The baselines the default Nov-EKF must not lose to (issue: never worse than a simple
 # robust filter), and the calibrated static ones it must beat where novelty matters.
 BASELINES = ["static", "static_gated", "static_calibrated", "static_calibrated_gated", "static_robust", "least_squares"]

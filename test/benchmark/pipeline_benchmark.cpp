@@ -43,10 +43,11 @@ void runPipeline(benchmark::State& state, FilterMode mode)
   Config cfg = loadConfigFile(kConfig);
   cfg.params.mode = mode;
   // The shipped defaults (the test configuration runs the paper's filter): robust
-  // weighting, gate, recovery and smoothed scores, i.e. what a user's nodelet runs.
+  // weighting, gate, innovation agreement, recovery and smoothed scores: what a user's nodelet runs.
   const PipelineParams defaults;
   cfg.params.ekf.gate_threshold = defaults.ekf.gate_threshold;
   cfg.params.ekf.robust_threshold = defaults.ekf.robust_threshold;
+  cfg.params.ekf.innovation_agreement = defaults.ekf.innovation_agreement;
   cfg.params.recovery_timeout = defaults.recovery_timeout;
   cfg.params.mapping.score_smoothing = defaults.mapping.score_smoothing;
   NoveltyPipeline pipeline = makePipeline(cfg);

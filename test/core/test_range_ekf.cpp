@@ -300,3 +300,42 @@ TEST(RangeEkf, ScalarUpdateEqualsMrptsGenericUpdate)
   EXPECT_GT(down_weighted, 10);
   EXPECT_LT((fast.state().head<2>() - test::figureEight(60.0)).norm(), 0.1);
 }
+
+// The innovation agreement: a raised (novelty) variance is kept only as far as the range's
+// own innovation supports it. On a converged filter, a consistent range with a raised
+// variance of 0.1 m^2 gets its nominal 0.001 m^2 back; a range 0.5 m off keeps the raised
+// one (its innovation supports more); half the agreement gives half the reduction; without
+// a nominal variance nothing changes.
+TEST(RangeEkf, InnovationAgreementKeepsARaisedVarianceOnlyWhereTheInnovationSupportsIt)
+{
+  const Eigen::Vector2d truth(2.0, 1.0);
+  auto converged = [&](double agreement) {
+    EkfParams p = params();
+    p.innovation_agreement = agreement;
+    RangeEkf ekf(p);
+    ekf.reset(Eigen::Vector4d(truth.x(), truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 1e-4);
+    ekf.beginEpoch(0.1);
+    return ekf;
+  };
+  const double nominal = 0.001, raised = 0.1, r = trueRange(truth, kAnchors[2]);
+  {
+    RangeEkf ekf = converged(1.0);
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.002, raised, nominal).variance, nominal, 1e-12);
+  }
+  {
+    RangeEkf ekf = converged(1.0);
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.5, raised, nominal).variance, raised, 1e-12);
+  }
+  {
+    RangeEkf ekf = converged(0.5);
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.002, raised, nominal).variance, 0.5 * (raised + nominal), 1e-12);
+  }
+  {
+    RangeEkf ekf = converged(1.0);
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.002, raised).variance, raised, 1e-12);
+  }
+  {
+    RangeEkf ekf = converged(0.0);  // off: the default
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.002, raised, nominal).variance, raised, 1e-12);
+  }
+}

@@ -153,3 +153,25 @@ def test_replay_bag_rejects_a_missing_bag_and_a_bad_override(tmp_path):
     assert p.returncode == 1 and "gate_threshold" in p.stderr
     p = subprocess.run([tool, "--help"], capture_output=True, text=True)
     assert p.returncode == 0 and "stamp,x,y,vx,vy,var_x,cov_xy,var_y" in p.stdout
+
+
+def test_evaluate_set_changes_the_default_filter_only(tmp_path):
+    # evaluate --set: the default Nov-EKF replays with the key, the baselines without it.
+    bag, _, _ = simulated_bag(tmp_path, "s9_infinite_two_anchors.yaml", 10.0)
+    env = dict(os.environ, UWB_TOOLS_DIR=TOOLS)
+    cfg = os.path.join(REPO, "models", "lab_6_anchors_config.yaml")
+    rmse = {}
+    for name, extra in (("plain", []), ("set", ["--set", "accel_noise_density=5", "--set", "gate_threshold=16"])):
+        out = tmp_path / name
+        proc = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate"), "--bag", bag, "--config", cfg,
+                               "--methods", "static_robust,novelty_full", "--output-dir", str(out), "--jobs", "1"] + extra,
+                              capture_output=True, text=True, env=env)
+        assert proc.returncode == 0, proc.stderr
+        results = {r["method"]: r["metrics"]["rmse_tot"] for r in json.load(open(out / "results.json"))}
+        rmse[name] = results
+    assert rmse["set"]["static_robust"] == rmse["plain"]["static_robust"]
+    assert rmse["set"]["novelty_full"] != pytest.approx(rmse["plain"]["novelty_full"], rel=1e-3)
+    bad = subprocess.run([sys.executable, os.path.join(REPO, "scripts", "evaluate"), "--bag", bag, "--config", cfg,
+                          "--output-dir", str(tmp_path / "bad"), "--set", "novelty"], capture_output=True, text=True,
+                         env=env)
+    assert bad.returncode == 2 and "KEY=VALUE" in bad.stderr
