@@ -23,7 +23,7 @@ const std::vector<ScalarParameter>& scalarParameters()
 {
   constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
   constexpr bool kCal = true, kFixed = false;
-  // 0 disables: gate_threshold, robust_threshold, recovery_timeout, score_smoothing.
+  // 0 disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout, score_smoothing.
   static const std::vector<ScalarParameter> table = {
       {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
        "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -139,11 +139,12 @@ void PipelineParams::validate() const
   for (const ScalarParameter& p : scalarParameters())
     requireInRange(p.key, p.get(*this), p.min, p.max);
   if (!(mapping.score_saturation > mapping.score_nominal))
-    throw ConfigError("score_saturation: must be greater than score_nominal (" + numberForMessage(mapping.score_nominal) +
-                      "), got " + numberForMessage(mapping.score_saturation));
+    throw ConfigError("score_saturation: must be greater than score_nominal (" +
+                      numberForMessage(mapping.score_nominal) + "), got " +
+                      numberForMessage(mapping.score_saturation));
   if (!(mapping.variance_max >= mapping.variance_min))
-    throw ConfigError("variance_max: must be at least variance_min (" + numberForMessage(mapping.variance_min) + "), got " +
-                      numberForMessage(mapping.variance_max));
+    throw ConfigError("variance_max: must be at least variance_min (" + numberForMessage(mapping.variance_min) +
+                      "), got " + numberForMessage(mapping.variance_max));
   for (std::size_t i = 0; i < anchor_bias.size(); ++i)
     requireInRange("anchor_bias[" + std::to_string(i) + "]", anchor_bias[i], -100.0, 100.0);
 }

@@ -43,7 +43,8 @@ void runPipeline(benchmark::State& state, FilterMode mode)
   Config cfg = loadConfigFile(kConfig);
   cfg.params.mode = mode;
   // The shipped defaults (the test configuration runs the paper's filter): robust
-  // weighting, gate, innovation agreement, recovery and smoothed scores: what a user's nodelet runs.
+  // weighting, gate, innovation agreement, recovery and smoothed scores: what a user's
+  // nodelet runs.
   const PipelineParams defaults;
   cfg.params.ekf.gate_threshold = defaults.ekf.gate_threshold;
   cfg.params.ekf.robust_threshold = defaults.ekf.robust_threshold;
