@@ -29,6 +29,17 @@ struct NoveltyMappingParams
   /// score_saturation before smoothing, so that one gross outlier (which the gate takes)
   /// does not mark an anchor. 0: the single score, as in the paper.
   double score_smoothing = 1.0;
+
+  /// 0..1. With few anchors one epoch's ranges cannot say which of two anchors is blocked:
+  /// a bias on one leaves nearly the same residuals as a bias on the other (the
+  /// correlation c_ij of their single-fault tests, at the predicted position, is close to
+  /// 1; four anchors in a rectangle: median 0.97), and the autoencoder's reconstruction
+  /// error, like any residual, may then blame the wrong one. Sharing gives anchor i the
+  /// score max(s_i, max_j c_ij^2 s_j) (blended by this weight): a score is evidence against
+  /// every anchor confounded with it, in proportion to the confounding. With six anchors
+  /// around the area (c <= 0.5) a score shares at most a quarter. 0: each anchor's own
+  /// score, as in the paper.
+  double score_sharing = 0.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 

@@ -64,6 +64,15 @@ struct PipelineParams
   /// the covariance to grow (one blocked anchor of four or more never triggers it). Not
   /// sooner than this long after an initialisation. 0 disables it (the paper).
   double recovery_timeout = 2.0;
+  /// s: the reported covariance (PipelineOutput::covariance, covariance()) is the filter's
+  /// own times the mean NIS of the recent ranges when that mean is above 1: an a-posteriori
+  /// variance factor, averaged with this time constant, each NIS clipped at 25 (5 sigma)
+  /// so that one gross outlier counts as no more than that. When the ranges disagree with
+  /// the estimate more than their variances say (biased NLoS ranges that the maps under-
+  /// rate, two blocked anchors of four), the reported uncertainty grows with the
+  /// disagreement. The estimate, the gate and the weighting are unchanged. 0 disables it
+  /// (the paper).
+  double covariance_scaling = 2.0;
   /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
@@ -162,7 +171,8 @@ struct PipelineOutput
   bool reset_by_recovery = false;   ///< most ranges disagreed (recovery_timeout): re-initialised
   bool initialised = false;
   Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< [x, y, vx, vy]
-  Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();
+  Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();  ///< the filter's, times covariance_scale
+  double covariance_scale = 1.0;  ///< >= 1: the recent mean NIS (covariance_scaling), 1 when off
   std::vector<RangeOutcome> ranges;  ///< one per input range, input order
 };
 
@@ -225,9 +235,10 @@ public:
   const AnchorSet& anchors() const { return anchors_; }
   const PipelineCounters& counters() const { return counters_; }
   const std::vector<AnchorStatistics>& anchorStatistics() const { return anchor_stats_; }
-  /// Current estimate (as of the last processed message).
+  /// Current estimate (as of the last processed message); the covariance as reported
+  /// (times covariance_scale, see PipelineParams::covariance_scaling).
   Eigen::Vector4d state() const { return ekf_.state(); }
-  Eigen::Matrix4d covariance() const { return ekf_.covariance(); }
+  Eigen::Matrix4d covariance() const { return ekf_.covariance() * covariance_scale_; }
 
 private:
   struct BufferedRange
@@ -261,6 +272,11 @@ private:
   // ranges, for the recovery rule; since_stamp_: the last (re)initialisation.
   double agreeing_ = 0.0, ranges_seen_ = 0.0, recovery_stamp_ = 0.0, since_stamp_ = 0.0;
   void restartRecovery(double stamp);
+  // Decayed sum and count of the clipped NIS of recent ranges (covariance_scaling).
+  double nis_sum_ = 0.0, nis_count_ = 0.0, nis_stamp_ = 0.0, covariance_scale_ = 1.0;
+  void updateCovarianceScale(double stamp);
+  void restartCovarianceScale();
+  void publishEstimate();  // out_'s state and (reported) covariance
   PipelineOutput out_;
   PipelineCounters counters_;
   std::vector<AnchorStatistics> anchor_stats_;
@@ -269,6 +285,8 @@ private:
   std::vector<int> range_of_anchor_;        // index in out_.ranges of the valid range, or -1
   std::vector<std::size_t> anchor_of_range_;  // anchor index per out_.ranges entry (max: unknown id)
   std::vector<double> ae_input_, ae_reconstruction_, ae_scores_;
+  std::vector<double> shared_scores_;  // ae_scores_ after score_sharing
+  void shareScores();
   struct SmoothedScore
   {
     bool valid = false;

@@ -23,7 +23,8 @@ const std::vector<ScalarParameter>& scalarParameters()
 {
   constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
   constexpr bool kCal = true, kFixed = false;
-  // 0 disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout, score_smoothing.
+  // 0 disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout, covariance_scaling,
+  // score_smoothing.
   static const std::vector<ScalarParameter> table = {
       {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
        "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -42,6 +43,9 @@ const std::vector<ScalarParameter>& scalarParameters()
       {"score_smoothing", 0.0, 1e4, UWB_FIELD(mapping.score_smoothing), "s",
        "time constant of each anchor's smoothed score read by the maps, 0 = the single score (paper)", kLevelMapping,
        0.0, kFixed},
+      {"score_sharing", 0.0, 1.0, UWB_FIELD(mapping.score_sharing), "",
+       "1: each anchor also gets the scores of anchors its fault test is confounded with (times c^2), 0 = off (paper)",
+       kLevelMapping, 0.0, kFixed},
       {"static_variance", 1e-9, 1e6, UWB_FIELD(static_variance), "m^2", "range variance in static mode",
        kLevelStatic, 0.01, kCal},
       {"static_bias", -100.0, 100.0, UWB_FIELD(static_bias), "m", "constant bias subtracted in static mode",
@@ -60,6 +64,9 @@ const std::vector<ScalarParameter>& scalarParameters()
       {"recovery_timeout", 0.0, 1e6, UWB_FIELD(recovery_timeout), "s",
        "time constant of the recovery rule (re-initialise when most ranges disagree), 0 = off (paper)", kLevelGate,
        0.0, kFixed},
+      {"covariance_scaling", 0.0, 1e4, UWB_FIELD(covariance_scaling), "s",
+       "time constant of the mean NIS that scales the reported covariance when above 1, 0 = off (paper)",
+       kLevelGate, 0.0, kFixed},
       {"max_range", 1e-3, 1e6, UWB_FIELD(max_range), "m", "longer ranges are rejected", kNotReconfigurable,
        kNotPaper, kFixed},
       {"time_jump_reset", 1e-6, 1e9, UWB_FIELD(time_jump_reset), "s",
@@ -172,6 +179,7 @@ NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params
   ae_input_.assign(n, 0.0);
   ae_reconstruction_.assign(n, 0.0);
   ae_scores_.assign(n, 0.0);
+  shared_scores_.assign(n, 0.0);
   smoothed_.assign(n, SmoothedScore{});
 }
 
@@ -191,6 +199,7 @@ void NoveltyPipeline::reset()
   // A benign state, so that outputs stay finite until the next initialisation even when
   // the reset was caused by a non-finite or exploded estimate.
   ekf_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
+  restartCovarianceScale();
   for (BufferedRange& b : init_buffer_)
     b.valid = false;
 }
@@ -211,6 +220,7 @@ void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position,
   P.topLeftCorner<2, 2>() = sym;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(position.x(), position.y(), 0.0, 0.0), P);
+  restartCovarianceScale();
   initialised_ = true;
   has_last_stamp_ = true;
   last_stamp_ = stamp;
@@ -250,9 +260,7 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp) noexcept
     out_.outcome = MessageOutcome::kUpdated;
     checkDivergence();
   }
-  out_.initialised = initialised_;
-  out_.state = ekf_.state();
-  out_.covariance = ekf_.covariance();
+  publishEstimate();
   ekf_.beginEpoch(0.0);
   return out_;
 }
@@ -296,9 +304,15 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
   }
   else
     processAccepted(stamp, ranges);
+  publishEstimate();
+}
+
+void NoveltyPipeline::publishEstimate()
+{
   out_.initialised = initialised_;
   out_.state = ekf_.state();
-  out_.covariance = ekf_.covariance();
+  out_.covariance_scale = covariance_scale_;
+  out_.covariance = ekf_.covariance() * covariance_scale_;
 }
 
 // A message with a valid, not stale stamp and at least one range.
@@ -318,6 +332,7 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
     ekf_.beginEpoch(stamp - last_stamp_);
     computeNovelty();
     updateFilter();
+    updateCovarianceScale(stamp);
     out_.outcome = MessageOutcome::kUpdated;
     checkDivergence();
     if (initialised_)
@@ -434,6 +449,34 @@ void NoveltyPipeline::checkRecovery(double stamp)
   restartRecovery(stamp);
 }
 
+void NoveltyPipeline::restartCovarianceScale()
+{
+  nis_sum_ = nis_count_ = 0.0;
+  covariance_scale_ = 1.0;
+}
+
+void NoveltyPipeline::updateCovarianceScale(double stamp)
+{
+  const double tau = params_.covariance_scaling;
+  if (!(tau > 0.0))
+  {
+    covariance_scale_ = 1.0;
+    return;
+  }
+  constexpr double kNisClip = 25.0;  // 5 sigma: a gross outlier weighs no more than that
+  const double decay = nis_count_ > 0.0 ? std::exp(-std::max(stamp - nis_stamp_, 0.0) / tau) : 0.0;
+  nis_sum_ *= decay;
+  nis_count_ *= decay;
+  nis_stamp_ = stamp;
+  for (const RangeOutcome& r : out_.ranges)
+    if (!std::isnan(r.nis))  // gated ranges count (clipped): sustained gating is disagreement too
+    {
+      nis_sum_ += std::min(r.nis, kNisClip);
+      nis_count_ += 1.0;
+    }
+  covariance_scale_ = nis_count_ > 0.0 ? std::max(1.0, nis_sum_ / nis_count_) : 1.0;
+}
+
 bool NoveltyPipeline::tryInitialise()
 {
   // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
@@ -465,6 +508,7 @@ bool NoveltyPipeline::tryInitialise()
   P.topLeftCorner<2, 2>() = fix.covariance * scale;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0), P);
+  restartCovarianceScale();
   initialised_ = true;
   ++counters_.initialisations;
   return true;
@@ -483,6 +527,7 @@ void NoveltyPipeline::computeNovelty()
       ae_input_[a] = range_of_anchor_[a] >= 0 ? out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])].range
                                               : ekf_.predictedRange(anchors_[a].position);
     model_->run(ae_input_.data(), ae_reconstruction_.data(), ae_scores_.data());
+    shareScores();
   }
   for (std::size_t a = 0; a < anchors_.size(); ++a)
   {
@@ -493,7 +538,7 @@ void NoveltyPipeline::computeNovelty()
     {
       r.reconstructed = ae_reconstruction_[a];
       r.score = ae_scores_[a];
-      r.effective_score = effectiveScore(a, r.score, out_.stamp);
+      r.effective_score = effectiveScore(a, shared_scores_[a], out_.stamp);
     }
     switch (params_.mode)
     {
@@ -511,6 +556,40 @@ void NoveltyPipeline::computeNovelty()
         break;
     }
     r.bias += params_.anchorBias(a);
+  }
+}
+
+void NoveltyPipeline::shareScores()
+{
+  const std::size_t n = anchors_.size();
+  shared_scores_ = ae_scores_;
+  const double w = params_.mapping.score_sharing;
+  if (!(w > 0.0))
+    return;
+  // The residual projector I - H (H^T H)^-1 H^T of a planar fix at the predicted position.
+  const Eigen::Vector4d x = ekf_.state();
+  Eigen::MatrixX2d H(n, 2);
+  for (std::size_t a = 0; a < n; ++a)
+  {
+    const Eigen::Vector3d d = Eigen::Vector3d(x[0], x[1], params_.ekf.tag_height) - anchors_[a].position;
+    H.row(static_cast<Eigen::Index>(a)) = d.head<2>().transpose() / std::max(d.norm(), 1e-3);
+  }
+  const Eigen::Matrix2d info = H.transpose() * H;
+  if (!(std::abs(info.determinant()) > 1e-9))
+    return;  // all anchors in one direction: no fix, nothing to compare
+  const Eigen::MatrixXd residual = Eigen::MatrixXd::Identity(n, n) - H * info.inverse() * H.transpose();
+  for (std::size_t i = 0; i < n; ++i)
+  {
+    double shared = ae_scores_[i];
+    for (std::size_t j = 0; j < n; ++j)
+    {
+      const double pii = residual(i, i), pjj = residual(j, j);
+      if (j == i || !(pii > 1e-9 && pjj > 1e-9))
+        continue;
+      const double c2 = residual(i, j) * residual(i, j) / (pii * pjj);
+      shared = std::max(shared, c2 * ae_scores_[j]);  // a NaN score stays NaN only on its own anchor
+    }
+    shared_scores_[i] = ae_scores_[i] + w * (shared - ae_scores_[i]);
   }
 }
 

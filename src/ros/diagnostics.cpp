@@ -61,6 +61,7 @@ void NodeDiagnostics::recordMessage(const PipelineOutput& out, ros::WallTime rec
       if (const auto i = pipeline_.anchors().indexOf(r.anchor_id))
         anchor_last_wall_[*i] = received;
   }
+  covariance_scale_ = out.covariance_scale;
   any_message_ = true;
   last_message_wall_ = received;
   last_range_stamp_ = stamp;
@@ -121,6 +122,7 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   stat.add("mean NIS (since last report)", nis_count_ ? nis_sum_ / static_cast<double>(nis_count_) : 0.0);
   nis_sum_ = 0.0;
   nis_count_ = 0;
+  stat.add("covariance scale (recent mean NIS, covariance_scaling)", covariance_scale_);
   addCallbackTimes(stat);
   addCounters(stat, c);
 }

@@ -16,7 +16,7 @@ from . import bag_io
 # applies it in static mode too), so that a baseline is as well calibrated as the Nov-EKF
 # and the comparison isolates what novelty adds.
 PAPER = {"paper_defaults": "true"}
-PLAIN = {"robust_threshold": "0", "recovery_timeout": "0"}  # calibrated, no robust weighting
+PLAIN = {"robust_threshold": "0", "recovery_timeout": "0", "covariance_scaling": "0"}  # calibrated, nothing robust
 METHODS = {
     "static": ("static", PAPER, "static EKF (paper)"),
     "static_gated": ("static", dict(PAPER, gate_threshold="9", recovery_timeout="2"), "static EKF + gate (9)"),
@@ -221,6 +221,27 @@ def run_jobs(jobs, processes, desc="replaying"):
 
 
 # --------------------------------------------------------------------------- PCRB
+
+def fault_test_correlation(gt, anchors, tag_height, rate=10.0):
+    """How well one epoch's ranges can tell which anchor is blocked, along the true
+    trajectory: per epoch, the largest |correlation| between two anchors' single-fault
+    tests (Baarda's w-tests of a least-squares planar fix, equal range variances: the
+    correlation of columns i and j of the residual projector I - H (H^T H)^-1 H^T). At 1
+    a bias on one anchor leaves the same residuals as a bias on the other: no residual
+    (a least-squares one, or an autoencoder's reconstruction error) can say which of the
+    two it is. Returns the per-epoch values."""
+    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / rate)
+    out = []
+    for x, y in zip(np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])):
+        d = np.column_stack([x - anchors[:, 0], y - anchors[:, 1], tag_height - anchors[:, 2]])
+        H = d[:, :2] / np.linalg.norm(d, axis=1)[:, None]
+        residual = np.eye(len(anchors)) - H @ np.linalg.solve(H.T @ H, H.T)
+        diag = np.sqrt(np.diag(residual))
+        corr = np.abs(residual / np.outer(diag, diag))
+        np.fill_diagonal(corr, 0.0)
+        out.append(corr.max())
+    return np.array(out)
+
 
 def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):
     """Posterior Cramer-Rao bound (Tichavsky et al. 1998) of the planar position for the

@@ -50,6 +50,7 @@ void runPipeline(benchmark::State& state, FilterMode mode)
   cfg.params.ekf.robust_threshold = defaults.ekf.robust_threshold;
   cfg.params.ekf.innovation_agreement = defaults.ekf.innovation_agreement;
   cfg.params.recovery_timeout = defaults.recovery_timeout;
+  cfg.params.covariance_scaling = defaults.covariance_scaling;
   cfg.params.mapping.score_smoothing = defaults.mapping.score_smoothing;
   NoveltyPipeline pipeline = makePipeline(cfg);
   const auto messages = makeMessages(cfg, 1000);

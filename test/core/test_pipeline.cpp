@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <limits>
 
 using namespace uwb_novelty_ekf;
@@ -522,4 +523,115 @@ TEST(Pipeline, SmoothedScoreFollowsAPersistentScoreAndIgnoresASingleSpike)
     return std::sqrt(s);
   };
   EXPECT_LT(spread(smooth), 0.7 * spread(single));
+}
+
+namespace
+{
+/// Share of estimates whose position error lies inside their own 95 % ellipse.
+struct Consistency
+{
+  int inside = 0, total = 0;
+  void add(const PipelineOutput& out, const Eigen::Vector2d& truth)
+  {
+    const Eigen::Vector2d e = out.state.head<2>() - truth;
+    inside += e.dot(out.covariance.topLeftCorner<2, 2>().inverse() * e) <= 5.991;
+    ++total;
+  }
+  double share() const { return static_cast<double>(inside) / total; }
+};
+}  // namespace
+
+// covariance_scaling: for 10 s the ranges are three times noisier (6 cm) than their variance
+// says (2 cm): the filter's own covariance is too small by about that factor squared, and
+// the recent mean NIS estimates it, so the reported covariance contains the error again.
+// The estimate itself is the same with and without the scaling; back in nominal noise the
+// scale is exactly 1 again, and a single gross outlier raises it by little (each NIS is
+// clipped at 25).
+TEST(Pipeline, CovarianceScalingWidensTheReportedCovarianceWhenRangesDisagree)
+{
+  Config scaled_cfg = defaultsConfig(FilterMode::kStatic);
+  scaled_cfg.params.static_variance = 0.02 * 0.02;
+  scaled_cfg.params.covariance_scaling = 2.0;
+  Config plain_cfg = scaled_cfg;
+  plain_cfg.params.covariance_scaling = 0.0;
+  NoveltyPipeline scaled = makePipeline(scaled_cfg), plain = makePipeline(plain_cfg);
+  std::mt19937 rng(21);
+  Consistency with, without;
+  std::vector<double> noisy_scales;
+  double los_scale = 0.0, outlier_scale = 0.0;
+  for (double t = 0.0; t < 40.0; t += 0.1)
+  {
+    const bool noisy = t > 10.0 && t < 20.0;
+    auto ranges = test::rangesAt(scaled_cfg, test::figureEight(t), rng, noisy ? 0.06 : 0.02);
+    if (std::abs(t - 35.0) < 0.05)
+      ranges[4].range += 5.0;
+    const PipelineOutput& a = scaled.process(t, ranges);
+    const PipelineOutput& b = plain.process(t, ranges);
+    ASSERT_LT((a.state - b.state).cwiseAbs().maxCoeff(), 1e-12);
+    ASSERT_GE(a.covariance_scale, 1.0);
+    ASSERT_EQ(b.covariance_scale, 1.0);
+    ASSERT_LT((a.covariance - b.covariance * a.covariance_scale).cwiseAbs().maxCoeff(), 1e-15);
+    ASSERT_LT((scaled.covariance() - a.covariance).cwiseAbs().maxCoeff(), 1e-15);
+    if (noisy && t > 14.0)
+    {
+      with.add(a, test::figureEight(t));
+      without.add(b, test::figureEight(t));
+      noisy_scales.push_back(a.covariance_scale);
+    }
+    if (std::abs(t - 34.0) < 0.05)
+      los_scale = a.covariance_scale;
+    if (t > 35.0 && t < 37.0)
+      outlier_scale = std::max(outlier_scale, a.covariance_scale);
+  }
+  std::sort(noisy_scales.begin(), noisy_scales.end());
+  const double median_scale = noisy_scales[noisy_scales.size() / 2];
+  EXPECT_LT(without.share(), 0.7) << "the test needs a filter that is overconfident without the scaling";
+  EXPECT_GT(with.share(), 0.9);
+  EXPECT_GT(median_scale, 4.0);  // at most (6 / 2)^2 = 9: S also holds H P H^T
+  EXPECT_LT(median_scale, 12.0);
+  EXPECT_EQ(los_scale, 1.0);
+  EXPECT_LT(outlier_scale, 1.5);
+}
+
+// score_sharing: with the single scores (no smoothing), each anchor's effective score is
+// max(s_i, max_j c_ij^2 s_j), c_ij the correlation of the single-fault tests of anchors i
+// and j at the predicted position (computed here from the geometry on its own), blended
+// by the weight; 0 leaves each anchor its own score.
+TEST(Pipeline, ScoreSharingGivesEachAnchorTheScoresOfAnchorsConfoundedWithIt)
+{
+  for (double weight : {0.0, 0.5, 1.0})
+  {
+    Config cfg = test::testConfig();
+    cfg.params.mapping.score_smoothing = 0.0;
+    cfg.params.mapping.score_sharing = weight;
+    NoveltyPipeline p = makePipeline(cfg);
+    std::mt19937 rng(4);
+    for (double t = 0.0; t < 3.0; t += 0.1)
+      p.process(t, test::rangesAt(cfg, test::figureEight(t), rng, 0.02));
+    auto ranges = test::rangesAt(cfg, test::figureEight(3.0), rng, 0.02);
+    ranges[2].range += 2.0;  // one blocked anchor: scores on it and on others
+    const Eigen::Vector2d predicted = p.state().head<2>() + 0.1 * p.state().tail<2>();
+    const PipelineOutput& out = p.process(3.0, ranges);
+    const std::size_t n = cfg.anchors.size();
+    Eigen::MatrixX2d H(n, 2);
+    for (std::size_t a = 0; a < n; ++a)
+    {
+      const Eigen::Vector3d d = Eigen::Vector3d(predicted.x(), predicted.y(), cfg.params.ekf.tag_height) -
+                                cfg.anchors[a].position;
+      H.row(static_cast<Eigen::Index>(a)) = d.head<2>().transpose() / d.norm();
+    }
+    const Eigen::MatrixXd R = Eigen::MatrixXd::Identity(n, n) - H * (H.transpose() * H).inverse() * H.transpose();
+    bool any_raised = false;
+    for (std::size_t i = 0; i < n; ++i)
+    {
+      double shared = out.ranges[i].score;
+      for (std::size_t j = 0; j < n; ++j)
+        if (j != i)
+          shared = std::max(shared, R(i, j) * R(i, j) / (R(i, i) * R(j, j)) * out.ranges[j].score);
+      const double expected = out.ranges[i].score + weight * (shared - out.ranges[i].score);
+      EXPECT_NEAR(out.ranges[i].effective_score, expected, 1e-9) << "anchor " << i << ", weight " << weight;
+      any_raised |= out.ranges[i].effective_score > out.ranges[i].score + 1e-6;
+    }
+    EXPECT_EQ(any_raised, weight > 0.0);
+  }
 }

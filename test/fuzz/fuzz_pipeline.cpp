@@ -102,6 +102,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       q.max_range = fuzzedDouble(in);
       q.ekf.robust_threshold = fuzzedDouble(in);
       q.recovery_timeout = fuzzedDouble(in);
+      q.covariance_scaling = fuzzedDouble(in);
       q.mapping.score_smoothing = fuzzedDouble(in);
       if (in.ConsumeBool())
         q.anchor_bias.assign(in.ConsumeIntegralInRange<std::size_t>(0, 8), fuzzedDouble(in));

@@ -175,3 +175,17 @@ def test_evaluate_set_changes_the_default_filter_only(tmp_path):
                           "--output-dir", str(tmp_path / "bad"), "--set", "novelty"], capture_output=True, text=True,
                          env=env)
     assert bad.returncode == 2 and "KEY=VALUE" in bad.stderr
+
+
+def test_fault_test_correlation_is_one_for_opposite_anchors_of_a_square_and_a_third_for_eight():
+    # At the centre of a square of anchors (same height as the tag) the residuals of a bias
+    # on one anchor and on the opposite one are identical (correlation 1); with 8 anchors
+    # on a circle the largest correlation is 1/3 (P = I - H H^T / 4, diagonal 3/4).
+    gt = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    square = np.array([[1.0, 1.0, 0.3], [-1.0, 1.0, 0.3], [-1.0, -1.0, 0.3], [1.0, -1.0, 0.3]])
+    assert np.allclose(evaluation.fault_test_correlation(gt, square, 0.3), 1.0, atol=1e-9)
+    angles = np.arange(8) * np.pi / 4
+    circle = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.full(8, 0.3)])
+    assert np.allclose(evaluation.fault_test_correlation(gt, circle, 0.3), 1.0 / 3.0, atol=1e-9)
+    # Off-centre the square's opposite anchors are no longer exactly confounded.
+    assert evaluation.fault_test_correlation(gt + [0, 0.6, 0.3], square, 0.3).max() < 0.999

@@ -59,6 +59,7 @@ private:
   ros::WallTime last_report_wall_;
   double nis_sum_ = 0.0;
   std::uint64_t nis_count_ = 0;
+  double covariance_scale_ = 1.0;  // of the last message
   std::uint64_t divergences_reported_ = 0;
   std::uint64_t ranges_outside_limits_ = 0;
   // Durations since the last report (us): the whole range callback, and the pipeline in it
