@@ -285,8 +285,11 @@ private:
   std::vector<int> range_of_anchor_;        // index in out_.ranges of the valid range, or -1
   std::vector<std::size_t> anchor_of_range_;  // anchor index per out_.ranges entry (max: unknown id)
   std::vector<double> ae_input_, ae_reconstruction_, ae_scores_;
-  std::vector<double> shared_scores_;  // ae_scores_ after score_sharing
-  void shareScores();
+  // score_sharing: the scores after sharing, and each anchor's direction to the tag.
+  std::vector<double> shared_scores_;
+  std::vector<Eigen::Vector2d> directions_;
+  /// The scores the maps read: ae_scores_, or shared_scores_ when score_sharing > 0.
+  const std::vector<double>& shareScores();
   struct SmoothedScore
   {
     bool valid = false;

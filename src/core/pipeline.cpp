@@ -24,7 +24,7 @@ const std::vector<ScalarParameter>& scalarParameters()
   constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
   constexpr bool kCal = true, kFixed = false;
   // 0 disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout, covariance_scaling,
-  // score_smoothing.
+  // score_smoothing, score_sharing.
   static const std::vector<ScalarParameter> table = {
       {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
        "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -180,6 +180,7 @@ NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params
   ae_reconstruction_.assign(n, 0.0);
   ae_scores_.assign(n, 0.0);
   shared_scores_.assign(n, 0.0);
+  directions_.assign(n, Eigen::Vector2d::Zero());
   smoothed_.assign(n, SmoothedScore{});
 }
 
@@ -527,8 +528,8 @@ void NoveltyPipeline::computeNovelty()
       ae_input_[a] = range_of_anchor_[a] >= 0 ? out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])].range
                                               : ekf_.predictedRange(anchors_[a].position);
     model_->run(ae_input_.data(), ae_reconstruction_.data(), ae_scores_.data());
-    shareScores();
   }
+  const std::vector<double>& mapped = novelty ? shareScores() : ae_scores_;
   for (std::size_t a = 0; a < anchors_.size(); ++a)
   {
     if (range_of_anchor_[a] < 0)
@@ -538,7 +539,7 @@ void NoveltyPipeline::computeNovelty()
     {
       r.reconstructed = ae_reconstruction_[a];
       r.score = ae_scores_[a];
-      r.effective_score = effectiveScore(a, shared_scores_[a], out_.stamp);
+      r.effective_score = effectiveScore(a, mapped[a], out_.stamp);
     }
     switch (params_.mode)
     {
@@ -559,38 +560,42 @@ void NoveltyPipeline::computeNovelty()
   }
 }
 
-void NoveltyPipeline::shareScores()
+const std::vector<double>& NoveltyPipeline::shareScores()
 {
-  const std::size_t n = anchors_.size();
-  shared_scores_ = ae_scores_;
   const double w = params_.mapping.score_sharing;
   if (!(w > 0.0))
-    return;
-  // The residual projector I - H (H^T H)^-1 H^T of a planar fix at the predicted position.
+    return ae_scores_;
+  // Entries of the residual projector I - H (H^T H)^-1 H^T of a planar fix at the
+  // predicted position: P_ij = [i == j] - h_i^T (H^T H)^-1 h_j, h_i the unit direction
+  // (in the plane) from anchor i to the tag.
+  const std::size_t n = anchors_.size();
   const Eigen::Vector4d x = ekf_.state();
-  Eigen::MatrixX2d H(n, 2);
+  Eigen::Matrix2d info = Eigen::Matrix2d::Zero();
   for (std::size_t a = 0; a < n; ++a)
   {
     const Eigen::Vector3d d = Eigen::Vector3d(x[0], x[1], params_.ekf.tag_height) - anchors_[a].position;
-    H.row(static_cast<Eigen::Index>(a)) = d.head<2>().transpose() / std::max(d.norm(), 1e-3);
+    directions_[a] = d.head<2>() / std::max(d.norm(), 1e-3);
+    info += directions_[a] * directions_[a].transpose();
   }
-  const Eigen::Matrix2d info = H.transpose() * H;
   if (!(std::abs(info.determinant()) > 1e-9))
-    return;  // all anchors in one direction: no fix, nothing to compare
-  const Eigen::MatrixXd residual = Eigen::MatrixXd::Identity(n, n) - H * info.inverse() * H.transpose();
+    return ae_scores_;  // all anchors in one direction: no fix, nothing to compare
+  const Eigen::Matrix2d covariance = info.inverse();
+  const auto residual = [&](std::size_t i, std::size_t j) {
+    return (i == j ? 1.0 : 0.0) - directions_[i].dot(covariance * directions_[j]);
+  };
   for (std::size_t i = 0; i < n; ++i)
   {
+    const double pii = residual(i, i);
     double shared = ae_scores_[i];
     for (std::size_t j = 0; j < n; ++j)
     {
-      const double pii = residual(i, i), pjj = residual(j, j);
-      if (j == i || !(pii > 1e-9 && pjj > 1e-9))
-        continue;
-      const double c2 = residual(i, j) * residual(i, j) / (pii * pjj);
-      shared = std::max(shared, c2 * ae_scores_[j]);  // a NaN score stays NaN only on its own anchor
+      const double pjj = residual(j, j), pij = residual(i, j);
+      if (j != i && pii > 1e-9 && pjj > 1e-9)
+        shared = std::max(shared, pij * pij / (pii * pjj) * ae_scores_[j]);  // a NaN score stays on its anchor
     }
     shared_scores_[i] = ae_scores_[i] + w * (shared - ae_scores_[i]);
   }
+  return shared_scores_;
 }
 
 double NoveltyPipeline::effectiveScore(std::size_t anchor, double score, double stamp)

@@ -220,7 +220,20 @@ def run_jobs(jobs, processes, desc="replaying"):
     return results
 
 
-# --------------------------------------------------------------------------- PCRB
+# --------------------------------------------------------------------------- geometry
+
+def trajectory_epochs(gt, rate):
+    """Stamps at `rate` Hz over the ground truth's span and the true (x, y) at each."""
+    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / rate)
+    return t, np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+
+
+def range_directions(x, y, anchors, tag_height):
+    """Planar part of each range's Jacobian at the tag (x, y, tag_height): one row per
+    anchor, the direction from the anchor to the tag divided by the 3D range."""
+    d = np.column_stack([x - anchors[:, 0], y - anchors[:, 1], tag_height - anchors[:, 2]])
+    return d[:, :2] / np.linalg.norm(d, axis=1)[:, None]
+
 
 def fault_test_correlation(gt, anchors, tag_height, rate=10.0):
     """How well one epoch's ranges can tell which anchor is blocked, along the true
@@ -229,12 +242,11 @@ def fault_test_correlation(gt, anchors, tag_height, rate=10.0):
     correlation of columns i and j of the residual projector I - H (H^T H)^-1 H^T). At 1
     a bias on one anchor leaves the same residuals as a bias on the other: no residual
     (a least-squares one, or an autoencoder's reconstruction error) can say which of the
-    two it is. Returns the per-epoch values."""
-    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / rate)
+    two it is. The pipeline's score_sharing uses the same correlation. Returns the
+    per-epoch values."""
     out = []
-    for x, y in zip(np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])):
-        d = np.column_stack([x - anchors[:, 0], y - anchors[:, 1], tag_height - anchors[:, 2]])
-        H = d[:, :2] / np.linalg.norm(d, axis=1)[:, None]
+    for x, y in zip(*trajectory_epochs(gt, rate)[1:]):
+        H = range_directions(x, y, anchors, tag_height)
         residual = np.eye(len(anchors)) - H @ np.linalg.solve(H.T @ H, H.T)
         diag = np.sqrt(np.diag(residual))
         corr = np.abs(residual / np.outer(diag, diag))
@@ -243,6 +255,8 @@ def fault_test_correlation(gt, anchors, tag_height, rate=10.0):
     return np.array(out)
 
 
+# --------------------------------------------------------------------------- PCRB
+
 def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):
     """Posterior Cramer-Rao bound (Tichavsky et al. 1998) of the planar position for the
     filter's own model: constant velocity with white acceleration of density q, ranges
@@ -250,9 +264,7 @@ def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):
     Returns the RMS over the trajectory of sqrt(trace of the position block) (m), and the
     per-epoch values. Deterministic range biases are outside the bound: it is the floor of
     an estimator that knows them."""
-    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / rate)
-    x = np.interp(t, gt[:, 0], gt[:, 1])
-    y = np.interp(t, gt[:, 0], gt[:, 2])
+    t, x, y = trajectory_epochs(gt, rate)
     dt = 1.0 / rate
     F = np.eye(4)
     F[0, 2] = F[1, 3] = dt
@@ -264,10 +276,8 @@ def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):
     for k in range(len(t)):
         if k:
             J = np.linalg.inv(Q + F @ np.linalg.inv(J) @ F.T)
-        d = np.column_stack([x[k] - anchors[:, 0], y[k] - anchors[:, 1], tag_height - anchors[:, 2]])
-        r = np.linalg.norm(d, axis=1)
         H = np.zeros((len(anchors), 4))
-        H[:, 0], H[:, 1] = d[:, 0] / r, d[:, 1] / r
+        H[:, :2] = range_directions(x[k], y[k], anchors, tag_height)
         J = J + H.T @ H / sigma ** 2
         P = np.linalg.inv(J)
         bound.append(np.sqrt(P[0, 0] + P[1, 1]))
