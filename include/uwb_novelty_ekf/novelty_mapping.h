@@ -37,9 +37,11 @@ struct NoveltyMappingParams
   /// error, like any residual, may then blame the wrong one. Sharing gives anchor i the
   /// score max(s_i, max_j c_ij^2 s_j) (blended by this weight): a score is evidence against
   /// every anchor confounded with it, in proportion to the confounding. With six anchors
-  /// around the area (c <= 0.5) a score shares at most a quarter. 0: each anchor's own
-  /// score, as in the paper.
-  double score_sharing = 0.0;
+  /// around the area (c <= 0.5) a score shares at most a quarter. The innovation agreement
+  /// with its memory (PipelineParams::agreement_memory) then keeps the raised variance only
+  /// on the anchor whose recent innovations support it. 0: each anchor's own score, as in
+  /// the paper.
+  double score_sharing = 1.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 

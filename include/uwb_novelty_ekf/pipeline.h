@@ -73,6 +73,17 @@ struct PipelineParams
   /// disagreement. The estimate, the gate and the weighting are unchanged. 0 disables it
   /// (the paper).
   double covariance_scaling = 2.0;
+  /// s: the innovation agreement (EkfParams::innovation_agreement) compares a raised
+  /// novelty variance with each anchor's recent innovations, averaged with this time
+  /// constant, instead of the range's own innovation alone. Why: with four anchors one
+  /// epoch cannot say which of two confounded anchors is blocked (score_sharing), and the
+  /// autoencoder may score the wrong one. The blocked anchor's innovations have been large
+  /// since the obstacle appeared; the other's were small until the estimate began to
+  /// follow the blocked one. The memory keeps the history that tells them apart, so the
+  /// shared score de-weights the anchor whose innovations say it is off, and not the
+  /// anchor that was right. Restarted at every (re)initialisation. 0: the single
+  /// innovation (as before; the paper has no agreement at all).
+  double agreement_memory = 1.0;
   /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
@@ -275,7 +286,7 @@ private:
   // Decayed sum and count of the clipped NIS of recent ranges (covariance_scaling).
   double nis_sum_ = 0.0, nis_count_ = 0.0, nis_stamp_ = 0.0, covariance_scale_ = 1.0;
   void updateCovarianceScale(double stamp);
-  void restartCovarianceScale();
+  void restartInnovationHistory();
   void publishEstimate();  // out_'s state and (reported) covariance
   PipelineOutput out_;
   PipelineCounters counters_;
@@ -290,12 +301,18 @@ private:
   std::vector<Eigen::Vector2d> directions_;
   /// The scores the maps read: ae_scores_, or shared_scores_ when score_sharing > 0.
   const std::vector<double>& shareScores();
-  struct SmoothedScore
+  /// An exponential running mean of one anchor's values, stamped (score_smoothing,
+  /// agreement_memory).
+  struct RunningMean
   {
     bool valid = false;
     double value = 0.0, stamp = 0.0;
   };
-  std::vector<SmoothedScore> smoothed_;  // per anchor (score_smoothing)
+  std::vector<RunningMean> smoothed_;  // per anchor (score_smoothing)
+  std::vector<RunningMean> excess_memory_;  // per anchor, m^2 (agreement_memory)
+  /// The anchor's excess memory moved to `stamp`: its address and the weight update()
+  /// gives this range (nullptr without a memory: agreement_memory 0 or static mode).
+  double* excessMemory(std::size_t anchor, double stamp, double& weight);
   double effectiveScore(std::size_t anchor, double score, double stamp);
 };
 }  // namespace uwb_novelty_ekf

@@ -55,10 +55,12 @@ struct EkfParams
   /// In [0, 1]: how far a range's raised (novelty) variance is limited to what its own
   /// innovation supports: the variance used is nominal + min(raised - nominal,
   /// max(0, innovation^2 - (H P H^T + nominal))) at 1 (the default), the raised one at 0
-  /// (the paper), a blend between. A high score on an anchor that agrees with the estimate
-  /// then does not de-weight it (an autoencoder can blame the wrong anchor): measured over
-  /// six training seeds, it keeps the default Nov-EKF within 1.02x of the best baseline in
-  /// every scenario with 6 and 5 anchors (README, Results).
+  /// (the paper), a blend between; the excess is the anchor's recent mean when update() is
+  /// given one (PipelineParams::agreement_memory). A high score on an anchor that agrees
+  /// with the estimate then does not de-weight it (an autoencoder can blame the wrong
+  /// anchor): measured over six training seeds, it keeps the default Nov-EKF within 1.02x
+  /// of the best baseline in every scenario with 6 and 5 anchors, and with its memory and
+  /// score sharing with 4 (README, Results).
   double innovation_agreement = 1.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
@@ -102,8 +104,12 @@ public:
   /// One range update: `corrected_range` = raw range - bias, with its variance (m^2).
   /// `nominal_variance` > 0: the range's variance without novelty, for
   /// EkfParams::innovation_agreement (0: no such limit).
+  /// `excess_memory` (optional): the anchor's running mean of its innovations' excess
+  /// innovation^2 - (H P H^T + nominal_variance), m^2, kept by the caller. It is moved
+  /// towards this range's excess by `memory_weight` (0..1) and is then what the innovation
+  /// agreement compares the raised variance with, instead of this innovation alone.
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                     double nominal_variance = 0.0);
+                     double nominal_variance = 0.0, double* excess_memory = nullptr, double memory_weight = 1.0);
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector4 state() const;

@@ -24,7 +24,7 @@ const std::vector<ScalarParameter>& scalarParameters()
   constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
   constexpr bool kCal = true, kFixed = false;
   // 0 disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout, covariance_scaling,
-  // score_smoothing, score_sharing.
+  // agreement_memory, score_smoothing, score_sharing.
   static const std::vector<ScalarParameter> table = {
       {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
        "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -66,6 +66,9 @@ const std::vector<ScalarParameter>& scalarParameters()
        0.0, kFixed},
       {"covariance_scaling", 0.0, 1e4, UWB_FIELD(covariance_scaling), "s",
        "time constant of the mean NIS that scales the reported covariance when above 1, 0 = off (paper)",
+       kLevelGate, 0.0, kFixed},
+      {"agreement_memory", 0.0, 1e4, UWB_FIELD(agreement_memory), "s",
+       "time constant of each anchor's recent innovations the innovation agreement reads, 0 = this range's only",
        kLevelGate, 0.0, kFixed},
       {"max_range", 1e-3, 1e6, UWB_FIELD(max_range), "m", "longer ranges are rejected", kNotReconfigurable,
        kNotPaper, kFixed},
@@ -181,7 +184,8 @@ NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params
   ae_scores_.assign(n, 0.0);
   shared_scores_.assign(n, 0.0);
   directions_.assign(n, Eigen::Vector2d::Zero());
-  smoothed_.assign(n, SmoothedScore{});
+  smoothed_.assign(n, RunningMean{});
+  excess_memory_.assign(n, RunningMean{});
 }
 
 void NoveltyPipeline::setParams(const PipelineParams& params)
@@ -200,7 +204,7 @@ void NoveltyPipeline::reset()
   // A benign state, so that outputs stay finite until the next initialisation even when
   // the reset was caused by a non-finite or exploded estimate.
   ekf_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
-  restartCovarianceScale();
+  restartInnovationHistory();
   for (BufferedRange& b : init_buffer_)
     b.valid = false;
 }
@@ -221,7 +225,7 @@ void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position,
   P.topLeftCorner<2, 2>() = sym;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(position.x(), position.y(), 0.0, 0.0), P);
-  restartCovarianceScale();
+  restartInnovationHistory();
   initialised_ = true;
   has_last_stamp_ = true;
   last_stamp_ = stamp;
@@ -450,10 +454,13 @@ void NoveltyPipeline::checkRecovery(double stamp)
   restartRecovery(stamp);
 }
 
-void NoveltyPipeline::restartCovarianceScale()
+void NoveltyPipeline::restartInnovationHistory()
 {
+  // Innovations before a (re)initialisation were measured against another estimate.
   nis_sum_ = nis_count_ = 0.0;
   covariance_scale_ = 1.0;
+  for (RunningMean& m : excess_memory_)
+    m.valid = false;
 }
 
 void NoveltyPipeline::updateCovarianceScale(double stamp)
@@ -509,7 +516,7 @@ bool NoveltyPipeline::tryInitialise()
   P.topLeftCorner<2, 2>() = fix.covariance * scale;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0), P);
-  restartCovarianceScale();
+  restartInnovationHistory();
   initialised_ = true;
   ++counters_.initialisations;
   return true;
@@ -604,10 +611,10 @@ double NoveltyPipeline::effectiveScore(std::size_t anchor, double score, double 
   if (!(tau > 0.0) || !std::isfinite(score))
     return score;  // a non-finite score stays maximally novel
   const double clipped = std::min(score, params_.mapping.score_saturation);
-  SmoothedScore& s = smoothed_[anchor];
+  RunningMean& s = smoothed_[anchor];
   const double dt = stamp - s.stamp;
   if (!s.valid || !(dt >= 0.0) || dt > 10.0 * tau)
-    s = SmoothedScore{true, clipped, stamp};  // first score, a clock jump, or a long silence
+    s = RunningMean{true, clipped, stamp};  // first score, a clock jump, or a long silence
   else
   {
     s.value += (1.0 - std::exp(-dt / tau)) * (clipped - s.value);
@@ -615,6 +622,22 @@ double NoveltyPipeline::effectiveScore(std::size_t anchor, double score, double 
   }
   // A single high score still counts in full (an outlier the gate missed).
   return std::max(s.value, score >= params_.mapping.score_saturation ? score : 0.0);
+}
+
+double* NoveltyPipeline::excessMemory(std::size_t anchor, double stamp, double& weight)
+{
+  const double tau = params_.agreement_memory;
+  if (!(tau > 0.0))
+    return nullptr;
+  RunningMean& m = excess_memory_[anchor];
+  const double dt = stamp - m.stamp;
+  // A fresh memory (first range, restart, clock jump, long silence) starts at "agrees":
+  // an anchor is not de-weighted before its innovations have said so.
+  if (!m.valid || !(dt >= 0.0) || dt > 10.0 * tau)
+    m = RunningMean{true, 0.0, stamp};
+  weight = 1.0 - std::exp(-(stamp - m.stamp) / tau);
+  m.stamp = stamp;
+  return &m.value;
 }
 
 void NoveltyPipeline::updateFilter()
@@ -627,7 +650,10 @@ void NoveltyPipeline::updateFilter()
       continue;
     // The variance without novelty, for the innovation agreement (novelty modes only).
     const double nominal = params_.mode == FilterMode::kStatic ? 0.0 : params_.mapping.variance_min;
-    const RangeUpdate u = ekf_.update(anchors_[anchor_of_range_[i]].position, r.range - r.bias, r.variance, nominal);
+    const std::size_t a = anchor_of_range_[i];
+    double weight = 1.0;
+    double* memory = nominal > 0.0 ? excessMemory(a, out_.stamp, weight) : nullptr;
+    const RangeUpdate u = ekf_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight);
     any = true;
     r.nis = u.nis;
     r.innovation = u.innovation;

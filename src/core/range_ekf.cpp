@@ -77,7 +77,7 @@ void RangeEkf::predictOnly()
 }
 
 RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                             double nominal_variance)
+                             double nominal_variance, double* excess_memory, double memory_weight)
 {
   linearise(anchor);
   // The innovation and its variance at the predicted state, before MRPT runs: the gate
@@ -97,9 +97,17 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
   RangeUpdate u;
   u.innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
   const double a = params_.innovation_agreement;
+  double excess = u.innovation * u.innovation - (hph + nominal_variance);
+  if (excess < 0.0)
+    excess = 0.0;  // a NaN innovation stays NaN: it keeps the raised variance, and is gated
+  if (excess_memory)
+  {
+    if (std::isfinite(excess))  // a NaN innovation leaves the memory as it was
+      *excess_memory += memory_weight * (excess - *excess_memory);
+    excess = *excess_memory;
+  }
   if (a > 0.0 && nominal_variance > 0.0 && variance > nominal_variance)
   {
-    const double excess = std::max(0.0, u.innovation * u.innovation - (hph + nominal_variance));
     const double agreed = nominal_variance + std::min(variance - nominal_variance, excess);
     variance -= a * (variance - agreed);
   }

@@ -255,6 +255,23 @@ def fault_test_correlation(gt, anchors, tag_height, rate=10.0):
     return np.array(out)
 
 
+def range_bias(messages, gt, anchors_by_id, tag_height):
+    """Median of (measured - true 3D range) over every range of `messages`
+    (bag_io.read_range_messages) inside the ground truth's span, in m: the range bias that a
+    filter which calibrates nothing carries (antenna delays plus the multipath of line of
+    sight). Anchors missing from `anchors_by_id` are skipped; NaN without any range."""
+    stamps = np.array([t for t, _ in messages], float)
+    xy = bag_io.interpolate_ground_truth(gt, stamps) if len(stamps) else np.zeros((0, 2))
+    errors = []
+    for (t, ranges), (x, y) in zip(messages, xy):
+        if not np.isfinite(x):
+            continue
+        for anchor, r in ranges:
+            if anchor in anchors_by_id:
+                errors.append(r - np.linalg.norm(np.array([x, y, tag_height]) - anchors_by_id[anchor]))
+    return float(np.median(errors)) if errors else float("nan")
+
+
 # --------------------------------------------------------------------------- PCRB
 
 def pcrb(gt, anchors, tag_height, sigma, rate, q, p0=1.0):

@@ -635,3 +635,35 @@ TEST(Pipeline, ScoreSharingGivesEachAnchorTheScoresOfAnchorsConfoundedWithIt)
     EXPECT_EQ(any_raised, weight > 0.0);
   }
 }
+
+// The innovation agreement's memory (agreement_memory) and score_sharing decide how far a
+// novelty variance is raised, so they must leave the static mode (the baselines the
+// evaluation compares with) exactly as it is, and change the novelty mode's estimate when a
+// blocked anchor's ranges are 0.4 m long for 3 s.
+TEST(Pipeline, AgreementMemoryAndScoreSharingChangeOnlyTheNoveltyModes)
+{
+  for (FilterMode mode : {FilterMode::kStatic, FilterMode::kNoveltyFull})
+  {
+    Config on_cfg = defaultsConfig(mode);
+    on_cfg.params.agreement_memory = 1.0;
+    on_cfg.params.mapping.score_sharing = 1.0;
+    Config off_cfg = on_cfg;
+    off_cfg.params.agreement_memory = 0.0;
+    off_cfg.params.mapping.score_sharing = 0.0;
+    NoveltyPipeline on = makePipeline(on_cfg), off = makePipeline(off_cfg);
+    std::mt19937 rng(17);
+    double largest_difference = 0.0;
+    for (double t = 0.0; t < 10.0; t += 0.1)
+    {
+      auto ranges = test::rangesAt(on_cfg, test::figureEight(t), rng, 0.02);
+      if (t > 4.0 && t < 7.0)
+        ranges[2].range += 0.4;
+      largest_difference =
+          std::max(largest_difference, (on.process(t, ranges).state - off.process(t, ranges).state).norm());
+    }
+    if (mode == FilterMode::kStatic)
+      EXPECT_EQ(largest_difference, 0.0);
+    else
+      EXPECT_GT(largest_difference, 1e-4);
+  }
+}

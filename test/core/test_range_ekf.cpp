@@ -339,3 +339,46 @@ TEST(RangeEkf, InnovationAgreementKeepsARaisedVarianceOnlyWhereTheInnovationSupp
     EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.002, raised, nominal).variance, raised, 1e-12);
   }
 }
+
+// The agreement's memory: update() compares the raised variance with the anchor's running
+// mean of its innovation excess (innovation^2 - S_nominal), moved towards this range's by
+// the weight, instead of this range's alone. A range 0.5 m off on an anchor whose recent
+// innovations agreed (memory 0) gets nominal + weight * excess, not the raised variance;
+// one whose innovations have been off for a while (memory 0.2 m^2) keeps the raised one;
+// a NaN range leaves the memory as it was.
+TEST(RangeEkf, InnovationAgreementWithAMemoryReadsTheAnchorsRecentInnovations)
+{
+  const Eigen::Vector2d truth(2.0, 1.0);
+  auto converged = [&] {
+    EkfParams p = params();
+    p.innovation_agreement = 1.0;
+    RangeEkf ekf(p);
+    ekf.reset(Eigen::Vector4d(truth.x(), truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 1e-4);
+    ekf.beginEpoch(0.1);
+    return ekf;
+  };
+  const double nominal = 0.001, raised = 0.1, weight = 0.1, r = trueRange(truth, kAnchors[2]);
+  {
+    RangeEkf ekf = converged();
+    double memory = 0.0;
+    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.5, raised, nominal, &memory, weight);
+    EXPECT_NEAR(u.variance, nominal + memory, 1e-12);
+    EXPECT_GT(memory, weight * (0.25 - 0.01));  // S_nominal < 0.01 m^2 on this converged filter
+    EXPECT_LT(memory, weight * 0.25);
+    RangeEkf without = converged();
+    EXPECT_NEAR(without.update(kAnchors[2], r + 0.5, raised, nominal).variance, raised, 1e-12);
+  }
+  {
+    RangeEkf ekf = converged();
+    double memory = 0.2;
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.5, raised, nominal, &memory, weight).variance, raised, 1e-12);
+    EXPECT_GT(memory, 0.2);
+    EXPECT_LT(memory, 0.25);
+  }
+  {
+    RangeEkf ekf = converged();
+    double memory = 0.05;
+    ekf.update(kAnchors[2], std::numeric_limits<double>::quiet_NaN(), raised, nominal, &memory, weight);
+    EXPECT_EQ(memory, 0.05);
+  }
+}

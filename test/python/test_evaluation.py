@@ -189,3 +189,20 @@ def test_fault_test_correlation_is_one_for_opposite_anchors_of_a_square_and_a_th
     assert np.allclose(evaluation.fault_test_correlation(gt, circle, 0.3), 1.0 / 3.0, atol=1e-9)
     # Off-centre the square's opposite anchors are no longer exactly confounded.
     assert evaluation.fault_test_correlation(gt + [0, 0.6, 0.3], square, 0.3).max() < 0.999
+
+
+def test_range_bias_is_the_median_range_error_against_the_ground_truth():
+    anchors = {"A": np.array([0.0, 0.0, 2.0]), "B": np.array([4.0, 0.0, 1.0])}
+    gt = np.array([[0.0, 1.0, 1.0], [10.0, 3.0, 2.0]])  # t, x, y; the tag at height 0.5
+    def true_range(t, a):
+        p = np.array([1.0 + 0.2 * t, 1.0 + 0.1 * t, 0.5])
+        return np.linalg.norm(p - anchors[a])
+    offsets = {"A": 0.10, "B": 0.30}
+    msgs = [(t, [(a, true_range(t, a) + offsets[a]) for a in "AB"] + [("unknown", 99.0)])
+            for t in np.arange(0.0, 10.0, 0.5)]
+    msgs.append((20.0, [("A", 50.0)]))  # outside the ground truth's span: ignored
+    # 20 ranges at 0.10 and 20 at 0.30: the median is their midpoint.
+    assert evaluation.range_bias(msgs, gt, anchors, 0.5) == pytest.approx(0.20, abs=1e-9)
+    only_a = [(t, [r for r in ranges if r[0] == "A"]) for t, ranges in msgs]
+    assert evaluation.range_bias(only_a, gt, anchors, 0.5) == pytest.approx(0.10, abs=1e-9)
+    assert np.isnan(evaluation.range_bias([], gt, anchors, 0.5))
