@@ -38,3 +38,24 @@ materials:
   metal:    {excess: metal, eps_r: 1.0, sigma: 0.12, tail_mean: 0.30, tail_prob: 0.50, missing: 0.10}
   wood:     {excess: dielectric, eps_r: 2.0, sigma: 0.06, tail_mean: 0.05, tail_prob: 0.15, missing: 0.01}
   concrete: {excess: dielectric, eps_r: 6.0, sigma: 0.10, tail_mean: 0.10, tail_prob: 0.30, missing: 0.05}
+# Wheel odometry of the differential-drive robot (simulate --odometry writes /odom and
+# /tf odom -> base_link). The dominant errors of wheel odometry are systematic (Borenstein
+# and Feng, "Measurement and correction of systematic odometry errors in mobile robots",
+# IEEE Trans. Robotics and Automation 1996, UMBmark): unequal wheel diameters (a heading
+# drift proportional to distance) and an uncertain effective wheelbase (a heading error
+# proportional to the angle turned), both drawn once per run; a common wheel-radius error
+# scales every distance; plus random wheel noise (variance proportional to the travel)
+# and slip episodes in which one wheel loses part of its travel (a turn the odometry does
+# not see). Values of a calibrated differential drive on a lab floor (UMBmark's corrected
+# robots: wheel-diameter and wheelbase errors of 0.1-0.5 %): a few degrees of heading and
+# 1-3 % of the distance over a 50 s run.
+odometry:
+  rate: 50.0                   # Hz, nav_msgs/Odometry messages
+  wheelbase: 0.37              # m, what the driver integrates with
+  wheel_radius_sigma: 0.005    # common wheel-radius error, 1 sigma (distance scale)
+  wheel_ratio_sigma: 0.001     # right/left diameter difference, 1 sigma (heading drift)
+  wheelbase_sigma: 0.005       # effective wheelbase error, 1 sigma (heading scale in turns)
+  wheel_noise: 0.005           # m per sqrt(m) of a wheel's travel, 1 sigma
+  slip_rate: 0.02              # slip episodes per second
+  slip_duration: [0.3, 1.0]    # s, uniform
+  slip_loss: [0.02, 0.08]      # fraction of one wheel's travel lost, uniform

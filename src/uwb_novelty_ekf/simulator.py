@@ -323,18 +323,75 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
     return gt, epochs
 
 
+# --------------------------------------------------------------------------- odometry
+
+ODOMETRY_SEED_STREAM = 7  # odometry draws from its own stream: the ranges do not change with it
+
+
+def simulate_odometry(gt, lab, seed, errors=True):
+    """Wheel odometry of a differential-drive robot along the ground truth (t, x, y, yaw,
+    vx, vy): [N x 6: t, x, y, yaw, v, w] in the odom frame, which starts at the robot's
+    first pose (x forward, as a driver does at start-up), at lab["odometry"]["rate"].
+    Each step's true travel (forward distance ds, turn dyaw) is split into the two wheels'
+    travels with the true wheelbase; they are measured with the run's radius and
+    diameter-ratio errors, wheel noise and slip, and integrated with the nominal wheelbase
+    (see lab.yaml's `odometry`). errors=False: perfect odometry (for tests). The random
+    draws come from their own stream (seed, ODOMETRY_SEED_STREAM)."""
+    p = lab["odometry"]
+    rng = np.random.default_rng([int(seed), ODOMETRY_SEED_STREAM])
+    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / p["rate"])
+    x, y = np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+    yaw = np.interp(t, gt[:, 0], np.unwrap(gt[:, 3]))
+    b_nominal = float(p["wheelbase"])
+    on = 1.0 if errors else 0.0
+    radius = 1.0 + on * rng.normal(0.0, p["wheel_radius_sigma"])
+    ratio = on * rng.normal(0.0, p["wheel_ratio_sigma"])
+    scale_right, scale_left = radius * (1.0 + ratio / 2), radius * (1.0 - ratio / 2)
+    b_true = b_nominal * (1.0 + on * rng.normal(0.0, p["wheelbase_sigma"]))
+    # Slip episodes: start times (Poisson), durations, which wheel, how much it loses.
+    slip = np.zeros((len(t), 2))
+    if errors and p["slip_rate"] > 0:
+        start = t[0] + np.cumsum(rng.exponential(1.0 / p["slip_rate"], size=int(3 * p["slip_rate"] * (t[-1] - t[0])) + 2))
+        for t0 in start[start < t[-1]]:
+            length, wheel, loss = rng.uniform(*p["slip_duration"]), rng.integers(2), rng.uniform(*p["slip_loss"])
+            slip[(t >= t0) & (t < t0 + length), wheel] = loss
+    noise = rng.standard_normal((len(t), 2)) * on
+    out = np.zeros((len(t), 6))
+    out[:, 0] = t
+    ox = oy = oyaw = 0.0
+    for k in range(1, len(t)):
+        dx, dy = x[k] - x[k - 1], y[k] - y[k - 1]
+        ds = math.cos(yaw[k - 1]) * dx + math.sin(yaw[k - 1]) * dy
+        dyaw = yaw[k] - yaw[k - 1]
+        travel = np.array([ds + b_true / 2 * dyaw, ds - b_true / 2 * dyaw])  # right, left
+        measured = travel * np.array([scale_right, scale_left]) * (1.0 - slip[k])
+        measured += p["wheel_noise"] * np.sqrt(np.abs(travel)) * noise[k]
+        m_ds, m_dyaw = measured.mean(), (measured[0] - measured[1]) / b_nominal
+        ox += m_ds * math.cos(oyaw + m_dyaw / 2)
+        oy += m_ds * math.sin(oyaw + m_dyaw / 2)
+        oyaw += m_dyaw
+        dt = t[k] - t[k - 1]
+        out[k, 1:] = ox, oy, oyaw, m_ds / dt, m_dyaw / dt
+    return out
+
+
 # --------------------------------------------------------------------------- bags
 
 BAG_START = 1000.0  # s: stamps of simulated bags start here (any positive time works)
 
 
-def write_bag(path, gt, epochs, world_frame="map", tag_frame="uwb_tag", round_robin=False, rate=10.0):
+def write_bag(path, gt, epochs, world_frame="map", tag_frame="uwb_tag", round_robin=False, rate=10.0,
+              odometry=None, odom_frame="odom", base_frame="base_link"):
     """/uwb/ranges (UwbRanges) and /ground_truth/pose (PoseStamped, tag position on the
     ground plane) per doc/interfaces.md. With round_robin, one anchor per message, spread
-    evenly over the epoch, like TWR drivers that poll the anchors in turn."""
+    evenly over the epoch, like TWR drivers that poll the anchors in turn. With
+    `odometry` (simulate_odometry's rows): /odom (nav_msgs/Odometry, odom -> base_link,
+    twist in the base frame) and the same pose on /tf, as a robot's driver publishes them."""
     import rosbag
     import rospy
-    from geometry_msgs.msg import PoseStamped
+    from geometry_msgs.msg import PoseStamped, TransformStamped
+    from nav_msgs.msg import Odometry
+    from tf2_msgs.msg import TFMessage
     from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -357,5 +414,25 @@ def write_bag(path, gt, epochs, world_frame="map", tag_frame="uwb_tag", round_ro
                 msg.header.frame_id = tag_frame
                 msg.ranges = [AnchorRange(anchor_id=a, range=float(r)) for a, r in group]
                 out.append((msg.header.stamp, "/uwb/ranges", msg))
+        for t, x, y, yaw, v, w in odometry if odometry is not None else []:
+            stamp = rospy.Time.from_sec(BAG_START + t)
+            qz, qw = math.sin(yaw / 2), math.cos(yaw / 2)
+            odom = Odometry()
+            odom.header.stamp, odom.header.frame_id, odom.child_frame_id = stamp, odom_frame, base_frame
+            odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
+            odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = qz, qw
+            # A driver's fixed diagonal (diff_drive_controller style); z, roll, pitch unused.
+            odom.pose.covariance = [0.0] * 36
+            odom.twist.covariance = [0.0] * 36
+            for i, value in enumerate([1e-3, 1e-3, 1e6, 1e6, 1e6, 3e-2]):
+                odom.pose.covariance[7 * i] = value
+                odom.twist.covariance[7 * i] = value
+            odom.twist.twist.linear.x, odom.twist.twist.angular.z = float(v), float(w)
+            out.append((stamp, "/odom", odom))
+            tf = TransformStamped()
+            tf.header.stamp, tf.header.frame_id, tf.child_frame_id = stamp, odom_frame, base_frame
+            tf.transform.translation.x, tf.transform.translation.y = float(x), float(y)
+            tf.transform.rotation.z, tf.transform.rotation.w = qz, qw
+            out.append((stamp, "/tf", TFMessage(transforms=[tf])))
         for stamp, topic, msg in sorted(out, key=lambda e: (e[0], e[1])):
             bag.write(topic, msg, t=stamp)

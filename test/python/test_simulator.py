@@ -185,3 +185,69 @@ def test_a_scaled_site_scales_anchors_obstacles_and_trajectories():
 def geometry_area(poly):
     x, y = poly[:, 0], poly[:, 1]
     return 0.5 * abs(np.dot(x, np.roll(y, 1)) - np.dot(y, np.roll(x, 1)))
+
+
+def _in_odom_frame(gt, t):
+    """The true base pose at `t` in the odom frame (which starts at the first pose)."""
+    x0, y0, yaw0 = gt[0, 1], gt[0, 2], gt[0, 3]
+    dx, dy = np.interp(t, gt[:, 0], gt[:, 1]) - x0, np.interp(t, gt[:, 0], gt[:, 2]) - y0
+    c, s = np.cos(yaw0), np.sin(yaw0)
+    return c * dx + s * dy, -s * dx + c * dy, np.interp(t, gt[:, 0], np.unwrap(gt[:, 3])) - yaw0
+
+
+@pytest.mark.parametrize("name", ["s1_line.yaml", "s3_infinite.yaml", "s5_rectangle_plate_a2.yaml",
+                                  "train_random_1.yaml"])
+def test_odometry_is_the_trajectory_without_errors_and_drifts_realistically_with_them(name):
+    s = _scenario(name)
+    lab = s["lab"]
+    gt = simulator.trajectory(s["trajectory"], lab["area"], lab["robot"], lab["range_model"]["ground_truth_rate"])
+    distance = np.sum(np.hypot(np.diff(gt[:, 1]), np.diff(gt[:, 2])))
+    perfect = simulator.simulate_odometry(gt, lab, seed=3, errors=False)
+    assert np.allclose(np.diff(perfect[:, 0]), 1.0 / lab["odometry"]["rate"])
+    x, y, yaw = _in_odom_frame(gt, perfect[:, 0])
+    assert np.max(np.hypot(perfect[:, 1] - x, perfect[:, 2] - y)) < 0.02  # integration only
+    assert np.max(np.abs(perfect[:, 3] - yaw)) < 1e-6
+    # The twist is the pose's increments: v along the heading, w its rate.
+    dt = np.diff(perfect[:, 0])
+    assert np.allclose(np.diff(perfect[:, 3]) / dt, perfect[1:, 5])
+    assert np.allclose(np.hypot(np.diff(perfect[:, 1]), np.diff(perfect[:, 2])) / dt, np.abs(perfect[1:, 4]),
+                       atol=1e-3)
+    noisy = simulator.simulate_odometry(gt, lab, seed=3)
+    assert np.array_equal(noisy, simulator.simulate_odometry(gt, lab, seed=3))
+    assert not np.array_equal(noisy, simulator.simulate_odometry(gt, lab, seed=4))
+    drift = np.hypot(noisy[-1, 1] - x[-1], noisy[-1, 2] - y[-1]) / distance
+    heading = np.degrees(abs(noisy[-1, 3] - yaw[-1]))
+    assert 1e-4 < drift < 0.05, drift  # a calibrated differential drive: 0.01-5 % of the distance
+    assert heading < 30.0, heading
+
+
+def test_a_bag_with_odometry_gives_replay_bag_the_robots_heading(tmp_path):
+    import subprocess
+
+    import rosbag
+
+    s = _scenario("s3_infinite.yaml")
+    s["trajectory"]["duration"] = 30.0
+    gt, epochs = simulator.simulate(s)
+    odometry = simulator.simulate_odometry(gt, s["lab"], s["seed"])
+    path = str(tmp_path / "s3.bag")
+    simulator.write_bag(path, gt, epochs, odometry=odometry)
+    with rosbag.Bag(path) as bag:
+        info = bag.get_type_and_topic_info().topics
+        assert info["/odom"].msg_type == "nav_msgs/Odometry" and info["/tf"].msg_type == "tf2_msgs/TFMessage"
+        assert info["/odom"].message_count == len(odometry)
+        for _, msg, _ in bag.read_messages(topics=["/odom"]):
+            assert (msg.header.frame_id, msg.child_frame_id) == ("odom", "base_link")
+        for _, msg, _ in bag.read_messages(topics=["/tf"]):
+            assert [(t.header.frame_id, t.child_frame_id) for t in msg.transforms] == [("odom", "base_link")]
+    from uwb_novelty_ekf import evaluation
+
+    out = str(tmp_path / "est.csv")
+    subprocess.run([evaluation.find_tool("replay_bag"), "--bag", path, "--config",
+                    os.path.join(REPO, "models", "lab_6_anchors_config.yaml"), "--output", out, "--quiet"], check=True)
+    est = np.genfromtxt(out, delimiter=",", names=True)
+    known = np.isfinite(est["yaw"])
+    assert known.mean() > 0.6  # once the robot has moved enough for the fit
+    true_yaw = np.interp(est["stamp"][known] - simulator.BAG_START, gt[:, 0], np.unwrap(gt[:, 3]))
+    error = np.degrees(np.abs(np.angle(np.exp(1j * (est["yaw"][known] - true_yaw)))))
+    assert np.median(error) < 5.0 and np.max(error) < 20.0, (np.median(error), np.max(error))
