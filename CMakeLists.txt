@@ -47,6 +47,7 @@ add_library(uwb_novelty_ekf_core
   src/core/least_squares_fix.cpp
   src/core/mrpt_1x1_instantiation.cpp
   src/core/novelty_mapping.cpp
+  src/core/odometry_ekf.cpp
   src/core/pipeline.cpp
   src/core/range_ekf.cpp
   src/core/trilateration.cpp
@@ -118,7 +119,7 @@ endif()
 # ---------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
-    test_anchors test_novelty_mapping test_trilateration test_range_ekf
+    test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_config_file test_base_frame)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)

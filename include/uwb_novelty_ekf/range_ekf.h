@@ -1,37 +1,7 @@
 // Constant-velocity EKF over UWB ranges, built on MRPT's CKalmanFilterCapable.
 #pragma once
 
-#include <mrpt/math/CMatrixFixed.h>
-#include <mrpt/math/MatrixVectorBase.h>
-
-// libmrpt-math ships no instantiation of the 1x1 in-place subtraction, yet the base
-// class's default OnSubstractObservationVectors references it when OBS_SIZE = 1. Declare
-// the specialization here (before the KF header instantiates it); it is defined once in
-// src/core/mrpt_1x1_instantiation.cpp.
-namespace mrpt::math
-{
-template <>
-void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfsubs(
-    const CMatrixFixed<double, 1, 1>& m2);
-}  // namespace mrpt::math
-
-// MRPT 2.5's runOneKalmanIteration() ends with MRPT_LOG_DEBUG(mrpt::format(...)), which
-// formats four floats on every iteration even when debug output is off: 40% of an
-// iteration here. Macros expand where the template is defined, so redefining the macro
-// around this include makes that one message lazy (still logged when DEBUG is visible).
-#include <mrpt/system/COutputLogger.h>
-#pragma push_macro("MRPT_LOG_DEBUG")
-#undef MRPT_LOG_DEBUG
-#define MRPT_LOG_DEBUG(_STRING)                                  \
-  do                                                             \
-  {                                                              \
-    if (this->isLoggingLevelVisible(::mrpt::system::LVL_DEBUG))  \
-      this->logStr(::mrpt::system::LVL_DEBUG, _STRING);          \
-  } while (0)
-#include <mrpt/bayes/CKalmanFilterCapable.h>
-#pragma pop_macro("MRPT_LOG_DEBUG")
-
-#include <Eigen/Core>
+#include "uwb_novelty_ekf/scalar_range_filter.h"
 
 namespace uwb_novelty_ekf
 {
@@ -75,6 +45,13 @@ struct RangeUpdate
   double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
 };
 
+/// The gate, the innovation agreement and the robust (Huber) weighting of one range, from
+/// its innovation (m), H P_pred H^T (m^2), its variance and nominal variance (m^2) and the
+/// anchor's optional excess memory (RangeEkf::update): what the update applies. One place
+/// for every filter over ranges (RangeEkf, OdometryEkf).
+RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
+                       double nominal_variance, double* excess_memory, double memory_weight);
+
 /// State [x, y, vx, vy] in the world frame. One runOneKalmanIteration() per range, so that
 /// each range has its own variance (MRPT asks for one R per iteration), in MRPT's
 /// scalar-at-a-time method (kfEKFAlaDavison: P -= S K K^T, no dynamic-size matrices; a
@@ -82,7 +59,7 @@ struct RangeUpdate
 /// of an epoch carries the prediction over dt, the others use dt = 0 (no prediction).
 /// All ranges of an epoch are linearised at the epoch's predicted state, which makes the
 /// sequence of scalar updates exactly equal to one batch EKF update with a diagonal R.
-class RangeEkf : public mrpt::bayes::CKalmanFilterCapable<4, 1, 0, 1>
+class RangeEkf : public ScalarRangeFilter<4, 1>
 {
 public:
   using Vector4 = Eigen::Matrix<double, 4, 1>;
@@ -122,29 +99,12 @@ protected:
   void OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const override;
   void OnTransitionJacobian(KFMatrix_VxV& out_F) const override;
   void OnTransitionNoise(KFMatrix_VxV& out_Q) const override;
-  void OnGetObservationNoise(KFMatrix_OxO& out_R) const override;
-  void OnGetObservationsAndDataAssociation(vector_KFArray_OBS& out_z, std::vector<int>& out_data_association,
-                                           const vector_KFArray_OBS& in_all_predictions, const KFMatrix& in_S,
-                                           const std::vector<size_t>& in_lm_indices_in_S,
-                                           const KFMatrix_OxO& in_R) override;
-  void OnObservationModel(const std::vector<size_t>& idx_landmarks_to_predict,
-                          vector_KFArray_OBS& out_predictions) const override;
-  void OnObservationJacobians(size_t idx_landmark_to_predict, KFMatrix_OxV& Hx, KFMatrix_OxF& Hy) const override;
-  void OnPostIteration() override;
 
 private:
   /// Range and its Jacobian at the linearisation point.
   void linearise(const Eigen::Vector3d& anchor);
-  void keepCovarianceSymmetricPositiveDefinite();
 
   EkfParams params_;
-  double pending_dt_ = 0.0;          // prediction not yet applied in this epoch
-  Vector4 linearisation_point_ = Vector4::Zero();
-  // Inputs of the current iteration, read by the MRPT callbacks.
-  double obs_range_ = 0.0;
-  double obs_variance_ = 1.0;        // after the robust weighting
-  double h0_ = 0.0;                  // range at the linearisation point
-  Eigen::Matrix<double, 1, 4> H0_ = Eigen::Matrix<double, 1, 4>::Zero();
-  bool has_observation_ = false;
+  double pending_dt_ = 0.0;  // prediction not yet applied in this epoch
 };
 }  // namespace uwb_novelty_ekf

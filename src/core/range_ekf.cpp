@@ -2,9 +2,6 @@
 
 #include "uwb_novelty_ekf/errors.h"
 
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
-
 #include <algorithm>
 #include <cmath>
 #include <string>
@@ -15,8 +12,6 @@ namespace
 {
 // Ranges closer than this (m, 3D) to an anchor have no usable direction.
 constexpr double kMinRangeForJacobian = 1e-6;
-// Eigenvalue floor used when the covariance has to be repaired (m^2 or (m/s)^2).
-constexpr double kMinEigenvalue = 1e-12;
 
 RangeEkf::Matrix4 transition(double dt)
 {
@@ -36,15 +31,44 @@ RangeEkf::Matrix4 processNoise(double q, double dt)
 }
 }  // namespace
 
+RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
+                       double nominal_variance, double* excess_memory, double memory_weight)
+{
+  RangeUpdate u;
+  u.innovation = innovation;
+  const double a = params.innovation_agreement;
+  double excess = u.innovation * u.innovation - (hph + nominal_variance);
+  if (excess < 0.0)
+    excess = 0.0;  // a NaN innovation stays NaN: it keeps the raised variance, and is gated
+  if (excess_memory)
+  {
+    if (std::isfinite(excess))  // a NaN innovation leaves the memory as it was
+      *excess_memory += memory_weight * (excess - *excess_memory);
+    excess = *excess_memory;
+  }
+  if (a > 0.0 && nominal_variance > 0.0 && variance > nominal_variance)
+  {
+    const double agreed = nominal_variance + std::min(variance - nominal_variance, excess);
+    variance -= a * (variance - agreed);
+  }
+  const double S = hph + variance;
+  u.nis = u.innovation * u.innovation / S;
+  u.variance = variance;
+  u.applied = !(params.gate_threshold > 0.0 && !(u.nis <= params.gate_threshold));  // a NaN NIS is gated
+  const double k = params.robust_threshold;
+  if (u.applied && k > 0.0 && u.nis > k * k)
+  {
+    // Huber: weight k / r on an innovation of r standard deviations. Inflating S by r / k
+    // makes the correction K * innovation equal to that of an innovation of k sigma.
+    const double r = std::sqrt(u.nis);
+    u.variance = S * (r / k) - hph;
+    u.down_weighted = true;
+  }
+  return u;
+}
+
 RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
 {
-  KF_options.method = mrpt::bayes::kfEKFAlaDavison;
-  KF_options.enable_profiler = false;
-  KF_options.use_analytic_transition_jacobian = true;
-  KF_options.use_analytic_observation_jacobian = true;
-  KF_options.debug_verify_analytic_jacobians = false;  // numeric check asserts with FEAT_SIZE = 0
-  m_xkk.resize(4);
-  m_pkk.setSize(4, 4);
   reset(Vector4::Zero(), Matrix4::Identity());
 }
 
@@ -71,8 +95,7 @@ void RangeEkf::predictOnly()
 {
   if (pending_dt_ == 0.0)
     return;
-  has_observation_ = false;
-  runOneKalmanIteration();
+  runPredictionOnly();
   pending_dt_ = 0.0;
 }
 
@@ -94,40 +117,10 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
     const Vector4 fth = transition(pending_dt_).transpose() * ht;
     hph = fth.dot(P * fth) + ht.dot(processNoise(params_.accel_noise_density, pending_dt_) * ht);
   }
-  RangeUpdate u;
-  u.innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
-  const double a = params_.innovation_agreement;
-  double excess = u.innovation * u.innovation - (hph + nominal_variance);
-  if (excess < 0.0)
-    excess = 0.0;  // a NaN innovation stays NaN: it keeps the raised variance, and is gated
-  if (excess_memory)
-  {
-    if (std::isfinite(excess))  // a NaN innovation leaves the memory as it was
-      *excess_memory += memory_weight * (excess - *excess_memory);
-    excess = *excess_memory;
-  }
-  if (a > 0.0 && nominal_variance > 0.0 && variance > nominal_variance)
-  {
-    const double agreed = nominal_variance + std::min(variance - nominal_variance, excess);
-    variance -= a * (variance - agreed);
-  }
-  const double S = hph + variance;
-  u.nis = u.innovation * u.innovation / S;
-  u.variance = variance;
-  u.applied = !(params_.gate_threshold > 0.0 && !(u.nis <= params_.gate_threshold));  // a NaN NIS is gated
-  const double k = params_.robust_threshold;
-  if (u.applied && k > 0.0 && u.nis > k * k)
-  {
-    // Huber: weight k / r on an innovation of r standard deviations. Inflating S by r / k
-    // makes the correction K * innovation equal to that of an innovation of k sigma.
-    const double r = std::sqrt(u.nis);
-    u.variance = S * (r / k) - hph;
-    u.down_weighted = true;
-  }
-  obs_range_ = corrected_range;
-  obs_variance_ = u.variance;
-  has_observation_ = u.applied;
-  runOneKalmanIteration();  // without an observation: the pending prediction only
+  const double innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
+  const RangeUpdate u =
+      weighRange(params_, innovation, hph, variance, nominal_variance, excess_memory, memory_weight);
+  runRange(corrected_range, u.variance, u.applied);  // not applied: the pending prediction only
   pending_dt_ = 0.0;
   return u;
 }
@@ -183,66 +176,5 @@ void RangeEkf::OnTransitionJacobian(KFMatrix_VxV& out_F) const
 void RangeEkf::OnTransitionNoise(KFMatrix_VxV& out_Q) const
 {
   out_Q.asEigen() = processNoise(params_.accel_noise_density, pending_dt_);
-}
-
-void RangeEkf::OnGetObservationNoise(KFMatrix_OxO& out_R) const
-{
-  out_R(0, 0) = obs_variance_;
-}
-
-void RangeEkf::OnGetObservationsAndDataAssociation(vector_KFArray_OBS& out_z, std::vector<int>& out_data_association,
-                                                   const vector_KFArray_OBS& /*in_all_predictions*/,
-                                                   const KFMatrix& /*in_S*/,
-                                                   const std::vector<size_t>& /*in_lm_indices_in_S*/,
-                                                   const KFMatrix_OxO& /*in_R*/)
-{
-  out_z.clear();
-  out_data_association.clear();
-  if (!has_observation_)
-    return;  // prediction only (no range, or gated in update())
-  KFArray_OBS z;
-  z[0] = obs_range_;
-  out_z.push_back(z);
-}
-
-void RangeEkf::OnObservationModel(const std::vector<size_t>& /*idx_landmarks_to_predict*/,
-                                  vector_KFArray_OBS& out_predictions) const
-{
-  // Linear model around the epoch's linearisation point: h0 + H0 (x - x0).
-  const Vector4 x(m_xkk[0], m_xkk[1], m_xkk[2], m_xkk[3]);
-  out_predictions.resize(1);
-  out_predictions[0][0] = h0_ + H0_.dot(x - linearisation_point_);
-}
-
-void RangeEkf::OnObservationJacobians(size_t /*idx_landmark_to_predict*/, KFMatrix_OxV& Hx,
-                                      KFMatrix_OxF& /*Hy*/) const
-{
-  Hx.asEigen() = H0_;
-}
-
-void RangeEkf::OnPostIteration()
-{
-  // MRPT's scalar update (kfEKFAlaDavison) writes P - S K K^T into both triangles, so P
-  // stays symmetric, and with R > 0 positive definite in exact arithmetic. Per range only
-  // the necessary condition is checked; a non-positive diagonal is repaired at once.
-  for (int i = 0; i < 4; ++i)
-    if (!(m_pkk(i, i) > 0.0))
-    {
-      keepCovarianceSymmetricPositiveDefinite();
-      return;
-    }
-}
-
-void RangeEkf::keepCovarianceSymmetricPositiveDefinite()
-{
-  Matrix4 P = m_pkk.asEigen();
-  P = (0.5 * P + 0.5 * P.transpose()).eval();  // halves first: no overflow near DBL_MAX
-  if (P.allFinite() && P.llt().info() != Eigen::Success)
-  {
-    Eigen::SelfAdjointEigenSolver<Matrix4> eig(P);
-    const Vector4 lambda = eig.eigenvalues().cwiseMax(kMinEigenvalue);
-    P = eig.eigenvectors() * lambda.asDiagonal() * eig.eigenvectors().transpose();
-  }
-  m_pkk.asEigen() = P;
 }
 }  // namespace uwb_novelty_ekf
