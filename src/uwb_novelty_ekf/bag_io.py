@@ -26,6 +26,20 @@ def read_ground_truth(bag_path, topic="/ground_truth/pose"):
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
+def read_ground_truth_yaw(bag_path, topic="/ground_truth/pose"):
+    """N x 2 array (stamp_s, yaw) of the ground truth's orientation, sorted by stamp; empty
+    (0 x 2) without the topic."""
+    import rosbag
+
+    rows = []
+    with rosbag.Bag(bag_path) as bag:
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            q = msg.pose.orientation
+            rows.append((msg.header.stamp.to_sec(), 2.0 * np.arctan2(q.z, q.w)))
+    rows = np.array(rows, dtype=float).reshape(-1, 2)
+    return rows[np.argsort(rows[:, 0], kind="stable")]
+
+
 def interpolate_ground_truth(gt, stamps):
     """Ground-truth (x, y) at `stamps` (linear); NaN outside the ground truth's span."""
     stamps = np.asarray(stamps, float)

@@ -158,6 +158,30 @@ def largest_jump(estimates):
     return float(np.max(np.hypot(np.diff(x), np.diff(y))[ok]))
 
 
+def heading_errors(estimates, gt, gt_yaw, min_speed=0.1, window=0.25):
+    """Errors (rad, wrapped) of the estimates' heading (the `yaw` column; NaN while it is
+    unknown) against the ground truth's: its orientation when it has one (not the same
+    everywhere), else its direction of motion (over +-`window` s, where it moves at least
+    `min_speed` m/s). Returns (errors of the estimates with a heading and a reference, share
+    of the estimates with a heading, "orientation" | "direction of motion")."""
+    yaw = estimates["yaw"] if "yaw" in (estimates.dtype.names or ()) else np.full(len(estimates), np.nan)
+    known = np.isfinite(yaw) & np.isfinite(estimates["x"])
+    t = estimates["stamp"][known]
+    if len(gt_yaw) > 1 and np.ptp(gt_yaw[:, 1]) > 1e-9:
+        source = "orientation"
+        inside = (t >= gt_yaw[0, 0]) & (t <= gt_yaw[-1, 0])
+        reference = np.interp(t, gt_yaw[:, 0], np.unwrap(gt_yaw[:, 1]))
+    else:
+        source = "direction of motion"
+        after = bag_io.interpolate_ground_truth(gt, t + window)
+        before = bag_io.interpolate_ground_truth(gt, t - window)
+        step = after - before
+        inside = np.isfinite(step[:, 0]) & (np.hypot(step[:, 0], step[:, 1]) >= min_speed * 2 * window)
+        reference = np.arctan2(step[:, 1], step[:, 0])
+    error = np.angle(np.exp(1j * (yaw[known][inside] - reference[inside])))
+    return error, float(np.mean(known)) if len(known) else 0.0, source
+
+
 def metrics(err):
     """The paper's RMSE/MAE (cm) plus p50/p95 of the Euclidean error. RMSE_tot =
     sqrt(RMSE_x^2 + RMSE_y^2); MAE_tot = mean Euclidean error."""
@@ -203,6 +227,9 @@ def evaluate_bag(job):
         if out["metrics"]:
             out["metrics"].update(consistency(err))
             out["metrics"]["max_jump"] = 100.0 * largest_jump(estimates)
+            heading, share, source = heading_errors(estimates, gt, bag_io.read_ground_truth_yaw(bag))
+            out["metrics"].update({"heading_known": share, "heading_reference": source, "heading_rmse_deg":
+                                   float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None})
     if nov_csv:
         out["novelty_summary"] = novelty_summary(read_novelty(nov_csv))
     return out

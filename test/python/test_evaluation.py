@@ -206,3 +206,24 @@ def test_range_bias_is_the_median_range_error_against_the_ground_truth():
     only_a = [(t, [r for r in ranges if r[0] == "A"]) for t, ranges in msgs]
     assert evaluation.range_bias(only_a, gt, anchors, 0.5) == pytest.approx(0.10, abs=1e-9)
     assert np.isnan(evaluation.range_bias([], gt, anchors, 0.5))
+
+
+def test_heading_errors_against_the_orientation_or_else_the_direction_of_motion():
+    # A robot on a circle (radius 1 m, 0.5 rad/s), facing its direction of motion.
+    t = np.arange(0.0, 20.0, 0.01)
+    x, y, yaw = np.cos(0.5 * t), np.sin(0.5 * t), 0.5 * t + np.pi / 2
+    gt = np.column_stack([t, x, y])
+    stamps = np.arange(1.0, 19.0, 0.1)
+    est_yaw = np.interp(stamps, t, yaw) + 0.1
+    est_yaw[:30] = np.nan  # heading not yet known
+    estimates = np.zeros(len(stamps), dtype=[("stamp", float), ("x", float), ("yaw", float)])
+    estimates["stamp"], estimates["x"], estimates["yaw"] = stamps, 0.0, np.angle(np.exp(1j * est_yaw))
+    error, share, source = evaluation.heading_errors(estimates, gt, np.column_stack([t, yaw]))
+    assert source == "orientation" and share == pytest.approx(1 - 30 / len(stamps))
+    assert np.allclose(error, 0.1, atol=1e-6)  # wrapped across +-pi, no 2 pi jumps
+    error, _, source = evaluation.heading_errors(estimates, gt, np.column_stack([t, np.zeros_like(t)]))
+    assert source == "direction of motion"
+    assert len(error) == len(stamps) - 30 and np.allclose(error, 0.1, atol=1e-3)
+    # Standing still: no direction of motion, so nothing to compare with.
+    still = np.column_stack([t, np.ones_like(t), np.zeros_like(t)])
+    assert len(evaluation.heading_errors(estimates, still, np.empty((0, 2)))[0]) == 0
