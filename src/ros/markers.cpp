@@ -138,6 +138,45 @@ visualization_msgs::Marker covarianceEllipse(const MarkerInputs& in)
   ellipse.color.a = 0.35f;
   return ellipse;
 }
+// The base's heading when it is known: an arrow along it, and a fan over its 95 %
+// interval (the whole circle when that is wider than +-pi). Unknown: both deleted.
+void addHeading(const MarkerInputs& in, visualization_msgs::MarkerArray& array)
+{
+  auto arrow = makeMarker(in, "heading", 0, visualization_msgs::Marker::ARROW);
+  auto fan = makeMarker(in, "heading_uncertainty", 0, visualization_msgs::Marker::TRIANGLE_LIST);
+  if (!in.base.heading_known || !std::isfinite(in.base.yaw))
+  {
+    arrow.action = fan.action = visualization_msgs::Marker::DELETE;
+    array.markers.push_back(arrow);
+    array.markers.push_back(fan);
+    return;
+  }
+  const double x = in.base.position.x(), y = in.base.position.y(), yaw = in.base.yaw;
+  arrow.pose.position = point(x, y, 0.02);
+  tf2::Quaternion q;
+  q.setRPY(0, 0, yaw);
+  arrow.pose.orientation = tf2::toMsg(q);
+  arrow.scale.x = kHeadingArrowLength;
+  arrow.scale.y = arrow.scale.z = 0.05;
+  arrow.color.r = arrow.color.g = arrow.color.b = 0.9f;
+  arrow.color.a = 1.0f;
+  const double half = std::min(M_PI, kHeadingSigmas * std::sqrt(std::max(in.base.yaw_variance, 0.0)));
+  constexpr int kSegments = 16;
+  fan.scale.x = fan.scale.y = fan.scale.z = 1.0;  // TRIANGLE_LIST: a multiplier of the points
+  fan.color.r = 0.6f;
+  fan.color.g = 0.8f;
+  fan.color.b = 1.0f;
+  fan.color.a = 0.35f;
+  for (int k = 0; k < kSegments; ++k)
+  {
+    const double a0 = yaw - half + 2 * half * k / kSegments, a1 = yaw - half + 2 * half * (k + 1) / kSegments;
+    fan.points.push_back(point(x, y, 0.015));
+    fan.points.push_back(point(x + kHeadingFanRadius * std::cos(a0), y + kHeadingFanRadius * std::sin(a0), 0.015));
+    fan.points.push_back(point(x + kHeadingFanRadius * std::cos(a1), y + kHeadingFanRadius * std::sin(a1), 0.015));
+  }
+  array.markers.push_back(arrow);
+  array.markers.push_back(fan);
+}
 }  // namespace
 
 visualization_msgs::MarkerArray buildNoveltyMarkers(const MarkerInputs& in)
@@ -146,6 +185,7 @@ visualization_msgs::MarkerArray buildNoveltyMarkers(const MarkerInputs& in)
   addAnchors(in, array);
   addRays(in, array);
   array.markers.push_back(covarianceEllipse(in));
+  addHeading(in, array);
   auto trail = makeMarker(in, "trail", 0, visualization_msgs::Marker::LINE_STRIP);
   trail.scale.x = 0.02;
   trail.color.r = 0.1f;

@@ -59,7 +59,7 @@ TEST(Markers, AnchorsRaysEllipseAndTrailFromTheOutput)
   header.frame_id = "map";
   const auto a = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
 
-  EXPECT_EQ(a.markers.size(), 3u * 2u + 2u + 1u + 1u);
+  EXPECT_EQ(a.markers.size(), 3u * 2u + 2u + 1u + 2u + 1u);
   for (const auto& m : a.markers)
     EXPECT_EQ(m.header.frame_id, "map");
   const auto& green = find(a, "anchors", 0).color;
@@ -100,6 +100,47 @@ TEST(Markers, AnchorsRaysEllipseAndTrailFromTheOutput)
   out.ranges = {range("A0", 0.01, false)};
   const auto b = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
   EXPECT_EQ(find(b, "rays").action, visualization_msgs::Marker::DELETE);
+}
+
+// The heading: an arrow at the base along the heading and a fan over its 95 % interval
+// (+-1.96 sigma) while it is known; a whole circle when the interval is wider than +-pi;
+// both deleted while it is unknown (no stale arrow left in rviz).
+TEST(Markers, HeadingArrowAndItsUncertaintyFan)
+{
+  NoveltyMappingParams mapping;
+  std::vector<AnchorStatistics> stats(3);
+  PipelineOutput out;
+  out.state << 2.0, 1.0, 0.0, 0.0;
+  BaseEstimate base;
+  base.position = Eigen::Vector2d(1.8, 1.0);
+  base.covariance = Eigen::Matrix4d::Identity() * 0.01;
+  base.heading_known = true;
+  base.yaw = 0.6;
+  base.yaw_variance = 0.01;  // sigma 0.1 rad
+  const std::deque<geometry_msgs::Point> trail;
+  std_msgs::Header header;
+  header.frame_id = "map";
+  const auto a = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
+  const auto& arrow = find(a, "heading");
+  EXPECT_EQ(arrow.action, visualization_msgs::Marker::ADD);
+  EXPECT_DOUBLE_EQ(arrow.pose.position.x, 1.8);
+  EXPECT_NEAR(2 * std::atan2(arrow.pose.orientation.z, arrow.pose.orientation.w), 0.6, 1e-9);
+  const auto& fan = find(a, "heading_uncertainty");
+  ASSERT_EQ(fan.points.size() % 3, 0u);
+  ASSERT_GE(fan.points.size(), 3u);
+  const auto angle = [&](const geometry_msgs::Point& p) { return std::atan2(p.y - 1.0, p.x - 1.8); };
+  EXPECT_NEAR(angle(fan.points[1]), 0.6 - 1.96 * 0.1, 1e-9);
+  EXPECT_NEAR(angle(fan.points[fan.points.size() - 1]), 0.6 + 1.96 * 0.1, 1e-9);
+  EXPECT_NEAR(std::hypot(fan.points[1].x - 1.8, fan.points[1].y - 1.0), kHeadingFanRadius, 1e-9);
+  base.yaw_variance = 100.0;  // a heading barely known: the whole circle, not more
+  const auto wide = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
+  const auto& whole = find(wide, "heading_uncertainty").points;
+  EXPECT_NEAR(std::cos(angle(whole[1])), std::cos(0.6 - M_PI), 1e-9);
+  EXPECT_NEAR(std::cos(angle(whole.back())), std::cos(0.6 + M_PI), 1e-9);
+  base.heading_known = false;
+  const auto unknown = buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail});
+  EXPECT_EQ(find(unknown, "heading").action, visualization_msgs::Marker::DELETE);
+  EXPECT_EQ(find(unknown, "heading_uncertainty").action, visualization_msgs::Marker::DELETE);
 }
 
 TEST(Markers, ScoreColourRampsFromNominalToSaturation)

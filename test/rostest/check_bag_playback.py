@@ -116,7 +116,11 @@ class BagPlayback(unittest.TestCase):
         # Markers: anchors, labels, rays, covariance ellipse, trail.
         self.assertGreater(len(markers), 10)
         namespaces = {mk.ns for mk in markers[-1].markers}
-        self.assertTrue({"anchors", "labels", "rays", "rejected_rays", "covariance", "trail"} <= namespaces)
+        self.assertTrue({"anchors", "labels", "rays", "rejected_rays", "covariance", "heading", "heading_uncertainty",
+                         "trail"} <= namespaces)
+        # The bag has no odometry: no heading, so its markers are deletions, not stale arrows.
+        self.assertTrue(all(mk.action == mk.DELETE for mk in markers[-1].markers
+                            if mk.ns in ("heading", "heading_uncertainty")))
         spheres = [mk for mk in markers[-1].markers if mk.ns == "anchors"]
         self.assertEqual(len(spheres), 6)
         self.check_same_filter_as_replay_bag(full)

@@ -16,6 +16,10 @@ namespace uwb_novelty_ekf
 {
 /// 95 % of a 2-dof Gaussian lies inside sqrt(5.991) sigma: the covariance ellipse's size.
 constexpr double kEllipseSigmas = 2.4477;
+/// 95 % of a 1-dof Gaussian lies inside 1.96 sigma: the heading fan's half-width.
+constexpr double kHeadingSigmas = 1.96;
+constexpr double kHeadingArrowLength = 0.5;  ///< m
+constexpr double kHeadingFanRadius = 0.4;    ///< m
 
 /// Everything one marker array shows.
 struct MarkerInputs
@@ -33,7 +37,9 @@ struct MarkerInputs
 
 /// Namespaces: anchors (spheres coloured by the last score; grey when stale or without a
 /// score), labels (id, score, variance), rays (tag -> anchor of each used range, coloured
-/// by its score), rejected_rays (thin grey), covariance (the base's 95 % ellipse), trail.
+/// by its score), rejected_rays (thin grey), covariance (the base's 95 % ellipse), heading
+/// (an arrow) and heading_uncertainty (a fan over its 95 % interval) while the heading is
+/// known (deleted otherwise), trail.
 /// An empty line list is sent as DELETE (rviz flags an empty LINE_LIST as an error).
 visualization_msgs::MarkerArray buildNoveltyMarkers(const MarkerInputs& in);
 
