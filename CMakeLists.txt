@@ -50,6 +50,7 @@ add_library(uwb_novelty_ekf_core
   src/core/odometry_ekf.cpp
   src/core/pipeline.cpp
   src/core/range_ekf.cpp
+  src/core/scalar_range_filter.cpp
   src/core/trilateration.cpp
   src/core/yaml_values.cpp
 )

@@ -47,8 +47,8 @@ materials:
 # scales every distance; plus random wheel noise (variance proportional to the travel)
 # and slip episodes in which one wheel loses part of its travel (a turn the odometry does
 # not see). Values of a calibrated differential drive on a lab floor (UMBmark's corrected
-# robots: wheel-diameter and wheelbase errors of 0.1-0.5 %): a few degrees of heading and
-# 1-3 % of the distance over a 50 s run.
+# robots: wheel-diameter and wheelbase errors of 0.1-0.5 %): degrees of heading and
+# percent of the distance over a 50 s run.
 odometry:
   rate: 50.0                   # Hz, nav_msgs/Odometry messages
   wheelbase: 0.37              # m, what the driver integrates with

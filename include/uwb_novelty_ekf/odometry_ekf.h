@@ -7,7 +7,7 @@
 // lever arm.
 #pragma once
 
-#include "uwb_novelty_ekf/range_ekf.h"
+#include "uwb_novelty_ekf/scalar_range_filter.h"
 
 #include <Eigen/Core>
 

@@ -307,6 +307,10 @@ private:
   {
     bool valid = false;
     double value = 0.0, stamp = 0.0;
+    /// Moves to `stamp` with time constant `tau` and returns the weight a new value gets
+    /// (1 - exp(-dt / tau)); the first value, a clock jump or a silence longer than 10 tau
+    /// restarts the mean at `restart` (weight 0).
+    double advance(double stamp, double tau, double restart);
   };
   std::vector<RunningMean> smoothed_;  // per anchor (score_smoothing)
   std::vector<RunningMean> excess_memory_;  // per anchor, m^2 (agreement_memory)

@@ -5,53 +5,6 @@
 
 namespace uwb_novelty_ekf
 {
-struct EkfParams
-{
-  /// Spectral density of the white acceleration driving the constant-velocity model, per
-  /// axis (m^2/s^3). Q over dt is q * [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis.
-  double accel_noise_density = 0.5;
-  /// z of the tag in the world frame (m): the robot moves in a plane.
-  double tag_height = 0.0;
-  /// Normalised innovation squared above which a range is rejected (1 degree of freedom;
-  /// 25 = 5 sigma). 0 disables the gate (the paper). The default rejects gross outliers;
-  /// the Huber weighting handles the rest, and the recovery rule
-  /// (PipelineParams::recovery_timeout) keeps the gate from locking the filter out.
-  double gate_threshold = 25.0;
-  /// Huber threshold k in innovation standard deviations: a range whose innovation is
-  /// r > k standard deviations is down-weighted (its variance inflated) so that it moves
-  /// the estimate as far as an innovation of exactly k would. A single gross outlier then
-  /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
-  double robust_threshold = 1.5;
-  /// In [0, 1]: how far a range's raised (novelty) variance is limited to what its own
-  /// innovation supports: the variance used is nominal + min(raised - nominal,
-  /// max(0, innovation^2 - (H P H^T + nominal))) at 1 (the default), the raised one at 0
-  /// (the paper), a blend between; the excess is the anchor's recent mean when update() is
-  /// given one (PipelineParams::agreement_memory). A high score on an anchor that agrees
-  /// with the estimate then does not de-weight it (an autoencoder can blame the wrong
-  /// anchor): measured over six training seeds, it keeps the default Nov-EKF within 1.02x
-  /// of the best baseline in every scenario with 6 and 5 anchors, and with its memory and
-  /// score sharing with 4 (README, Results).
-  double innovation_agreement = 1.0;
-  // Bounds: PipelineParams::validate() (the one table of scalar parameters).
-};
-
-/// What happened to one range in update().
-struct RangeUpdate
-{
-  bool applied = false;        ///< false: rejected by the NIS gate
-  bool down_weighted = false;  ///< the robust (Huber) weighting inflated the variance
-  double innovation = 0.0;     ///< m, corrected range minus predicted range
-  double nis = 0.0;            ///< innovation^2 / S, with S from the range's own variance
-  double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
-};
-
-/// The gate, the innovation agreement and the robust (Huber) weighting of one range, from
-/// its innovation (m), H P_pred H^T (m^2), its variance and nominal variance (m^2) and the
-/// anchor's optional excess memory (RangeEkf::update): what the update applies. One place
-/// for every filter over ranges (RangeEkf, OdometryEkf).
-RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
-                       double nominal_variance, double* excess_memory, double memory_weight);
-
 /// State [x, y, vx, vy] in the world frame. One runOneKalmanIteration() per range, so that
 /// each range has its own variance (MRPT asks for one R per iteration), in MRPT's
 /// scalar-at-a-time method (kfEKFAlaDavison: P -= S K K^T, no dynamic-size matrices; a

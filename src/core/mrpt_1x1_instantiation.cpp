@@ -1,6 +1,6 @@
-// The one definition of the 1x1 specialization declared in range_ekf.h (libmrpt-math
+// The one definition of the 1x1 specialization declared in scalar_range_filter.h (libmrpt-math
 // instantiates fixed-size element-wise ops only for a few sizes, not 1x1).
-#include "uwb_novelty_ekf/range_ekf.h"
+#include "uwb_novelty_ekf/scalar_range_filter.h"
 
 namespace mrpt::math
 {

@@ -80,10 +80,8 @@ RangeUpdate OdometryEkf::update(const Eigen::Vector3d& anchor, double corrected_
   const Vector3 x = state();
   const Vector3 ht = H0_.transpose();
   const double hph = ht.dot(covariance() * ht);
-  const double innovation = corrected_range - (h0_ + H0_.dot(offsetFromLinearisation(x)));
   const RangeUpdate u =
-      weighRange(range_, innovation, hph, variance, nominal_variance, excess_memory, memory_weight);
-  runRange(corrected_range, u.variance, u.applied);  // not applied: the pending prediction only
+      weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
   has_pending_ = false;
   return u;
 }

@@ -612,14 +612,8 @@ double NoveltyPipeline::effectiveScore(std::size_t anchor, double score, double 
     return score;  // a non-finite score stays maximally novel
   const double clipped = std::min(score, params_.mapping.score_saturation);
   RunningMean& s = smoothed_[anchor];
-  const double dt = stamp - s.stamp;
-  if (!s.valid || !(dt >= 0.0) || dt > 10.0 * tau)
-    s = RunningMean{true, clipped, stamp};  // first score, a clock jump, or a long silence
-  else
-  {
-    s.value += (1.0 - std::exp(-dt / tau)) * (clipped - s.value);
-    s.stamp = stamp;
-  }
+  const double weight = s.advance(stamp, tau, clipped);  // restarted: the mean is this score
+  s.value += weight * (clipped - s.value);
   // A single high score still counts in full (an outlier the gate missed).
   return std::max(s.value, score >= params_.mapping.score_saturation ? score : 0.0);
 }
@@ -630,26 +624,34 @@ double* NoveltyPipeline::excessMemory(std::size_t anchor, double stamp, double& 
   if (!(tau > 0.0))
     return nullptr;
   RunningMean& m = excess_memory_[anchor];
-  const double dt = stamp - m.stamp;
   // A fresh memory (first range, restart, clock jump, long silence) starts at "agrees":
   // an anchor is not de-weighted before its innovations have said so.
-  if (!m.valid || !(dt >= 0.0) || dt > 10.0 * tau)
-    m = RunningMean{true, 0.0, stamp};
-  weight = 1.0 - std::exp(-(stamp - m.stamp) / tau);
-  m.stamp = stamp;
+  weight = m.advance(stamp, tau, 0.0);
   return &m.value;
+}
+
+double NoveltyPipeline::RunningMean::advance(double now, double tau, double restart)
+{
+  const double dt = now - stamp;
+  stamp = now;
+  if (!valid || !(dt >= 0.0) || dt > 10.0 * tau)
+  {
+    *this = RunningMean{true, restart, now};
+    return 0.0;
+  }
+  return 1.0 - std::exp(-dt / tau);
 }
 
 void NoveltyPipeline::updateFilter()
 {
+  // The variance without novelty, for the innovation agreement (novelty modes only).
+  const double nominal = params_.mode == FilterMode::kStatic ? 0.0 : params_.mapping.variance_min;
   bool any = false;
   for (std::size_t i = 0; i < out_.ranges.size(); ++i)
   {
     RangeOutcome& r = out_.ranges[i];
     if (r.rejection != RangeRejection::kNone)
       continue;
-    // The variance without novelty, for the innovation agreement (novelty modes only).
-    const double nominal = params_.mode == FilterMode::kStatic ? 0.0 : params_.mapping.variance_min;
     const std::size_t a = anchor_of_range_[i];
     double weight = 1.0;
     double* memory = nominal > 0.0 ? excessMemory(a, out_.stamp, weight) : nullptr;

@@ -31,42 +31,6 @@ RangeEkf::Matrix4 processNoise(double q, double dt)
 }
 }  // namespace
 
-RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
-                       double nominal_variance, double* excess_memory, double memory_weight)
-{
-  RangeUpdate u;
-  u.innovation = innovation;
-  const double a = params.innovation_agreement;
-  double excess = u.innovation * u.innovation - (hph + nominal_variance);
-  if (excess < 0.0)
-    excess = 0.0;  // a NaN innovation stays NaN: it keeps the raised variance, and is gated
-  if (excess_memory)
-  {
-    if (std::isfinite(excess))  // a NaN innovation leaves the memory as it was
-      *excess_memory += memory_weight * (excess - *excess_memory);
-    excess = *excess_memory;
-  }
-  if (a > 0.0 && nominal_variance > 0.0 && variance > nominal_variance)
-  {
-    const double agreed = nominal_variance + std::min(variance - nominal_variance, excess);
-    variance -= a * (variance - agreed);
-  }
-  const double S = hph + variance;
-  u.nis = u.innovation * u.innovation / S;
-  u.variance = variance;
-  u.applied = !(params.gate_threshold > 0.0 && !(u.nis <= params.gate_threshold));  // a NaN NIS is gated
-  const double k = params.robust_threshold;
-  if (u.applied && k > 0.0 && u.nis > k * k)
-  {
-    // Huber: weight k / r on an innovation of r standard deviations. Inflating S by r / k
-    // makes the correction K * innovation equal to that of an innovation of k sigma.
-    const double r = std::sqrt(u.nis);
-    u.variance = S * (r / k) - hph;
-    u.down_weighted = true;
-  }
-  return u;
-}
-
 RangeEkf::RangeEkf(const EkfParams& params) : params_(params)
 {
   reset(Vector4::Zero(), Matrix4::Identity());
@@ -117,17 +81,15 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
     const Vector4 fth = transition(pending_dt_).transpose() * ht;
     hph = fth.dot(P * fth) + ht.dot(processNoise(params_.accel_noise_density, pending_dt_) * ht);
   }
-  const double innovation = corrected_range - (h0_ + H0_.dot(x - linearisation_point_));
   const RangeUpdate u =
-      weighRange(params_, innovation, hph, variance, nominal_variance, excess_memory, memory_weight);
-  runRange(corrected_range, u.variance, u.applied);  // not applied: the pending prediction only
+      weighAndRun(params_, x, hph, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
   pending_dt_ = 0.0;
   return u;
 }
 
 RangeEkf::Vector4 RangeEkf::state() const
 {
-  const Vector4 x(m_xkk[0], m_xkk[1], m_xkk[2], m_xkk[3]);
+  const Vector4 x = storedState();
   return pending_dt_ == 0.0 ? x : Vector4(transition(pending_dt_) * x);
 }
 

@@ -3,7 +3,7 @@
 // one (kfEKFAlaDavison, what RangeEkf runs), one iteration with a fixed observation size
 // of 6 or 8 (the whitened, zero-padded batch formulation issue #11 proposed), and a
 // prediction alone. The models are trivial, so the figures are MRPT's own overhead.
-#include "uwb_novelty_ekf/range_ekf.h"  // the lazy MRPT_LOG_DEBUG and the 1x1 instantiation
+#include "uwb_novelty_ekf/scalar_range_filter.h"  // the lazy MRPT_LOG_DEBUG and the 1x1 instantiation
 
 #include <benchmark/benchmark.h>
 

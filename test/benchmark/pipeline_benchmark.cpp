@@ -42,16 +42,14 @@ void runPipeline(benchmark::State& state, FilterMode mode)
 {
   Config cfg = loadConfigFile(kConfig);
   cfg.params.mode = mode;
-  // The shipped defaults (the test configuration runs the paper's filter): robust
-  // weighting, gate, innovation agreement, recovery and smoothed scores: what a user's
+  // The shipped defaults (the test configuration runs the paper's filter): every key that
+  // paper_defaults turns off and no calibration sets (gate, Huber weighting, innovation
+  // agreement and its memory, recovery, covariance scaling, smoothed and shared scores),
+  // read from the one table so that a new default is benchmarked too: what a user's
   // nodelet runs.
-  const PipelineParams defaults;
-  cfg.params.ekf.gate_threshold = defaults.ekf.gate_threshold;
-  cfg.params.ekf.robust_threshold = defaults.ekf.robust_threshold;
-  cfg.params.ekf.innovation_agreement = defaults.ekf.innovation_agreement;
-  cfg.params.recovery_timeout = defaults.recovery_timeout;
-  cfg.params.covariance_scaling = defaults.covariance_scaling;
-  cfg.params.mapping.score_smoothing = defaults.mapping.score_smoothing;
+  for (const ScalarParameter& p : scalarParameters())
+    if (p.isPaperConstant() && !p.calibrated)
+      p.field(cfg.params) = p.defaultValue();
   NoveltyPipeline pipeline = makePipeline(cfg);
   const auto messages = makeMessages(cfg, 1000);
   std::size_t k = 0;

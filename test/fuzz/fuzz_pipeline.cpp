@@ -93,17 +93,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     {
       PipelineParams q = defaults();
       q.mode = static_cast<FilterMode>(in.ConsumeIntegralInRange(0, 2));
-      q.ekf.gate_threshold = fuzzedDouble(in);
-      q.ekf.accel_noise_density = fuzzedDouble(in);
-      q.static_variance = fuzzedDouble(in);
-      q.static_bias = fuzzedDouble(in);
-      q.mapping.score_saturation = fuzzedDouble(in);
-      q.mapping.bias_slope = fuzzedDouble(in);
-      q.max_range = fuzzedDouble(in);
-      q.ekf.robust_threshold = fuzzedDouble(in);
-      q.recovery_timeout = fuzzedDouble(in);
-      q.covariance_scaling = fuzzedDouble(in);
-      q.mapping.score_smoothing = fuzzedDouble(in);
+      for (const ScalarParameter& s : scalarParameters())  // every scalar parameter, from the one table
+        if (in.ConsumeBool())
+          s.field(q) = fuzzedDouble(in);
       if (in.ConsumeBool())
         q.anchor_bias.assign(in.ConsumeIntegralInRange<std::size_t>(0, 8), fuzzedDouble(in));
       try
