@@ -121,7 +121,7 @@ endif()
 if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
-    test_autoencoder test_pipeline test_config_file test_base_frame)
+    test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)
@@ -140,7 +140,7 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame parameters range_input robot_chain
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame odometry_faults odometry_playback parameters range_input robot_chain
       output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()

@@ -13,6 +13,7 @@
 #include <Eigen/Core>
 
 #include <deque>
+#include <limits>
 #include <optional>
 #include <utility>
 #include <vector>
@@ -80,6 +81,12 @@ public:
   /// Forgets the fit (after a filter reset, a time jump or an odometry reset).
   void reset();
 
+  /// The odom frame's fitted heading in the world frame (rad) and its variance (rad^2)
+  /// once the path is spread enough (alignment_min_spread), however uncertain: for a
+  /// filter that refines the heading itself (the odometry model), which needs a start
+  /// and an honest variance, not a heading good enough to publish.
+  std::optional<std::pair<double, double>> odomHeading() const;
+
   const BaseFrameParams& params() const { return params_; }
 
 private:
@@ -95,7 +102,22 @@ private:
 
   BaseFrameParams params_;
   std::deque<Sample> samples_;
-  bool has_fit_ = false, fit_trusted_ = false;
+  /// Running sums over samples_ for the fit (O(1) per sample instead of a pass over the
+  /// window: the fit runs every 0.1 m of path), relative to an origin near the path so that
+  /// the centred sums keep their precision; rebuilt from the samples now and then so that
+  /// the additions and removals of a long run cannot accumulate rounding.
+  struct PathSums
+  {
+    Eigen::Vector2d world_origin = Eigen::Vector2d::Zero(), odom_origin = Eigen::Vector2d::Zero();
+    double n = 0.0, world_sq = 0.0, odom_sq = 0.0;  // count, sum |w|^2, sum |o|^2
+    Eigen::Vector2d world = Eigen::Vector2d::Zero(), odom = Eigen::Vector2d::Zero();
+    Eigen::Matrix2d odom_world = Eigen::Matrix2d::Zero();  // sum o w^T
+    int changes = 0;
+    void add(const Sample& s, double sign);
+    void rebuild(const std::deque<Sample>& samples);
+  };
+  PathSums sums_;
+  bool has_fit_ = false, fit_trusted_ = false, fit_spread_ = false;
   double fit_yaw_ = 0.0, fit_variance_ = 0.0;
   bool has_last_odom_ = false;
   double last_odom_yaw_ = 0.0, last_odom_stamp_ = 0.0, yaw_rate_ = 0.0;
@@ -110,11 +132,17 @@ class OdometryTrack
 public:
   /// Stamps must not decrease; a pose with an older stamp than the last is ignored.
   void add(double stamp, const Pose2D& pose);
-  /// The pose at `stamp`, with the stamp it is of: interpolated inside the track, the
-  /// last pose when `stamp` is at most `max_age` after it; nullopt otherwise.
+  /// The pose at `stamp`, with the stamp it is of: interpolated between the poses around
+  /// it when they are at most `max_age` apart; else the pose before it (the last one)
+  /// when `stamp` is at most `max_age` after it (a gap in the odometry is missing
+  /// odometry, as it was for a driver running live); nullopt otherwise.
   std::optional<std::pair<Pose2D, double>> at(double stamp, double max_age) const;
   bool empty() const { return stamps_.empty(); }
   std::size_t size() const { return stamps_.size(); }
+  double lastStamp() const { return stamps_.empty() ? -std::numeric_limits<double>::infinity() : stamps_.back(); }
+  /// Forgets the poses before `stamp` but the last of them (a live driver's memory).
+  void dropBefore(double stamp);
+  void clear();
 
 private:
   std::vector<double> stamps_;

@@ -55,6 +55,14 @@ public:
   /// Throws ConfigError for invalid noise terms.
   OdometryEkf(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset);
 
+  /// Replaces the range weighting and the noise (validated by the caller) and the lever
+  /// arm; they apply from the next epoch.
+  void setParams(const EkfParams& range, const OdometryNoise& noise) { range_ = range; noise_ = noise; }
+  void setTagOffset(const Eigen::Vector2d& tag_offset) { tag_offset_ = tag_offset; }
+  const Eigen::Vector2d& tagOffset() const { return tag_offset_; }
+  /// d tagPosition / d yaw at `base`: how the heading moves the tag.
+  Eigen::Vector2d tagPositionYawDerivative(const Vector3& base) const;
+
   /// Sets state and covariance (the covariance is symmetrised and repaired if not PD; the
   /// heading wrapped).
   void reset(const Vector3& x, const Matrix3& P);

@@ -5,7 +5,9 @@
 
 #include "uwb_novelty_ekf/anchors.h"
 #include "uwb_novelty_ekf/autoencoder.h"
+#include "uwb_novelty_ekf/base_frame.h"
 #include "uwb_novelty_ekf/novelty_mapping.h"
+#include "uwb_novelty_ekf/odometry_ekf.h"
 #include "uwb_novelty_ekf/range_ekf.h"
 
 #include <Eigen/Core>
@@ -27,6 +29,25 @@ enum class FilterMode
 const char* toString(FilterMode mode);
 /// "static" | "novelty_cov" | "novelty_full"; throws ConfigError otherwise.
 FilterMode parseFilterMode(const std::string& name);
+
+/// How the filter predicts between range epochs (configuration key motion_model).
+enum class MotionModel
+{
+  kConstantVelocity,  ///< RangeEkf: the tag's [x, y, vx, vy], white acceleration (the paper's; the default)
+  kOdometry,          ///< OdometryEkf: the base's [x, y, yaw], driven by the robot's wheel odometry
+};
+const char* toString(MotionModel model);
+/// "constant_velocity" | "odometry"; throws ConfigError otherwise.
+MotionModel parseMotionModel(const std::string& name);
+
+/// The robot's odometry for one range epoch: the base's pose in the odom frame at `stamp`
+/// (the ranges' stamp, interpolated between odometry messages, or the latest odometry
+/// when it is a little older: drivers use OdometryTrack::at with odom_max_age).
+struct OdometryPose
+{
+  Pose2D pose;
+  double stamp = 0.0;
+};
 
 /// Why a range was not used. Counted per cause, per anchor and in total.
 enum class RangeRejection : std::uint8_t
@@ -88,6 +109,13 @@ struct PipelineParams
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
   std::vector<double> anchor_bias;
+  /// constant_velocity (default) or odometry. With odometry the filter starts as the
+  /// constant-velocity one, switches to OdometryEkf once the ranges have fixed the heading
+  /// (BaseFrameEstimator's fit of the odom frame, with its variance), and falls back to the
+  /// constant-velocity prediction for as long as an epoch has no odometry.
+  MotionModel motion_model = MotionModel::kConstantVelocity;
+  /// The odometry model's noise (its four terms are scalar parameters, odometry_noise_*).
+  OdometryNoise odometry_noise;
 
   /// Throws ConfigError naming the first invalid parameter: outside its bounds
   /// (scalarParameters()), or score_saturation <= score_nominal, variance_max < variance_min.
@@ -181,10 +209,18 @@ struct PipelineOutput
   bool reset_by_divergence = false; ///< the filter was reset after this message
   bool reset_by_recovery = false;   ///< most ranges disagreed (recovery_timeout): re-initialised
   bool initialised = false;
-  Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< [x, y, vx, vy]
+  /// Which model predicted this estimate: odometry only while motion_model is odometry,
+  /// the heading is known and this epoch had odometry.
+  MotionModel motion = MotionModel::kConstantVelocity;
+  Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< the tag's [x, y, vx, vy], world frame
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();  ///< the filter's, times covariance_scale
   double covariance_scale = 1.0;  ///< >= 1: the recent mean NIS (covariance_scaling), 1 when off
   std::vector<RangeOutcome> ranges;  ///< one per input range, input order
+  /// The robot's base (valid while initialised): with the constant-velocity model the tag's
+  /// estimate turned into the base's by BaseFrameEstimator (heading from the odometry given
+  /// to process(), lever arm, world -> odom); with the odometry model, once it is engaged,
+  /// the filter's own pose and heading (covariance times covariance_scale).
+  BaseEstimate base;
 };
 
 struct AnchorStatistics
@@ -210,6 +246,13 @@ struct PipelineCounters
   std::uint64_t divergence_resets = 0;
   std::uint64_t recovery_resets = 0;  ///< re-initialisations by the recovery rule
   std::uint64_t internal_errors = 0;  ///< exceptions caught inside process() (should stay 0)
+  /// motion_model odometry: epochs predicted by the odometry, switches to the odometry
+  /// model (heading fixed), epochs that had no odometry (predicted with constant
+  /// velocity), and of those the ones that ended an odometry-driven stretch (fallbacks).
+  std::uint64_t odometry_epochs = 0;
+  std::uint64_t odometry_engagements = 0;
+  std::uint64_t odometry_missing = 0;
+  std::uint64_t odometry_fallbacks = 0;
   std::array<std::uint64_t, kNumRangeRejections> rejected{};  ///< all anchors, known or not
 };
 
@@ -218,28 +261,41 @@ class NoveltyPipeline
 public:
   /// Throws ConfigError for invalid parameters, or a novelty mode without a model, and
   /// ModelError when the model's anchors differ from `anchors`.
-  NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model);
+  /// `base`: the tag's lever arm and the heading fit (BaseFrameEstimator) that turn the
+  /// estimate into the base's (PipelineOutput::base).
+  NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model,
+                  const BaseFrameParams& base = BaseFrameParams{});
 
   /// Replaces the parameters from the next message on (validated as in the constructor;
   /// on error nothing changes). The filter state is kept.
   void setParams(const PipelineParams& params);
   const PipelineParams& params() const { return params_; }
 
-  /// Processes one ranging epoch. Never throws; the returned reference is valid until the
-  /// next call. Not thread-safe: drivers serialise calls (and setParams) with a lock.
-  const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges) noexcept;
+  /// Processes one ranging epoch. `odom`: the robot's odometry for it (nullopt: none, or
+  /// none recent enough; non-finite values, coordinates beyond 1e6 m or a stamp more than
+  /// 1 s from `stamp` count as none); it gives the base its heading, and with motion_model
+  /// odometry it predicts the epoch. Never throws; the returned reference is valid until the next
+  /// call. Not thread-safe: drivers serialise calls (and setParams) with a lock.
+  const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges,
+                                const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
 
   /// The estimate predicted to `stamp` without a range (not committed to the filter): for
   /// drivers that keep publishing while the input is silent, so that the covariance grows
   /// honestly. A prediction whose covariance exceeds divergence_variance resets the filter.
   /// Ignored before initialisation or for a stamp not after the last message. Never throws.
-  const PipelineOutput& predictTo(double stamp) noexcept;
+  const PipelineOutput& predictTo(double stamp, const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
 
   /// Forgets the state: the next messages re-initialise by trilateration.
   void reset();
   /// Sets the position (velocity zero) with the given position covariance, as at `stamp`.
   /// Throws ConfigError for a non-finite pose or a covariance that is not positive definite.
   void resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance);
+
+  /// The tag's offset in the base frame (a driver that learns it from tf); forgets the
+  /// heading fit, and the odometry model starts again from the constant-velocity one.
+  /// Throws ConfigError for an invalid offset.
+  void setTagOffset(const Eigen::Vector2d& tag_offset);
+  const BaseFrameParams& baseFrameParams() const { return heading_fit_.params(); }
 
   bool initialised() const { return initialised_; }
   bool hasModel() const { return model_.has_value(); }
@@ -248,8 +304,9 @@ public:
   const std::vector<AnchorStatistics>& anchorStatistics() const { return anchor_stats_; }
   /// Current estimate (as of the last processed message); the covariance as reported
   /// (times covariance_scale, see PipelineParams::covariance_scaling).
-  Eigen::Vector4d state() const { return ekf_.state(); }
-  Eigen::Matrix4d covariance() const { return ekf_.covariance() * covariance_scale_; }
+  /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts.
+  Eigen::Vector4d state() const;
+  Eigen::Matrix4d covariance() const { return tagCovariance() * covariance_scale_; }
 
 private:
   struct BufferedRange
@@ -259,8 +316,8 @@ private:
     double stamp = 0.0;
   };
 
-  void processUnchecked(double stamp, const std::vector<RangeInput>& ranges);
-  void processAccepted(double stamp, const std::vector<RangeInput>& ranges);
+  void processUnchecked(double stamp, const std::vector<RangeInput>& ranges, const std::optional<OdometryPose>& odom);
+  void processAccepted(double stamp, const std::vector<RangeInput>& ranges, const std::optional<OdometryPose>& odom);
   void validateRanges(const std::vector<RangeInput>& ranges);
   void rejectAll(const std::vector<RangeInput>& ranges, RangeRejection cause);
   void bufferRanges(double stamp);
@@ -276,6 +333,29 @@ private:
   PipelineParams params_;
   std::optional<Autoencoder> model_;
   RangeEkf ekf_;
+  // motion_model odometry: the odometry-driven filter, active once engaged; the
+  // odometry of its last epoch, and the base's velocity it implied (base frame).
+  OdometryEkf odometry_ekf_;
+  bool odometry_active_ = false;
+  OdometryPose last_odom_;
+  Eigen::Vector2d odom_velocity_ = Eigen::Vector2d::Zero();
+  double odom_yaw_rate_ = 0.0;
+  double odom_velocity_variance_ = 0.0;
+  BaseFrameEstimator heading_fit_;  // the heading (and, without the odometry model, the base)
+  /// Starts the epoch in the model that predicts it (dt since the last message).
+  void beginEpoch(double stamp, const std::optional<OdometryPose>& odom);
+  /// The odometry filter takes over from the constant-velocity one at the base estimate.
+  void engageOdometry(double yaw, double yaw_variance, const OdometryPose& odom);
+  /// The constant-velocity filter takes over from the odometry one (no odometry).
+  void fallBackToConstantVelocity();
+  /// The odometry, or none when it is non-finite, beyond 1e6 m or more than 1 s from `stamp`.
+  static std::optional<OdometryPose> usable(const std::optional<OdometryPose>& odom, double stamp);
+  Eigen::Vector2d predictedTagPosition() const;
+  double predictedRange(const Eigen::Vector3d& anchor) const;
+  Eigen::Matrix4d tagCovariance() const;  // of the tag's [x, y, vx, vy], unscaled
+  /// out_.base; `filter_odom`: the odometry the odometry filter's state is at (world ->
+  /// odom), `odom`: this message's, for the heading fit.
+  void updateBase(const std::optional<OdometryPose>& filter_odom, const std::optional<OdometryPose>& odom);
   bool initialised_ = false;
   bool has_last_stamp_ = false;
   double last_stamp_ = 0.0;

@@ -26,6 +26,8 @@ constexpr double kCoastYawRateStddev = 0.5;  // rad/s
 // Once the heading is used, it stays used until the fit is this much worse than needed
 // to start: a heading that flickers would move the base by the lever arm each time.
 constexpr double kTrustHysteresis = 2.0;
+// Sample additions and removals after which the fit's running sums are rebuilt.
+constexpr int kSumsRebuildPeriod = 1000;
 }  // namespace
 
 Eigen::Matrix2d rotate(double yaw)
@@ -53,6 +55,22 @@ void OdometryTrack::add(double stamp, const Pose2D& pose)
   poses_.push_back(pose);
 }
 
+void OdometryTrack::dropBefore(double stamp)
+{
+  const auto first = std::lower_bound(stamps_.begin(), stamps_.end(), stamp);
+  const std::size_t n = static_cast<std::size_t>(first - stamps_.begin());
+  if (n <= 1)
+    return;
+  stamps_.erase(stamps_.begin(), stamps_.begin() + static_cast<std::ptrdiff_t>(n - 1));
+  poses_.erase(poses_.begin(), poses_.begin() + static_cast<std::ptrdiff_t>(n - 1));
+}
+
+void OdometryTrack::clear()
+{
+  stamps_.clear();
+  poses_.clear();
+}
+
 std::optional<std::pair<Pose2D, double>> OdometryTrack::at(double stamp, double max_age) const
 {
   if (stamps_.empty() || stamp < stamps_.front())
@@ -67,6 +85,13 @@ std::optional<std::pair<Pose2D, double>> OdometryTrack::at(double stamp, double 
   const Pose2D& a = poses_[i - 1];
   const Pose2D& b = poses_[i];
   const double span = stamps_[i] - stamps_[i - 1];
+  if (span > max_age)
+  {
+    // A gap: what a live driver had at `stamp` was the pose before it.
+    if (stamp - stamps_[i - 1] > max_age)
+      return std::nullopt;
+    return std::make_pair(a, stamps_[i - 1]);
+  }
   const double f = span > 0.0 ? (stamp - stamps_[i - 1]) / span : 0.0;
   Pose2D p{a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), wrapAngle(a.yaw + f * wrapAngle(b.yaw - a.yaw))};
   return std::make_pair(p, stamp);
@@ -94,7 +119,8 @@ BaseFrameEstimator::BaseFrameEstimator(const BaseFrameParams& params) : params_(
 void BaseFrameEstimator::reset()
 {
   samples_.clear();
-  has_fit_ = fit_trusted_ = false;
+  sums_ = PathSums{};
+  has_fit_ = fit_trusted_ = fit_spread_ = false;
   fit_yaw_ = fit_variance_ = 0.0;
   has_last_odom_ = false;
   yaw_rate_ = 0.0;
@@ -188,48 +214,85 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
     return;
   const double path = samples_.empty() ? 0.0 : samples_.back().path + step;
   samples_.push_back({path, world, odom});
+  sums_.add(samples_.back(), 1.0);
   while (path - samples_.front().path > params_.alignment_path_length)
+  {
+    sums_.add(samples_.front(), -1.0);
     samples_.pop_front();
+  }
+  if (sums_.changes > kSumsRebuildPeriod)
+    sums_.rebuild(samples_);
   fit();
+}
+
+void BaseFrameEstimator::PathSums::add(const Sample& s, double sign)
+{
+  if (n == 0.0 && sign > 0.0)
+  {
+    world_origin = s.world;
+    odom_origin = s.odom;
+  }
+  const Eigen::Vector2d w = s.world - world_origin, o = s.odom - odom_origin;
+  n += sign;
+  world += sign * w;
+  odom += sign * o;
+  world_sq += sign * w.squaredNorm();
+  odom_sq += sign * o.squaredNorm();
+  odom_world += sign * o * w.transpose();
+  ++changes;
+}
+
+void BaseFrameEstimator::PathSums::rebuild(const std::deque<Sample>& samples)
+{
+  *this = PathSums{};
+  for (const Sample& s : samples)
+    add(s, 1.0);
+  changes = 0;
 }
 
 void BaseFrameEstimator::fit()
 {
   // The rotation (about the centroids) that best maps the odom-frame path onto the world
-  // path: Eigen's Umeyama fit without scaling (2D Procrustes).
+  // path (2D Procrustes, without scaling).
   if (samples_.size() < 3)
   {
-    fit_trusted_ = false;
+    fit_trusted_ = fit_spread_ = false;
     return;
   }
-  const Eigen::Index n = static_cast<Eigen::Index>(samples_.size());
-  Eigen::Matrix2Xd world(2, n), odom(2, n);
-  for (Eigen::Index i = 0; i < n; ++i)
-  {
-    world.col(i) = samples_[static_cast<std::size_t>(i)].world;
-    odom.col(i) = samples_[static_cast<std::size_t>(i)].odom;
-  }
-  const Eigen::Matrix3d odom_to_world = Eigen::umeyama(odom, world, false);
-  const double yaw = std::atan2(odom_to_world(1, 0), odom_to_world(0, 0));
-  const Eigen::Matrix2Xd centred = odom.colwise() - odom.rowwise().mean();
-  const double spread2 = centred.squaredNorm();
+  // 2D Procrustes (Umeyama's rotation without scaling) from the running sums: about the
+  // centroids, the rotation maximising sum w_c^T R o_c has tan(yaw) = b / a below, and
+  // what it leaves unexplained is |w_c|^2 + |o_c|^2 - 2 hypot(a, b).
+  const double n = static_cast<double>(samples_.size());
+  const Eigen::Vector2d world_mean = sums_.world / n, odom_mean = sums_.odom / n;
+  const Eigen::Matrix2d cross = sums_.odom_world - n * odom_mean * world_mean.transpose();  // sum o_c w_c^T
+  const double a = cross(0, 0) + cross(1, 1), b = cross(0, 1) - cross(1, 0);
+  const double yaw = std::atan2(b, a);
+  const double spread2 = sums_.odom_sq - n * odom_mean.squaredNorm();
   if (!(spread2 > 0.0) || !std::isfinite(yaw))
   {
-    fit_trusted_ = false;
+    fit_trusted_ = fit_spread_ = false;
     return;
   }
-  // What the rotation leaves unexplained, about the centroids.
-  const Eigen::Matrix2Xd residual = (world.colwise() - world.rowwise().mean()) - rotate(yaw) * centred;
-  const double residual2 = residual.squaredNorm();
+  const double world2 = sums_.world_sq - n * world_mean.squaredNorm();
+  const double residual2 = std::max(world2 + spread2 - 2.0 * std::hypot(a, b), 0.0);
   // Per-axis residual variance over the path's moment of inertia, inflated for the
   // samples' correlation; floored at the filter's own noise (a perfect fit of three
   // samples is not a certain heading).
-  const double axis_variance = std::max(residual2 / (2.0 * static_cast<double>(n - 1)), 1e-4);
+  const double axis_variance = std::max(residual2 / (2.0 * (n - 1.0)), 1e-4);
   fit_yaw_ = yaw;
   fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
   has_fit_ = true;
   const double slack = fit_trusted_ ? kTrustHysteresis : 1.0;
-  fit_trusted_ = std::sqrt(spread2 / static_cast<double>(n)) * slack >= params_.alignment_min_spread &&
+  const double spread = std::sqrt(spread2 / static_cast<double>(n));
+  fit_spread_ = spread >= params_.alignment_min_spread;
+  fit_trusted_ = spread * slack >= params_.alignment_min_spread &&
                  std::sqrt(fit_variance_) <= params_.alignment_max_stddev * slack;
+}
+
+std::optional<std::pair<double, double>> BaseFrameEstimator::odomHeading() const
+{
+  if (!has_fit_ || !fit_spread_)
+    return std::nullopt;
+  return std::make_pair(fit_yaw_, fit_variance_);
 }
 }  // namespace uwb_novelty_ekf

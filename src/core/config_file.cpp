@@ -86,11 +86,16 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"anchor_bias", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.params.anchor_bias = detail::readNumbers(n, w);
        }},
-      // doc/interfaces.md names the key; the odometry model is not implemented yet.
-      {"motion_model", [](Config&, const YAML::Node& n, const std::string& w) {
+      {"motion_model", [](Config& c, const YAML::Node& n, const std::string& w) {
          const std::string v = readString(n, w);
-         if (v != "constant_velocity")
-           throw ConfigError(w + ": '" + v + "' is not available in this version (only constant_velocity)");
+         try
+         {
+           c.params.motion_model = parseMotionModel(v);
+         }
+         catch (const ConfigError&)
+         {
+           throw ConfigError(w + ": '" + v + "' is not one of constant_velocity, odometry");
+         }
        }},
       {"paper_defaults", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.paper_defaults = detail::readScalar<bool>(n, w, "true or false");
@@ -339,7 +344,7 @@ AssembledPipeline assemblePipeline(Config config, ModelErrorPolicy policy)
     if (!config.model.empty())
       calibrated = applySidecarCalibrationOnly(config);
   }
-  NoveltyPipeline pipeline(AnchorSet(config.anchors), config.params, std::move(model));
+  NoveltyPipeline pipeline(AnchorSet(config.anchors), config.params, std::move(model), config.base);
   return {std::move(pipeline), std::move(config), std::move(calibrated), std::move(model_error)};
 }
 

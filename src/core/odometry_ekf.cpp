@@ -1,5 +1,6 @@
 #include "uwb_novelty_ekf/odometry_ekf.h"
 
+#include "uwb_novelty_ekf/base_frame.h"  // wrapAngle
 #include "uwb_novelty_ekf/errors.h"
 
 #include <algorithm>
@@ -12,11 +13,6 @@ namespace
 {
 // Ranges closer than this (m, 3D) to an anchor have no usable direction.
 constexpr double kMinRangeForJacobian = 1e-6;
-
-double wrapAngle(double a)
-{
-  return std::remainder(a, 2.0 * M_PI);
-}
 }  // namespace
 
 OdometryIncrement odometryIncrement(double x0, double y0, double yaw0, double x1, double y1, double yaw1)
@@ -108,6 +104,12 @@ Eigen::Vector2d OdometryEkf::tagPosition(const Vector3& base) const
   return {base[0] + c * tag_offset_.x() - s * tag_offset_.y(), base[1] + s * tag_offset_.x() + c * tag_offset_.y()};
 }
 
+Eigen::Vector2d OdometryEkf::tagPositionYawDerivative(const Vector3& base) const
+{
+  const double c = std::cos(base[2]), s = std::sin(base[2]);
+  return {-s * tag_offset_.x() - c * tag_offset_.y(), c * tag_offset_.x() - s * tag_offset_.y()};
+}
+
 double OdometryEkf::predictedRange(const Eigen::Vector3d& anchor) const
 {
   const Eigen::Vector2d tag = tagPosition(linearisation_point_);
@@ -151,9 +153,8 @@ double OdometryEkf::rangeAndJacobian(const Vector3& x, const Eigen::Vector3d& an
   const Eigen::Vector3d d(tag.x() - anchor.x(), tag.y() - anchor.y(), range_.tag_height - anchor.z());
   const double h = d.norm(), r = std::max(h, kMinRangeForJacobian);
   // d tag / d yaw = R'(yaw) * tag_offset: the lever arm makes the heading observable.
-  const double c = std::cos(x[2]), s = std::sin(x[2]);
-  const double dtx = -s * tag_offset_.x() - c * tag_offset_.y(), dty = c * tag_offset_.x() - s * tag_offset_.y();
-  H << d.x() / r, d.y() / r, (d.x() * dtx + d.y() * dty) / r;
+  const Eigen::Vector2d dt = tagPositionYawDerivative(x);
+  H << d.x() / r, d.y() / r, (d.x() * dt.x() + d.y() * dt.y()) / r;
   return h;
 }
 

@@ -15,6 +15,14 @@ namespace
 {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 constexpr std::size_t kUnknown = std::numeric_limits<std::size_t>::max();
+// m/s: odometry that moved the base faster than this between two epochs was reset or is
+// corrupt (no ground robot drives that fast): the epoch is predicted without it.
+constexpr double kMaxOdometrySpeed = 20.0;
+// rad: the odometry model takes over once the fitted heading is this certain (1 sigma).
+// Not the heading the constant-velocity model publishes (alignment_max_stddev, which
+// the lever arm needs): the odometry filter refines the heading from the motion itself
+// and only needs a start its linearisation converges from (gtest: from 0.5 rad off).
+constexpr double kEngageHeadingStddev = 0.3;
 
 #define UWB_FIELD(expr) [](PipelineParams& p) -> double& { return p.expr; }
 }  // namespace
@@ -70,6 +78,15 @@ const std::vector<ScalarParameter>& scalarParameters()
       {"agreement_memory", 0.0, 1e4, UWB_FIELD(agreement_memory), "s",
        "time constant of each anchor's recent innovations the innovation agreement reads, 0 = this range's only",
        kLevelGate, 0.0, kFixed},
+      {"odometry_noise_along", 0.0, 1e3, UWB_FIELD(odometry_noise.along), "m^2/m",
+       "odometry model: variance of the travel along the motion, per metre driven", kLevelProcess, kNotPaper,
+       kCal},
+      {"odometry_noise_across", 0.0, 1e3, UWB_FIELD(odometry_noise.across), "m^2/m",
+       "odometry model: variance across the motion, per metre driven", kLevelProcess, kNotPaper, kCal},
+      {"odometry_noise_turn", 0.0, 1e3, UWB_FIELD(odometry_noise.heading_per_turn), "rad^2/rad",
+       "odometry model: heading variance per radian turned", kLevelProcess, kNotPaper, kCal},
+      {"odometry_noise_drift", 0.0, 1e3, UWB_FIELD(odometry_noise.heading_per_metre), "rad^2/m",
+       "odometry model: heading variance per metre driven (unequal wheels)", kLevelProcess, kNotPaper, kCal},
       {"max_range", 1e-3, 1e6, UWB_FIELD(max_range), "m", "longer ranges are rejected", kNotReconfigurable,
        kNotPaper, kFixed},
       {"time_jump_reset", 1e-6, 1e9, UWB_FIELD(time_jump_reset), "s",
@@ -110,6 +127,24 @@ FilterMode parseFilterMode(const std::string& name)
     if (name == toString(m))
       return m;
   throw ConfigError("mode: '" + name + "' is not one of static, novelty_cov, novelty_full");
+}
+
+const char* toString(MotionModel model)
+{
+  switch (model)
+  {
+    case MotionModel::kConstantVelocity: return "constant_velocity";
+    case MotionModel::kOdometry: return "odometry";
+  }
+  return "unknown";
+}
+
+MotionModel parseMotionModel(const std::string& name)
+{
+  for (MotionModel m : {MotionModel::kConstantVelocity, MotionModel::kOdometry})
+    if (name == toString(m))
+      return m;
+  throw ConfigError("motion_model: '" + name + "' is not one of constant_velocity, odometry");
 }
 
 const char* toString(RangeRejection cause)
@@ -167,8 +202,13 @@ void PipelineParams::validateFor(std::size_t anchor_count) const
                       std::to_string(anchor_bias.size()));
 }
 
-NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model)
-  : anchors_(std::move(anchors)), model_(std::move(model)), ekf_(params.ekf)
+NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model,
+                                 const BaseFrameParams& base)
+  : anchors_(std::move(anchors))
+  , model_(std::move(model))
+  , ekf_(params.ekf)
+  , odometry_ekf_(params.ekf, OdometryNoise{}, base.tag_offset)  // the noise once validated (setParams)
+  , heading_fit_(base)
 {
   if (anchors_.size() < 3)
     throw ConfigError("anchors: at least 3 anchors are needed, got " + std::to_string(anchors_.size()));
@@ -196,11 +236,23 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
   params_ = params;
   ekf_.setParams(params_.ekf);
+  odometry_ekf_.setParams(params_.ekf, params_.odometry_noise);
+}
+
+void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
+{
+  BaseFrameParams p = heading_fit_.params();
+  p.tag_offset = tag_offset;
+  heading_fit_ = BaseFrameEstimator(p);  // validates
+  if (odometry_active_)
+    fallBackToConstantVelocity();  // its state is the base's under the old offset
+  odometry_ekf_.setTagOffset(tag_offset);
 }
 
 void NoveltyPipeline::reset()
 {
   initialised_ = false;
+  odometry_active_ = false;
   // A benign state, so that outputs stay finite until the next initialisation even when
   // the reset was caused by a non-finite or exploded estimate.
   ekf_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
@@ -225,6 +277,7 @@ void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position,
   P.topLeftCorner<2, 2>() = sym;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(position.x(), position.y(), 0.0, 0.0), P);
+  odometry_active_ = false;  // the heading is not given: the odometry model engages once it is known
   restartInnovationHistory();
   initialised_ = true;
   has_last_stamp_ = true;
@@ -232,11 +285,12 @@ void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position,
   restartRecovery(stamp);
 }
 
-const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<RangeInput>& ranges) noexcept
+const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<RangeInput>& ranges,
+                                               const std::optional<OdometryPose>& odom) noexcept
 {
   try
   {
-    processUnchecked(stamp, ranges);
+    processUnchecked(stamp, ranges, usable(odom, stamp));
   }
   catch (const std::exception&)
   {
@@ -249,31 +303,211 @@ const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<R
   return out_;
 }
 
-const PipelineOutput& NoveltyPipeline::predictTo(double stamp) noexcept
+const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::optional<OdometryPose>& odom_in) noexcept
 {
-  out_.ranges.clear();
-  out_.stamp = stamp;
-  out_.reset_by_time_jump = false;
-  out_.reset_by_divergence = false;
-  out_.reset_by_recovery = false;
-  out_.outcome = MessageOutcome::kEmpty;
-  if (initialised_ && std::isfinite(stamp) && stamp > last_stamp_)
+  try
   {
-    // Not committed: the next message predicts from the last one itself, so a range
-    // stamped a little before `stamp` (driver latency) is still in order.
-    ekf_.beginEpoch(stamp - last_stamp_);
-    out_.outcome = MessageOutcome::kUpdated;
-    checkDivergence();
+    out_.ranges.clear();
+    out_.stamp = stamp;
+    out_.reset_by_time_jump = false;
+    out_.reset_by_divergence = false;
+    out_.reset_by_recovery = false;
+    out_.outcome = MessageOutcome::kEmpty;
+    const std::optional<OdometryPose> odom = usable(odom_in, stamp);
+    std::optional<OdometryPose> filter_odom = odometry_active_ ? std::optional<OdometryPose>(last_odom_) : odom;
+    if (initialised_ && std::isfinite(stamp) && stamp > last_stamp_)
+    {
+      // Not committed: the next message predicts from the last one itself, so a range
+      // stamped a little before `stamp` (driver latency) is still in order. The odometry
+      // model moves by the odometry so far (none: the estimate stays where it was).
+      if (odometry_active_ && odom && odom->stamp >= last_odom_.stamp)
+      {
+        odometry_ekf_.beginEpoch(odometryIncrement(last_odom_.pose.x, last_odom_.pose.y, last_odom_.pose.yaw,
+                                                   odom->pose.x, odom->pose.y, odom->pose.yaw));
+        filter_odom = odom;
+      }
+      else if (!odometry_active_)
+        ekf_.beginEpoch(stamp - last_stamp_);
+      out_.outcome = MessageOutcome::kUpdated;
+      checkDivergence();
+    }
+    publishEstimate();
+    if (out_.reset_by_divergence)
+      heading_fit_.reset();
+    if (initialised_ && out_.outcome == MessageOutcome::kUpdated)
+      updateBase(filter_odom, odom);
+    ekf_.beginEpoch(0.0);
+    odometry_ekf_.beginEpoch(OdometryIncrement{});
   }
-  publishEstimate();
-  ekf_.beginEpoch(0.0);
+  catch (const std::exception&)
+  {
+    ++counters_.internal_errors;
+    reset();
+    out_.initialised = false;
+  }
   return out_;
+}
+
+std::optional<OdometryPose> NoveltyPipeline::usable(const std::optional<OdometryPose>& odom, double stamp)
+{
+  // Beyond these it is not this epoch's odometry of a robot (and would overflow the fit's
+  // sums): none, counted like missing odometry.
+  constexpr double kMaxCoordinate = 1e6;  // m
+  constexpr double kMaxOffset = 1.0;      // s between the odometry's stamp and the ranges'
+  if (odom && std::isfinite(odom->pose.yaw) && std::abs(odom->pose.x) <= kMaxCoordinate &&
+      std::abs(odom->pose.y) <= kMaxCoordinate && std::abs(odom->stamp - stamp) <= kMaxOffset)
+    return odom;
+  return std::nullopt;
+}
+
+Eigen::Vector4d NoveltyPipeline::state() const
+{
+  if (!odometry_active_)
+    return ekf_.state();
+  const OdometryEkf::Vector3 x = odometry_ekf_.state();
+  const Eigen::Vector2d tag = odometry_ekf_.tagPosition(x);
+  // v_tag = v_base + omega x arm, the base's velocity from the odometry (base frame).
+  const Eigen::Vector2d arm = tag - x.head<2>();
+  const Eigen::Vector2d v = rotate(x[2], odom_velocity_) + odom_yaw_rate_ * Eigen::Vector2d(-arm.y(), arm.x());
+  return Eigen::Vector4d(tag.x(), tag.y(), v.x(), v.y());
+}
+
+Eigen::Matrix4d NoveltyPipeline::tagCovariance() const
+{
+  if (!odometry_active_)
+    return ekf_.covariance();
+  const OdometryEkf::Vector3 x = odometry_ekf_.state();
+  const OdometryEkf::Matrix3 P = odometry_ekf_.covariance();
+  Eigen::Matrix<double, 2, 3> J;
+  J << 1.0, 0.0, 0.0, 0.0, 1.0, 0.0;
+  J.col(2) = odometry_ekf_.tagPositionYawDerivative(x);
+  Eigen::Matrix4d C = Eigen::Matrix4d::Zero();
+  C.topLeftCorner<2, 2>() = J * P * J.transpose();
+  C.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * odom_velocity_variance_;
+  return C;
+}
+
+Eigen::Vector2d NoveltyPipeline::predictedTagPosition() const
+{
+  return odometry_active_ ? odometry_ekf_.tagPosition(odometry_ekf_.state()) : Eigen::Vector2d(ekf_.state().head<2>());
+}
+
+double NoveltyPipeline::predictedRange(const Eigen::Vector3d& anchor) const
+{
+  return odometry_active_ ? odometry_ekf_.predictedRange(anchor) : ekf_.predictedRange(anchor);
+}
+
+void NoveltyPipeline::beginEpoch(double stamp, const std::optional<OdometryPose>& odom)
+{
+  out_.motion = MotionModel::kConstantVelocity;
+  const bool odometry_model = params_.motion_model == MotionModel::kOdometry;
+  if (odometry_model && !odom)
+    ++counters_.odometry_missing;
+  if (odometry_active_ && odometry_model && odom && odom->stamp >= last_odom_.stamp)
+  {
+    const OdometryPose& from = last_odom_;
+    const OdometryIncrement u =
+        odometryIncrement(from.pose.x, from.pose.y, from.pose.yaw, odom->pose.x, odom->pose.y, odom->pose.yaw);
+    const double dt = odom->stamp - from.stamp, travel = std::hypot(u.dx, u.dy);
+    if (travel <= kMaxOdometrySpeed * dt + 1e-3)
+    {
+      if (dt > 0.0)
+      {
+        odom_velocity_ = Eigen::Vector2d(u.dx, u.dy) / dt;
+        odom_yaw_rate_ = u.dyaw / dt;
+        odom_velocity_variance_ = (params_.odometry_noise.along * travel + params_.odometry_noise.floor) / (dt * dt);
+      }
+      last_odom_ = *odom;
+      odometry_ekf_.beginEpoch(u);
+      ++counters_.odometry_epochs;
+      out_.motion = MotionModel::kOdometry;
+      return;
+    }
+    heading_fit_.reset();  // an odometry reset: its frame moved, so did the heading fit's
+  }
+  if (odometry_active_)
+    fallBackToConstantVelocity();
+  ekf_.beginEpoch(stamp - last_stamp_);
+}
+
+void NoveltyPipeline::engageOdometry(double yaw, double yaw_variance, const OdometryPose& odom)
+{
+  // The base at the odometry's instant (the estimate is the ranges'), its heading from the
+  // fit; the covariance is the filter's own (unscaled) with the heading's share, the
+  // base's position correlated with its heading through the lever arm.
+  const Eigen::Vector2d arm = rotate(yaw, heading_fit_.params().tag_offset);
+  const Eigen::Vector2d d_base(arm.y(), -arm.x());  // d base / d yaw
+  const Eigen::Vector4d tag = ekf_.state();
+  const Eigen::Vector2d position = tag.head<2>() + tag.tail<2>() * (odom.stamp - out_.stamp) - arm;
+  OdometryEkf::Matrix3 P = OdometryEkf::Matrix3::Zero();
+  P.topLeftCorner<2, 2>() = ekf_.covariance().topLeftCorner<2, 2>() + d_base * d_base.transpose() * yaw_variance;
+  P.block<2, 1>(0, 2) = d_base * yaw_variance;
+  P.block<1, 2>(2, 0) = (d_base * yaw_variance).transpose();
+  P(2, 2) = yaw_variance;
+  odometry_ekf_.reset(OdometryEkf::Vector3(position.x(), position.y(), yaw), P);
+  last_odom_ = odom;
+  // The base's velocity in its own frame, until the first increment measures it.
+  odom_velocity_ = rotate(-yaw, tag.tail<2>());
+  odom_yaw_rate_ = 0.0;
+  odom_velocity_variance_ = ekf_.covariance()(2, 2);
+  odometry_active_ = true;
+  ++counters_.odometry_engagements;
+}
+
+void NoveltyPipeline::fallBackToConstantVelocity()
+{
+  // The tag where the odometry filter has it, moving as the odometry last said; how fast
+  // it moves now is as uncertain as at an initialisation (the robot may have stopped).
+  const Eigen::Vector4d tag = state();
+  Eigen::Matrix4d P = tagCovariance();
+  P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
+  ekf_.reset(tag, P);
+  odometry_active_ = false;
+  ++counters_.odometry_fallbacks;
+}
+
+void NoveltyPipeline::updateBase(const std::optional<OdometryPose>& filter_odom,
+                                 const std::optional<OdometryPose>& odom)
+{
+  const std::optional<Pose2D> pose = odom ? std::optional<Pose2D>(odom->pose) : std::nullopt;
+  // The fit also follows the odometry filter, so that its heading is current when the
+  // constant-velocity model has to take over and hand back.
+  const BaseEstimate& fitted = heading_fit_.update(out_.stamp, out_.state, out_.covariance, pose,
+                                                   odom ? odom->stamp : out_.stamp);
+  if (!odometry_active_)
+  {
+    out_.base = fitted;
+    return;
+  }
+  const OdometryEkf::Vector3 x = odometry_ekf_.state();
+  const OdometryEkf::Matrix3 P = odometry_ekf_.covariance() * covariance_scale_;
+  BaseEstimate& b = out_.base;
+  b = BaseEstimate{};
+  b.position = x.head<2>();
+  b.velocity = rotate(x[2], odom_velocity_);
+  b.covariance.topLeftCorner<2, 2>() = P.topLeftCorner<2, 2>();
+  b.covariance.bottomRightCorner<2, 2>() = out_.covariance.bottomRightCorner<2, 2>();
+  b.heading_known = true;
+  b.yaw = x[2];
+  b.yaw_variance = P(2, 2);
+  b.yaw_rate = odom_yaw_rate_;
+  b.lever_arm_applied = odometry_ekf_.tagOffset().squaredNorm() > 0.0;
+  b.has_odom = filter_odom.has_value();
+  if (filter_odom)
+  {
+    // world -> odom from the filter's pose and the odometry's at the same instant.
+    b.world_to_odom.yaw = wrapAngle(x[2] - filter_odom->pose.yaw);
+    const Eigen::Vector2d t =
+        b.position - rotate(b.world_to_odom.yaw, Eigen::Vector2d(filter_odom->pose.x, filter_odom->pose.y));
+    b.world_to_odom.x = t.x();
+    b.world_to_odom.y = t.y();
+  }
 }
 
 void NoveltyPipeline::checkDivergence()
 {
-  const Eigen::Matrix4d P = ekf_.covariance();
-  if (!ekf_.state().allFinite() || !P.allFinite() || P(0, 0) + P(1, 1) > params_.divergence_variance)
+  const Eigen::Matrix4d P = tagCovariance();
+  if (!state().allFinite() || !P.allFinite() || P(0, 0) + P(1, 1) > params_.divergence_variance)
   {
     ++counters_.divergence_resets;
     out_.reset_by_divergence = true;
@@ -281,7 +515,8 @@ void NoveltyPipeline::checkDivergence()
   }
 }
 
-void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInput>& ranges)
+void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInput>& ranges,
+                                       const std::optional<OdometryPose>& odom)
 {
   ++counters_.messages;
   out_.stamp = stamp;
@@ -308,20 +543,33 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
     out_.outcome = MessageOutcome::kStaleStamp;
   }
   else
-    processAccepted(stamp, ranges);
+    processAccepted(stamp, ranges, odom);
   publishEstimate();
+  if (out_.reset_by_time_jump || out_.reset_by_divergence)
+    heading_fit_.reset();  // the path it fitted the heading on was another (or the diverged) one
+  if (!initialised_ || out_.outcome == MessageOutcome::kInvalidStamp)
+    return;  // the base of the last message stands (a non-finite stamp is no instant)
+  updateBase(odometry_active_ ? std::optional<OdometryPose>(last_odom_) : odom, odom);
+  // The ranges have fixed the heading well enough for the odometry filter to refine it:
+  // the odometry predicts from the next epoch on.
+  if (params_.motion_model == MotionModel::kOdometry && !odometry_active_ && odom &&
+      out_.outcome == MessageOutcome::kUpdated)
+    if (const auto heading = heading_fit_.odomHeading())
+      if (heading->second <= kEngageHeadingStddev * kEngageHeadingStddev)
+        engageOdometry(wrapAngle(heading->first + odom->pose.yaw), heading->second, *odom);
 }
 
 void NoveltyPipeline::publishEstimate()
 {
   out_.initialised = initialised_;
-  out_.state = ekf_.state();
+  out_.state = state();
   out_.covariance_scale = covariance_scale_;
-  out_.covariance = ekf_.covariance() * covariance_scale_;
+  out_.covariance = tagCovariance() * covariance_scale_;
 }
 
 // A message with a valid, not stale stamp and at least one range.
-void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges)
+void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges,
+                                      const std::optional<OdometryPose>& odom)
 {
   if (has_last_stamp_ && stamp < last_stamp_)
   {
@@ -332,9 +580,10 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
   }
   validateRanges(ranges);
   bufferRanges(stamp);
+  out_.motion = MotionModel::kConstantVelocity;
   if (initialised_)
   {
-    ekf_.beginEpoch(stamp - last_stamp_);
+    beginEpoch(stamp, odom);
     computeNovelty();
     updateFilter();
     updateCovarianceScale(stamp);
@@ -443,11 +692,20 @@ void NoveltyPipeline::checkRecovery(double stamp)
     return;
   // Most anchors have disagreed with the estimate for a while: the estimate is wrong (a
   // jump the gate cannot follow, a bad start), not most anchors at once.
+  // The odometry model keeps its heading: the odometry's own is continuous, and waiting
+  // for a new fit would leave the wheels out for as long as that takes (minutes in a tight
+  // labyrinth). Its variance grows by the engagement's bound: the position was wrong, the
+  // heading may be too.
+  const bool keep_heading = odometry_active_ && params_.motion_model == MotionModel::kOdometry;
+  const double yaw = odometry_ekf_.state()[2];
+  const double yaw_variance = odometry_ekf_.covariance()(2, 2) + kEngageHeadingStddev * kEngageHeadingStddev;
   initialised_ = false;
   if (tryInitialise())
   {
     ++counters_.recovery_resets;
     out_.reset_by_recovery = true;
+    if (keep_heading)
+      engageOdometry(yaw, yaw_variance, last_odom_);
   }
   else
     initialised_ = true;  // too few recent anchors for a fix: keep tracking
@@ -516,6 +774,7 @@ bool NoveltyPipeline::tryInitialise()
   P.topLeftCorner<2, 2>() = fix.covariance * scale;
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
   ekf_.reset(Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0), P);
+  odometry_active_ = false;  // the fix has no heading: the odometry model engages once it is known
   restartInnovationHistory();
   initialised_ = true;
   ++counters_.initialisations;
@@ -533,7 +792,7 @@ void NoveltyPipeline::computeNovelty()
     // the anchors that did report.
     for (std::size_t a = 0; a < anchors_.size(); ++a)
       ae_input_[a] = range_of_anchor_[a] >= 0 ? out_.ranges[static_cast<std::size_t>(range_of_anchor_[a])].range
-                                              : ekf_.predictedRange(anchors_[a].position);
+                                              : predictedRange(anchors_[a].position);
     model_->run(ae_input_.data(), ae_reconstruction_.data(), ae_scores_.data());
   }
   const std::vector<double>& mapped = novelty ? shareScores() : ae_scores_;
@@ -576,7 +835,7 @@ const std::vector<double>& NoveltyPipeline::shareScores()
   // predicted position: P_ij = [i == j] - h_i^T (H^T H)^-1 h_j, h_i the unit direction
   // (in the plane) from anchor i to the tag.
   const std::size_t n = anchors_.size();
-  const Eigen::Vector4d x = ekf_.state();
+  const Eigen::Vector2d x = predictedTagPosition();
   Eigen::Matrix2d info = Eigen::Matrix2d::Zero();
   for (std::size_t a = 0; a < n; ++a)
   {
@@ -655,7 +914,10 @@ void NoveltyPipeline::updateFilter()
     const std::size_t a = anchor_of_range_[i];
     double weight = 1.0;
     double* memory = nominal > 0.0 ? excessMemory(a, out_.stamp, weight) : nullptr;
-    const RangeUpdate u = ekf_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight);
+    const RangeUpdate u =
+        odometry_active_
+            ? odometry_ekf_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight)
+            : ekf_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight);
     any = true;
     r.nis = u.nis;
     r.innovation = u.innovation;
@@ -665,7 +927,9 @@ void NoveltyPipeline::updateFilter()
     if (!u.applied)
       r.rejection = RangeRejection::kGated;
   }
-  if (!any)
+  if (!any && odometry_active_)
+    odometry_ekf_.predictOnly();
+  else if (!any)
     ekf_.predictOnly();
 }
 

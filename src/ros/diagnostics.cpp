@@ -110,7 +110,21 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   divergences_reported_ = c.divergence_resets;
   if (!frames.problem.empty())
     stat.mergeSummary(DiagnosticStatus::WARN, frames.problem);
+  const bool odometry_model = pipeline_.params().motion_model == MotionModel::kOdometry;
+  if (odometry_model && pipeline_.initialised() && frames.odometry_missing)
+    stat.mergeSummary(DiagnosticStatus::WARN, "no odometry: predicting with constant velocity");
+  else if (odometry_model && pipeline_.initialised() && c.odometry_engagements == 0)
+    stat.mergeSummary(DiagnosticStatus::WARN, "odometry model waiting for the heading (constant velocity until then)");
   stat.add("initialised", pipeline_.initialised());
+  stat.add("motion model", toString(pipeline_.params().motion_model));
+  stat.add("motion (last estimate)", toString(frames.motion));
+  if (odometry_model)
+  {
+    stat.add("odometry epochs", c.odometry_epochs);
+    stat.add("odometry engagements (heading fixed)", c.odometry_engagements);
+    stat.add("epochs without odometry", c.odometry_missing);
+    stat.add("fallbacks to constant velocity", c.odometry_fallbacks);
+  }
   stat.add("mode", toString(pipeline_.params().mode));
   stat.add("model loaded", pipeline_.hasModel());
   stat.add("model", config_.model.empty() ? "(none)" : config_.model);

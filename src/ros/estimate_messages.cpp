@@ -33,6 +33,9 @@ nav_msgs::Odometry odometryMessage(const std_msgs::Header& header, const std::st
   setPlanar(odom.pose.covariance, base.covariance.topLeftCorner<2, 2>());
   if (base.heading_known)
   {
+    // The heading (BaseFrameEstimator's fit, or the odometry filter's own) and its variance.
+    odom.pose.pose.orientation = tf2::toMsg(tf2::Quaternion(tf2::Vector3(0, 0, 1), base.yaw));
+    odom.pose.covariance[35] = base.yaw_variance;
     const double c = std::cos(base.yaw), s = std::sin(base.yaw);
     Eigen::Matrix2d world_to_base;
     world_to_base << c, s, -s, c;

@@ -51,10 +51,13 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   else
     ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
   initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
-  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, tf %s -> %s", config_.anchors.size(),
-           toString(pipeline_->params().mode), pipeline_->hasModel() ? config_.model.c_str() : "(none)",
-           ranges_sub_.getTopic().c_str(), config_.world_frame.c_str(),
-           (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
+  if (usesOdometryTopic())
+    odom_sub_ = nh_.subscribe("odom", 1000, &NoveltyEkfRos::onOdometry, this, ros::TransportHints().tcpNoDelay());
+  ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, motion model %s%s, tf %s -> %s",
+           config_.anchors.size(), toString(pipeline_->params().mode),
+           pipeline_->hasModel() ? config_.model.c_str() : "(none)", ranges_sub_.getTopic().c_str(),
+           toString(config_.params.motion_model), usesOdometryTopic() ? (" on " + odom_sub_.getTopic()).c_str() : "",
+           config_.world_frame.c_str(), (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
 }
 
 void NoveltyEkfRos::readConfiguration()
@@ -62,7 +65,6 @@ void NoveltyEkfRos::readConfiguration()
   try
   {
     config_ = readParameters(pnh_);
-    base_ = std::make_unique<BaseFrameEstimator>(config_.base);
   }
   catch (const ConfigError& e)
   {
@@ -171,7 +173,45 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     ranges_[i].range = msg->ranges[i].range;
   }
   resolveTagOffset(msg->header.frame_id);
-  processRanges(msg->header);
+  if (usesOdometryTopic())
+  {
+    waiting_.push_back({msg->header, ranges_, ros::WallTime::now()});
+    processWaitingRanges();
+  }
+  else
+    processRanges(msg->header);
+}
+
+void NoveltyEkfRos::onOdometry(const nav_msgs::Odometry::ConstPtr& msg)
+{
+  std::lock_guard<std::mutex> lock(mutex_);
+  const double stamp = msg->header.stamp.toSec();
+  if (stamp < odom_track_.lastStamp())
+    odom_track_.clear();  // a looping bag or a restarted robot: its odometry starts over
+  odom_track_.add(stamp, Pose2D{msg->pose.pose.position.x, msg->pose.pose.position.y,
+                                tf2::getYaw(msg->pose.pose.orientation)});
+  processWaitingRanges();
+}
+
+void NoveltyEkfRos::processWaitingRanges()
+{
+  // In stamp order: a message waits for the odometry past its stamp (interpolated there),
+  // or until odom_max_age has passed (the latest odometry, or none: counted, and the
+  // filter predicts with constant velocity).
+  const ros::WallTime now = ros::WallTime::now();
+  while (!waiting_.empty())
+  {
+    WaitingRanges& w = waiting_.front();
+    if (odom_track_.lastStamp() < w.header.stamp.toSec() && (now - w.arrived).toSec() <= config_.node.odom_max_age)
+      return;
+    ranges_.swap(w.ranges);
+    const std_msgs::Header header = w.header;
+    waiting_.pop_front();
+    processRanges(header);
+  }
+  // Keep what interpolation at the next stamps can need.
+  if (!odom_track_.empty())
+    odom_track_.dropBefore(odom_track_.lastStamp() - std::max(2.0 * config_.node.odom_max_age, 1.0));
 }
 
 void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
@@ -191,23 +231,34 @@ void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
   }
   std_msgs::Header header = msg->header;
   header.frame_id.clear();  // the anchor's frame, not the tag's
-  processRanges(header);
+  if (usesOdometryTopic())
+  {
+    waiting_.push_back({header, ranges_, ros::WallTime::now()});
+    processWaitingRanges();
+  }
+  else
+    processRanges(header);
 }
 
 void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
 {
   const ros::WallTime start = ros::WallTime::now();
-  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_);
+  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_, odometryAt(header.stamp));
   if (out.reset_by_time_jump)
   {
     // A looping bag or a restarted clock: forget tf history from the "future" too.
     ROS_WARN("uwb_novelty_ekf: time jumped back by more than %.1f s: filter reset", pipeline_->params().time_jump_reset);
     tf_buffer_.clear();
     trail_.clear();
-    base_->reset();
   }
-  if (out.reset_by_divergence)
-    base_->reset();  // the path it fitted the heading on was the diverged one
+  frames_.motion = out.motion;
+  const std::uint64_t missing = pipeline_->counters().odometry_missing;
+  if (missing > odometry_missing_seen_)
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: no odometry on %s for the ranges' stamp: predicting with constant "
+                      "velocity (%llu epochs so far)", odom_sub_.getTopic().c_str(),
+                      static_cast<unsigned long long>(missing));
+  frames_.odometry_missing = missing > odometry_missing_seen_;
+  odometry_missing_seen_ = missing;
   statistics_->recordMessage(out, start, header.stamp);
   publish(header, out);
   statistics_->recordCallback(start);
@@ -216,6 +267,8 @@ void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
 void NoveltyEkfRos::onSilenceTimer()
 {
   std::lock_guard<std::mutex> lock(mutex_);
+  if (usesOdometryTopic())
+    processWaitingRanges();  // those whose odometry is late
   if (!statistics_->anyMessage() || statistics_->secondsSinceLastMessage() < config_.node.input_timeout)
     return;
   // Keep publishing the prediction, with its growing covariance, while the ranges are
@@ -225,7 +278,7 @@ void NoveltyEkfRos::onSilenceTimer()
   const double ahead = (now - statistics_->lastRangeStamp()).toSec();
   if (ahead <= 0.0 || ahead > 10.0 * config_.node.input_error_timeout)
     return;
-  const PipelineOutput& out = pipeline_->predictTo(now.toSec());
+  const PipelineOutput& out = pipeline_->predictTo(now.toSec(), odometryAt(now));
   if (out.outcome != MessageOutcome::kUpdated)
     return;
   publishEstimate(now, out);
@@ -267,12 +320,11 @@ void NoveltyEkfRos::resolveTagOffset(const std::string& tag_frame)
   try
   {
     const auto t = tf_buffer_.lookupTransform(config_.base_frame, tag_frame, ros::Time(0));
-    BaseFrameParams p = base_->params();
-    p.tag_offset = Eigen::Vector2d(t.transform.translation.x, t.transform.translation.y);
-    base_ = std::make_unique<BaseFrameEstimator>(p);
+    const Eigen::Vector2d offset(t.transform.translation.x, t.transform.translation.y);
+    pipeline_->setTagOffset(offset);
     tag_offset_resolved_ = true;
     ROS_INFO("uwb_novelty_ekf: tag offset from tf %s -> %s: (%.3f, %.3f) m", config_.base_frame.c_str(),
-             tag_frame.c_str(), p.tag_offset.x(), p.tag_offset.y());
+             tag_frame.c_str(), offset.x(), offset.y());
   }
   catch (const tf2::TransformException& e)
   {
@@ -280,6 +332,26 @@ void NoveltyEkfRos::resolveTagOffset(const std::string& tag_frame)
                       "at the base until it has; set tag_offset (e.g. [0, 0]) to say where it is",
                       tag_frame.c_str(), config_.base_frame.c_str(), e.what());
   }
+}
+
+std::optional<OdometryPose> NoveltyEkfRos::odometryAt(const ros::Time& stamp)
+{
+  if (usesOdometryTopic())
+  {
+    const auto pose = odom_track_.at(stamp.toSec(), config_.node.odom_max_age);
+    if (!pose)
+    {
+      ++frames_.odom_missing;
+      return std::nullopt;
+    }
+    ++(pose->second == stamp.toSec() ? frames_.odom_at_stamp : frames_.odom_latest_used);
+    return OdometryPose{pose->first, pose->second};
+  }
+  if (config_.odom_frame.empty())
+    return std::nullopt;
+  double odom_stamp = stamp.toSec();
+  const std::optional<Pose2D> pose = lookupOdom(stamp, odom_stamp);
+  return pose ? std::optional<OdometryPose>(OdometryPose{*pose, odom_stamp}) : std::nullopt;
 }
 
 std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& odom_stamp)
@@ -331,18 +403,15 @@ std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& 
 
 void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput& out)
 {
-  double odom_stamp = stamp.toSec();
-  std::optional<Pose2D> odom_base;
-  if (!config_.odom_frame.empty())
-    odom_base = lookupOdom(stamp, odom_stamp);
-  const BaseEstimate& base = base_->update(stamp.toSec(), out.state, out.covariance, odom_base, odom_stamp);
+  const BaseEstimate& base = out.base;
   frames_.heading_known = base.heading_known;
   frames_.lever_arm_applied = base.lever_arm_applied;
-  if (!base.heading_known && base_->params().tag_offset.squaredNorm() > 0.0 && !warned_arm_ignored_)
+  const BaseFrameParams& base_params = pipeline_->baseFrameParams();
+  if (!base.heading_known && base_params.tag_offset.squaredNorm() > 0.0 && !warned_arm_ignored_)
   {
     warned_arm_ignored_ = true;
     ROS_WARN("uwb_novelty_ekf: the tag's lever arm is ignored until the heading is known (odometry and about %.1f m "
-             "of path); the estimate is the tag's position until then", base_->params().alignment_min_spread);
+             "of path); the estimate is the tag's position until then", base_params.alignment_min_spread);
   }
 
   std_msgs::Header header;
@@ -392,7 +461,8 @@ void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped
     // state is the tag's, the lever arm ahead of it along that heading.
     const Eigen::Vector2d base(msg->pose.pose.position.x, msg->pose.pose.position.y);
     const double yaw = tf2::getYaw(msg->pose.pose.orientation);
-    const Eigen::Vector2d tag = base + rotate(std::isfinite(yaw) ? yaw : 0.0, base_->params().tag_offset);
+    const Eigen::Vector2d tag =
+        base + rotate(std::isfinite(yaw) ? yaw : 0.0, pipeline_->baseFrameParams().tag_offset);
     pipeline_->resetToPose(msg->header.stamp.toSec(), tag, cov);
     ROS_INFO("uwb_novelty_ekf: reset to (%.2f, %.2f)", base.x(), base.y());
   }

@@ -32,9 +32,11 @@ const char* kAbout =
     "\n"
     "Runs the nodelet's filter over every UwbRanges message of the bag (no real-time\n"
     "playback). OUT.csv: one row per message, after it was processed:\n"
-    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw   (NaN until the filter is initialised;\n"
-    "  resets: initialisations and resets so far, so a jump can be told from a reset;\n"
-    "  yaw: the base's heading in the world frame, NaN while unknown)\n"
+    "  stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw,var_yaw,motion   (NaN until the filter\n"
+    "  is initialised; resets: initialisations and resets so far, so a jump can be told from\n"
+    "  a reset; yaw, var_yaw: the base's heading in the world frame and its variance, NaN\n"
+    "  while unknown; motion: the model that predicted the estimate, constant_velocity or\n"
+    "  odometry (--set motion_model=odometry), none for --least-squares)\n"
     "x, y, vx, vy are the base's, as the nodelet publishes them: when the bag has wheel\n"
     "odometry (nav_msgs/Odometry on --odom-topic; --no-odom ignores it), its heading turns\n"
     "the configuration's tag_offset (the lever arm, e.g. --set tag_offset=[0.3,0]) as in the\n"
@@ -115,7 +117,6 @@ struct Filter
   Config config;
   std::unique_ptr<NoveltyPipeline> pipeline;
   std::unique_ptr<LeastSquaresFix> least_squares;
-  std::unique_ptr<BaseFrameEstimator> base;
 };
 
 Filter makeFilter(const Options& opt)
@@ -149,12 +150,12 @@ Filter makeFilter(const Options& opt)
   if (opt.least_squares)
     f.least_squares = std::make_unique<LeastSquaresFix>(AnchorSet(f.config.anchors), f.config.params);
   f.pipeline = std::make_unique<NoveltyPipeline>(std::move(assembled.pipeline));
-  f.base = std::make_unique<BaseFrameEstimator>(f.config.base);
   return f;
 }
 
-/// The robot's odometry, read first: the nodelet gets it from tf at each range's stamp,
-/// interpolated; so does this tool, from the whole track.
+/// The robot's odometry, read first: the nodelet gets it at each range's stamp,
+/// interpolated (from tf, or with motion_model odometry from the odom topic, waiting up to
+/// odom_max_age for it); so does this tool, from the whole track.
 OdometryTrack readOdometry(rosbag::Bag& bag, const std::string& topic)
 {
   OdometryTrack track;
@@ -170,35 +171,27 @@ OdometryTrack readOdometry(rosbag::Bag& bag, const std::string& topic)
 void writeLeastSquares(std::FILE* out, double stamp, const TrilaterationResult& f)
 {
   if (f.ok)
-    std::fprintf(out, "%.6f,%.6f,%.6f,nan,nan,%.9g,%.9g,%.9g,0,nan\n", stamp, f.position.x(), f.position.y(),
-                 f.covariance(0, 0), f.covariance(0, 1), f.covariance(1, 1));
+    std::fprintf(out, "%.6f,%.6f,%.6f,nan,nan,%.9g,%.9g,%.9g,0,nan,nan,none\n", stamp, f.position.x(),
+                 f.position.y(), f.covariance(0, 0), f.covariance(0, 1), f.covariance(1, 1));
   else
-    std::fprintf(out, "%.6f,nan,nan,nan,nan,nan,nan,nan,0,nan\n", stamp);
+    std::fprintf(out, "%.6f,nan,nan,nan,nan,nan,nan,nan,0,nan,nan,none\n", stamp);
 }
 
-void writeEstimate(std::FILE* out, Filter& f, const OdometryTrack& odometry, double stamp, const PipelineOutput& o)
+void writeEstimate(std::FILE* out, const NoveltyPipeline& pipeline, double stamp, const PipelineOutput& o)
 {
-  const PipelineCounters& c = f.pipeline->counters();
+  const PipelineCounters& c = pipeline.counters();
   const unsigned long long resets =
       c.initialisations + c.time_jump_resets + c.divergence_resets + c.recovery_resets + c.internal_errors;
-  if (o.reset_by_time_jump || o.reset_by_divergence)
-    f.base->reset();  // as the nodelet does
   if (!o.initialised)
   {
-    std::fprintf(out, "%.6f,nan,nan,nan,nan,nan,nan,nan,%llu,nan\n", stamp, resets);
+    std::fprintf(out, "%.6f,nan,nan,nan,nan,nan,nan,nan,%llu,nan,nan,%s\n", stamp, resets, toString(o.motion));
     return;
   }
-  std::optional<Pose2D> odom_base;
-  double odom_stamp = stamp;
-  if (const auto pose = odometry.at(stamp, f.config.node.odom_max_age))
-  {
-    odom_base = pose->first;
-    odom_stamp = pose->second;
-  }
-  const BaseEstimate& b = f.base->update(stamp, o.state, o.covariance, odom_base, odom_stamp);
-  std::fprintf(out, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%llu,%.6f\n", stamp, b.position.x(), b.position.y(),
-               b.velocity.x(), b.velocity.y(), b.covariance(0, 0), b.covariance(0, 1), b.covariance(1, 1), resets,
-               b.heading_known ? b.yaw : std::nan(""));
+  const BaseEstimate& b = o.base;
+  std::fprintf(out, "%.6f,%.6f,%.6f,%.6f,%.6f,%.9g,%.9g,%.9g,%llu,%.6f,%.9g,%s\n", stamp, b.position.x(),
+               b.position.y(), b.velocity.x(), b.velocity.y(), b.covariance(0, 0), b.covariance(0, 1),
+               b.covariance(1, 1), resets, b.heading_known ? b.yaw : std::nan(""),
+               b.heading_known ? b.yaw_variance : std::nan(""), toString(o.motion));
 }
 
 void writeNovelty(std::FILE* out, double stamp, const PipelineOutput& o)
@@ -252,7 +245,7 @@ int main(int argc, char** argv)
   if (!opt.quiet && !odometry.empty())
     std::fprintf(stderr, "replay_bag: heading from %zu odometry messages on %s\n", odometry.size(),
                  opt.odom_topic.c_str());
-  File out(opt.output, "stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw\n");
+  File out(opt.output, "stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw,var_yaw,motion\n");
   std::unique_ptr<File> novelty;
   if (!opt.novelty_output.empty())
     novelty = std::make_unique<File>(opt.novelty_output,
@@ -275,8 +268,11 @@ int main(int argc, char** argv)
       writeLeastSquares(out.f, stamp, filter.least_squares->process(stamp, ranges));
     else
     {
-      const PipelineOutput& o = filter.pipeline->process(stamp, ranges);
-      writeEstimate(out.f, filter, odometry, stamp, o);
+      std::optional<OdometryPose> odom;
+      if (const auto pose = odometry.at(stamp, filter.config.node.odom_max_age))
+        odom = OdometryPose{pose->first, pose->second};
+      const PipelineOutput& o = filter.pipeline->process(stamp, ranges, odom);
+      writeEstimate(out.f, *filter.pipeline, stamp, o);
       if (novelty)
         writeNovelty(novelty->f, stamp, o);
     }

@@ -14,6 +14,14 @@ def read_range_messages(bag_path, topic="/uwb/ranges"):
     return out
 
 
+def has_topic(bag_path, topic):
+    """Whether the bag has messages on `topic`."""
+    import rosbag
+
+    with rosbag.Bag(bag_path) as bag:
+        return bag.get_message_count(topic_filters=[topic]) > 0
+
+
 def read_ground_truth(bag_path, topic="/ground_truth/pose"):
     """N x 3 array (stamp_s, x, y), sorted by stamp; empty (0 x 3) without the topic."""
     import rosbag

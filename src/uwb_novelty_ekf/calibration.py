@@ -13,6 +13,11 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
+- the odometry model's noise (issue #12; only when every bag has /odom and ground truth):
+  the core's four defaults scaled together, by the smallest factor of ODOMETRY_SCALES at
+  which the odometry-driven static filter's estimates on the training runs lie inside their
+  own 95 % ellipse at least ODOMETRY_CONSISTENCY of the time (the robot's wheels, not our
+  lab's, set how much the odometry is trusted; without ground truth the defaults stay);
 - the novelty bias slope, only when the data support it: a fit on bags with NLoS ranges
   and ground truth (--slope-bag), with a positive and plausible slope; otherwise zero
   (no novelty bias: the paper's 0.885 m per unit was fitted in its lab for its
@@ -39,6 +44,9 @@ MAX_INFLATION = 50.0
 MIN_NOVEL_RANGES = 30          # a bias slope needs at least this many ranges above score_saturation
 MAD_TO_SIGMA = 1.4826
 INNOVATION_ITERATIONS = 16
+ODOMETRY_NOISE_KEYS = ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift")
+ODOMETRY_SCALES = tuple(10.0 ** (k / 4.0) for k in range(-4, 8))  # 0.1 .. 56, four per decade
+ODOMETRY_CONSISTENCY = 0.95    # share inside the 95 % ellipse the odometry noise must give on the training runs
 
 
 def robust_sigma(x):
@@ -127,6 +135,38 @@ def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
     tag = np.column_stack([xy, np.full(len(xy), tag_height)])
     dist = np.linalg.norm(tag - anchor_positions[np.maximum(idx, 0)], axis=1)
     return np.where(idx >= 0, rows["range"] - dist, np.nan), idx
+
+
+def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
+    """The odometry noise keys (module docstring), {} when the bags cannot say."""
+    if not all(bag_io.has_topic(b, "/odom") for b in bags):
+        log("odometry noise: not calibrated (not every training bag has /odom): the core's defaults")
+        return {}
+    if not all(len(g) >= 2 for g in gts):
+        log("odometry noise: not calibrated (needs ground truth in every training bag): the core's defaults")
+        return {}
+    defaults = {k: float(evaluation.core_parameters()[k]["default"]) for k in ODOMETRY_NOISE_KEYS}
+    base = {"motion_model": "odometry", "static_variance": "%.8g" % range_calibration["static_variance"],
+            "anchor_bias": _yaml_list(range_calibration["anchor_bias"])}
+    table = []
+    for scale in ODOMETRY_SCALES:
+        overrides = dict(base, **{k: "%.8g" % (scale * v) for k, v in defaults.items()})
+        inside = squared = count = 0.0
+        for i, (b, gt) in enumerate(zip(bags, gts)):
+            est, _, _ = evaluation.run_replay_bag(b, cfg_path, "static", overrides,
+                                                  os.path.join(work, "odometry_%d_%g" % (i, scale)))
+            err = evaluation.errors(evaluation.read_estimates(est), gt)
+            if len(err):
+                inside += evaluation.consistency(err)["inside_95"] * len(err)
+                squared += float(np.sum(err[:, 1] ** 2 + err[:, 2] ** 2))
+                count += len(err)
+        table.append((scale, inside / max(count, 1.0), np.sqrt(squared / max(count, 1.0))))
+    good = [t for t in table if t[1] >= ODOMETRY_CONSISTENCY]
+    scale = min(good)[0] if good else table[-1][0]
+    log("odometry noise (static filter with the odometry model on the training runs): "
+        + ", ".join("x%.2g: %.0f %% inside, %.1f cm" % (s_, 100 * i_, 100 * r_) for s_, i_, r_ in table)
+        + " -> x%.2g of the defaults (the smallest with >= %.0f %% inside)" % (scale, 100 * ODOMETRY_CONSISTENCY))
+    return {k: scale * v for k, v in defaults.items()}
 
 
 def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height, spans,
@@ -258,6 +298,10 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             "held_out_nominal_ranges": int(len(single)),
         },
     }
+    if use_ground_truth:
+        calibration.update(calibrate_odometry_noise(bags, gts, cfg_path, calibration, work, log))
+    else:
+        log("odometry noise: not calibrated (--no-ground-truth): the core's defaults")
     log("calibrated from %s: anchor_bias [%s] m; range sigma [%s] m, correlation inflation x%.1f -> "
         "variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
         % (source.replace("_", " "), ", ".join("%.3f" % v for v in anchor_bias), ", ".join("%.3f" % v for v in sigma),

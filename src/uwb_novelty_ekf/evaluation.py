@@ -28,7 +28,13 @@ METHODS = {
     "novelty_cov": ("novelty_cov", PAPER, "Nov-EKF (paper), covariance only"),
     "novelty_full_paper": ("novelty_full", PAPER, "Nov-EKF (paper)"),
     "novelty_full": ("novelty_full", {}, "Nov-EKF (default: calibrated + robust)"),
+    # Issue #12: the same two filters with the robot's wheel odometry as the motion model
+    # (bags with /odom; without it they are the constant-velocity filters).
+    "static_robust_odometry": ("static", {"motion_model": "odometry"}, "static EKF, calibrated + robust + odometry"),
+    "novelty_full_odometry": ("novelty_full", {"motion_model": "odometry"}, "Nov-EKF + odometry"),
 }
+# Methods that need the bag's odometry; evaluate runs them only on bags that have it.
+ODOMETRY_METHODS = ["static_robust_odometry", "novelty_full_odometry"]
 
 
 def override_default_filter(overrides):

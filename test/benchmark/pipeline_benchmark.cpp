@@ -2,7 +2,8 @@
 // the same model. Run: catkin_make uwb_novelty_ekf_benchmark, then
 //   .ws/devel/lib/uwb_novelty_ekf/uwb_novelty_ekf_benchmark
 // Targets: issue #2, novelty_full median <= 2x the bare forward pass and < 20 us; issue
-// #11, single-threaded: novelty_full <= 1.5x the forward pass and <= 4 us, static <= 1.5 us.
+// #11, single-threaded: novelty_full <= 1.5x the forward pass and <= 4 us, static <= 1.5 us;
+// issue #12: novelty_full with motion_model odometry <= 1.3x novelty_full.
 #include "uwb_novelty_ekf/config_file.h"
 
 #include <benchmark/benchmark.h>
@@ -11,6 +12,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <opencv2/core/utility.hpp>
+#include <optional>
 #include <vector>
 
 namespace
@@ -18,6 +20,8 @@ namespace
 using namespace uwb_novelty_ekf;
 
 const std::string kConfig = std::string(UWB_TEST_DATA_DIR) + "/test_config.yaml";
+
+Eigen::Vector2d figureEight(double t) { return {3.0 + 2.0 * std::sin(0.25 * t), 1.5 + 1.0 * std::sin(0.5 * t)}; }
 
 // A figure-8 at 0.5 m/s inside the anchors with 2 cm range noise, one message per 0.1 s.
 std::vector<std::vector<RangeInput>> makeMessages(const Config& cfg, std::size_t count)
@@ -31,17 +35,33 @@ std::vector<std::vector<RangeInput>> makeMessages(const Config& cfg, std::size_t
   for (std::size_t k = 0; k < count; ++k)
   {
     const double t = 0.1 * static_cast<double>(k);
-    const Eigen::Vector3d tag(3.0 + 2.0 * std::sin(0.25 * t), 1.5 + 1.0 * std::sin(0.5 * t), cfg.params.ekf.tag_height);
+    const Eigen::Vector2d p = figureEight(t);
+    const Eigen::Vector3d tag(p.x(), p.y(), cfg.params.ekf.tag_height);
     for (const Anchor& a : cfg.anchors)
       messages[k].push_back({a.id, (tag - a.position).norm() + 0.1 + noise()});
   }
   return messages;
 }
 
-void runPipeline(benchmark::State& state, FilterMode mode)
+// The robot's odometry along the same figure-8 (facing along its motion), one pose per
+// message: motion_model odometry.
+std::vector<OdometryPose> makeOdometry(std::size_t count)
+{
+  std::vector<OdometryPose> odometry(count);
+  for (std::size_t k = 0; k < count; ++k)
+  {
+    const double t = 0.1 * static_cast<double>(k);
+    const Eigen::Vector2d p = figureEight(t), v = figureEight(t + 1e-3) - figureEight(t - 1e-3);
+    odometry[k] = {{p.x(), p.y(), std::atan2(v.y(), v.x())}, t};
+  }
+  return odometry;
+}
+
+void runPipeline(benchmark::State& state, FilterMode mode, MotionModel motion = MotionModel::kConstantVelocity)
 {
   Config cfg = loadConfigFile(kConfig);
   cfg.params.mode = mode;
+  cfg.params.motion_model = motion;
   // The shipped defaults (the test configuration runs the paper's filter): every key that
   // paper_defaults turns off and no calibration sets (gate, Huber weighting, innovation
   // agreement and its memory, recovery, covariance scaling, smoothed and shared scores),
@@ -52,21 +72,38 @@ void runPipeline(benchmark::State& state, FilterMode mode)
       p.field(cfg.params) = p.defaultValue();
   NoveltyPipeline pipeline = makePipeline(cfg);
   const auto messages = makeMessages(cfg, 1000);
+  auto odometry = makeOdometry(messages.size());
+  const bool with_odometry = motion == MotionModel::kOdometry;
   std::size_t k = 0;
   double stamp = 0.0;
   for (auto _ : state)
   {
-    const PipelineOutput& out = pipeline.process(stamp, messages[k]);
+    // The trajectory restarts every 1000 messages: the odometry then jumps (an odometry
+    // reset to the filter, which falls back and re-engages: 1 message in 1000).
+    std::optional<OdometryPose> odom;
+    if (with_odometry)
+    {
+      odometry[k].stamp = stamp;
+      odom = odometry[k];
+    }
+    const PipelineOutput& out = pipeline.process(stamp, messages[k], odom);
     benchmark::DoNotOptimize(out.state.data());
     stamp += 0.1;
     k = (k + 1) % messages.size();
   }
   if (pipeline.counters().internal_errors != 0 || !pipeline.initialised())
     state.SkipWithError("the pipeline did not track the trajectory");
+  const PipelineCounters& c = pipeline.counters();
+  if (with_odometry)
+    state.counters["odometry_share"] = static_cast<double>(c.odometry_epochs) / static_cast<double>(c.messages);
 }
 
 void BM_PipelineNoveltyFull(benchmark::State& state) { runPipeline(state, FilterMode::kNoveltyFull); }
 void BM_PipelineStatic(benchmark::State& state) { runPipeline(state, FilterMode::kStatic); }
+void BM_PipelineNoveltyFullOdometry(benchmark::State& state)
+{
+  runPipeline(state, FilterMode::kNoveltyFull, MotionModel::kOdometry);
+}
 
 void BM_BareForwardPass(benchmark::State& state)
 {
@@ -85,6 +122,7 @@ void BM_BareForwardPass(benchmark::State& state)
 BENCHMARK(BM_BareForwardPass)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineNoveltyFull)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineStatic)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineNoveltyFullOdometry)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 }  // namespace
 
 int main(int argc, char** argv)

@@ -233,7 +233,49 @@ TEST(BaseFrame, NonFiniteOdometryIsIgnored)
   track.add(1.0, {0.0, 0.0, 0.0});
   track.add(2.0, {nan, 0.0, 0.0});
   track.add(3.0, {2.0, 0.0, 0.0});
-  ASSERT_TRUE(track.at(2.0, 0.1).has_value());
-  EXPECT_DOUBLE_EQ(track.at(2.0, 0.1)->first.x, 1.0);  // interpolated over the good poses
+  ASSERT_TRUE(track.at(2.0, 5.0).has_value());
+  EXPECT_DOUBLE_EQ(track.at(2.0, 5.0)->first.x, 1.0);  // interpolated over the good poses
   EXPECT_EQ(track.size(), 2u);
+}
+
+TEST(OdometryTrack, AGapLongerThanMaxAgeIsMissingOdometryAsItWasLive)
+{
+  OdometryTrack track;
+  for (int i = 0; i <= 10; ++i)
+    track.add(0.02 * i, {0.1 * i, 0.0, 0.0});
+  track.add(5.0, {10.0, 0.0, 0.0});  // odometry resumes after a 4.8 s gap
+  const auto inside = track.at(0.05, 0.2);
+  ASSERT_TRUE(inside.has_value());
+  EXPECT_NEAR(inside->first.x, 0.25, 1e-12);
+  EXPECT_DOUBLE_EQ(inside->second, 0.05);
+  // Just after the gap began: the last pose before it, with its stamp (no interpolation
+  // over the gap, which a live driver could not have done).
+  const auto early = track.at(0.3, 0.2);
+  ASSERT_TRUE(early.has_value());
+  EXPECT_DOUBLE_EQ(early->first.x, 1.0);
+  EXPECT_DOUBLE_EQ(early->second, 0.2);
+  EXPECT_FALSE(track.at(2.0, 0.2).has_value());
+  ASSERT_TRUE(track.at(5.1, 0.2).has_value());
+  // A live driver's memory: the pose before the stamp stays, so interpolation at it does too.
+  track.dropBefore(0.05);
+  EXPECT_EQ(track.size(), 10u);
+  EXPECT_NEAR(track.at(0.05, 0.2)->first.x, 0.25, 1e-12);
+  track.clear();
+  EXPECT_TRUE(track.empty());
+}
+
+TEST(BaseFrame, TheRunningFitStaysExactOverALongRun)
+{
+  // 1000 s on the circle: 500 m of path, some 5000 samples added and 4700 removed from a
+  // 30 m window (the running sums are rebuilt every 1000 changes). Exact data: the fitted
+  // rotation is the odom frame's to rounding, its variance the floor's.
+  BaseFrameEstimator e(armParams());
+  driveExactly(e, 1000.0);
+  const auto heading = e.odomHeading();
+  ASSERT_TRUE(heading.has_value());
+  EXPECT_NEAR(wrapAngle(heading->first - kOdomYaw), 0.0, 1e-9);
+  // The 1e-4 m^2 floor x10 (correlated samples) over the window's spread: ~300 samples
+  // about 2 m from their centroid, 1e-3 / 1200.
+  EXPECT_GT(heading->second, 0.5e-6);
+  EXPECT_LT(heading->second, 1.5e-6);
 }

@@ -357,11 +357,18 @@ std::string writeTemp(const std::string& name, const std::string& text)
 }
 }  // namespace
 
-TEST(ConfigFile, MotionModelAcceptsOnlyTheConstantVelocityModelSoFar)
+TEST(ConfigFile, MotionModelIsConstantVelocityByDefaultOrOdometry)
 {
-  EXPECT_NO_THROW(parseConfig(kAnchors + "motion_model: constant_velocity\n", "cfg.yaml", "/base"));
-  const std::string e = errorOf(kAnchors + "motion_model: odometry\n");
-  EXPECT_NE(e.find("motion_model: 'odometry' is not available"), std::string::npos) << e;
+  EXPECT_EQ(parseConfig(kAnchors, "cfg.yaml", "/base").params.motion_model, MotionModel::kConstantVelocity);
+  EXPECT_EQ(parseConfig(kAnchors + "motion_model: odometry\n", "cfg.yaml", "/base").params.motion_model,
+            MotionModel::kOdometry);
+  Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  applyConfigOverride(c, "motion_model", "odometry");  // replay_bag --set motion_model=odometry
+  EXPECT_EQ(c.params.motion_model, MotionModel::kOdometry);
+  const std::string e = errorOf(kAnchors + "motion_model: wheels\n");
+  EXPECT_NE(e.find("motion_model: 'wheels' is not one of constant_velocity, odometry"), std::string::npos) << e;
+  const std::string n = errorOf(kAnchors + "odometry_noise_along: -1\n");
+  EXPECT_NE(n.find("odometry_noise_along"), std::string::npos) << n;
 }
 
 TEST(ConfigFile, PaperDefaultsRestoreThePapersConstantsForKeysNotSet)

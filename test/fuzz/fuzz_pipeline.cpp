@@ -13,6 +13,7 @@
 #include <cstdlib>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -55,7 +56,9 @@ double fuzzedDouble(FuzzedDataProvider& in)
 
 void checkFinite(const PipelineOutput& out)
 {
-  if (!out.state.allFinite() || !out.covariance.allFinite())
+  const bool base_finite = !out.initialised || (out.base.position.allFinite() && out.base.covariance.allFinite() &&
+                                                std::isfinite(out.base.yaw) && std::isfinite(out.base.yaw_variance));
+  if (!out.state.allFinite() || !out.covariance.allFinite() || !base_finite)
   {
     std::fprintf(stderr, "non-finite output: outcome %s initialised %d stamp %g\nstate %g %g %g %g\nP diag %g %g %g %g\n",
                  toString(out.outcome), out.initialised, out.stamp, out.state[0], out.state[1], out.state[2],
@@ -74,9 +77,22 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   static const char* ids[] = {"A0", "A1", "A2", "A3", "A4", "A5", "", "A9", "a0"};
   std::vector<RangeInput> msg;
   double stamp = 1000.0;
+  Pose2D odom_pose;  // the robot's odometry: mostly smooth, sometimes anything
+  // The robot's odometry for a message (issue #12): none, a smooth step, or fuzzed values.
+  const auto odometry = [&](double at) -> std::optional<OdometryPose> {
+    const int kind = in.ConsumeIntegralInRange(0, 3);
+    if (kind == 0)
+      return std::nullopt;
+    if (kind == 3)
+      return OdometryPose{{fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in)}, fuzzedDouble(in)};
+    odom_pose.x += in.ConsumeFloatingPointInRange(-0.3, 0.3);
+    odom_pose.y += in.ConsumeFloatingPointInRange(-0.3, 0.3);
+    odom_pose.yaw += in.ConsumeFloatingPointInRange(-0.5, 0.5);
+    return OdometryPose{odom_pose, at - (kind == 2 ? in.ConsumeFloatingPointInRange(0.0, 0.5) : 0.0)};
+  };
   while (in.remaining_bytes() > 0)
   {
-    const int op = in.ConsumeIntegralInRange(0, 12);
+    const int op = in.ConsumeIntegralInRange(0, 14);
     if (op <= 8)
     {
       stamp = in.ConsumeBool() ? stamp + in.ConsumeFloatingPointInRange(-2.0, 2.0) : fuzzedDouble(in);
@@ -87,12 +103,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                                        : in.ConsumeRandomLengthString(12);
         r.range = in.ConsumeBool() ? in.ConsumeFloatingPointInRange(0.0, 12.0) : fuzzedDouble(in);
       }
-      checkFinite(p.process(stamp, msg));
+      checkFinite(p.process(stamp, msg, odometry(stamp)));
     }
     else if (op == 9)
     {
       PipelineParams q = defaults();
       q.mode = static_cast<FilterMode>(in.ConsumeIntegralInRange(0, 2));
+      q.motion_model = static_cast<MotionModel>(in.ConsumeIntegralInRange(0, 1));
       for (const ScalarParameter& s : scalarParameters())  // every scalar parameter, from the one table
         if (in.ConsumeBool())
           s.field(q) = fuzzedDouble(in);
@@ -113,6 +130,21 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         Eigen::Matrix2d cov;
         cov << fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in);
         p.resetToPose(fuzzedDouble(in), {fuzzedDouble(in), fuzzedDouble(in)}, cov);
+      }
+      catch (const ConfigError&)
+      {
+      }
+    }
+    else if (op == 11)
+    {
+      const double at = in.ConsumeBool() ? stamp + in.ConsumeFloatingPointInRange(0.0, 3.0) : fuzzedDouble(in);
+      checkFinite(p.predictTo(at, odometry(at)));
+    }
+    else if (op == 12)
+    {
+      try
+      {
+        p.setTagOffset({fuzzedDouble(in), fuzzedDouble(in)});
       }
       catch (const ConfigError&)
       {

@@ -153,3 +153,38 @@ def test_correlation_inflation_is_one_for_white_residuals_and_large_for_correlat
     assert calibration.correlation_inflation(t, white) == pytest.approx(1.0, abs=0.6)
     slow = np.repeat(rng.normal(0, 0.05, 60), 10)  # constant within each second
     assert calibration.correlation_inflation(t, slow) > 5.0
+
+
+def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_model, tmp_path):
+    """Issue #12: with /odom and ground truth in the training bag, the trainer scales the
+    core's four odometry-noise defaults by one factor, the smallest at which the
+    odometry-driven filter's estimates on that run lie inside their 95 % ellipse at least
+    95 % of the time; replaying the run with the model's sidecar (which applies it) holds
+    that. Without /odom (tiny_model's bag) the defaults stay."""
+    from uwb_novelty_ekf import bag_io, calibration, evaluation, simulator
+
+    _, result, _, _ = tiny_model
+    assert not any(k in result["calibration"] for k in calibration.ODOMETRY_NOISE_KEYS)
+    s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "train_random_2.yaml"))
+    s["trajectory"]["duration"] = 40.0
+    gt, epochs = simulator.simulate(s)
+    bag = str(tmp_path / "nominal_odometry.bag")
+    simulator.write_bag(bag, gt, epochs, odometry=simulator.simulate_odometry(gt, s["lab"], seed=4))
+    ids = [a["id"] for a in s["lab"]["anchors"]]
+    pos = np.array([a["position"] for a in s["lab"]["anchors"]], float)
+    model = str(tmp_path / "odo.onnx")
+    r = training.train([bag], ids, pos, s["lab"]["tag_height"], model, epochs=2, log=lambda *_: None)
+    cal = r["calibration"]
+    defaults = evaluation.core_parameters()
+    scales = [cal[k] / defaults[k]["default"] for k in calibration.ODOMETRY_NOISE_KEYS]
+    assert np.allclose(scales, scales[0]) and min(abs(scales[0] / f - 1) for f in calibration.ODOMETRY_SCALES) < 1e-9
+    config = tmp_path / "site.yaml"
+    config.write_text(yaml.safe_dump({"world_frame": "map", "tag_height": s["lab"]["tag_height"], "model": model,
+                                      "anchors": [{"id": a["id"], "position": a["position"]}
+                                                  for a in s["lab"]["anchors"]]}))
+    est, _, _ = evaluation.run_replay_bag(bag, str(config), "static", {"motion_model": "odometry"},
+                                          str(tmp_path / "replay"))
+    rows = evaluation.read_estimates(est)
+    assert np.isfinite(rows["yaw"]).mean() > 0.5  # the odometry model drove most of the run
+    err = evaluation.errors(rows, bag_io.read_ground_truth(bag))
+    assert evaluation.consistency(err)["inside_95"] >= calibration.ODOMETRY_CONSISTENCY

@@ -174,10 +174,16 @@ TEST(EstimateMessages, TwistInTheBaseFrameAndTheTransformByFrames)
   EXPECT_NEAR(o.twist.twist.linear.y, 0.0, 1e-12);
   EXPECT_DOUBLE_EQ(o.twist.twist.angular.z, 0.1);
   EXPECT_NEAR(o.twist.covariance[7], 0.04, 1e-12) << "world vx is the base's sideways axis";
-  EXPECT_DOUBLE_EQ(o.pose.covariance[35], kUnobservedVariance);  // yaw stays unobserved
-  EXPECT_DOUBLE_EQ(o.pose.pose.orientation.w, 1.0);
+  // Issue #12: the heading and its variance (before, yaw stayed unobserved).
+  base.yaw_variance = 0.003;
+  const nav_msgs::Odometry with_heading = odometryMessage(h, "base_link", base);
+  EXPECT_NEAR(with_heading.pose.pose.orientation.z, std::sin(M_PI / 4), 1e-12);
+  EXPECT_NEAR(with_heading.pose.pose.orientation.w, std::cos(M_PI / 4), 1e-12);
+  EXPECT_DOUBLE_EQ(with_heading.pose.covariance[35], 0.003);
   base.heading_known = false;
   const nav_msgs::Odometry u = odometryMessage(h, "base_link", base);
+  EXPECT_DOUBLE_EQ(u.pose.covariance[35], kUnobservedVariance);  // no heading: yaw unobserved
+  EXPECT_DOUBLE_EQ(u.pose.pose.orientation.w, 1.0);
   EXPECT_DOUBLE_EQ(u.twist.twist.linear.y, 0.0);
   EXPECT_DOUBLE_EQ(u.twist.covariance[0], kUnobservedVariance);
   EXPECT_DOUBLE_EQ(worldVelocityMessage(h, base).twist.twist.linear.y, 0.5);

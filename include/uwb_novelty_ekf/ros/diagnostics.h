@@ -21,6 +21,8 @@ struct FrameStatus
   std::string problem;  ///< why odom -> base was not usable ("" = fine): WARN
   std::uint64_t odom_at_stamp = 0, odom_latest_used = 0, odom_missing = 0;
   bool heading_known = false, lever_arm_applied = false;
+  MotionModel motion = MotionModel::kConstantVelocity;  ///< the model that predicted the last estimate
+  bool odometry_missing = false;  ///< motion_model odometry: the last message had no odometry
 };
 
 /// Not thread-safe: the ROS layer calls it under the lock it holds for the pipeline.

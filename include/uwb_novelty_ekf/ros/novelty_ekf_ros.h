@@ -12,6 +12,7 @@
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <dynamic_reconfigure/server.h>
 #include <geometry_msgs/PoseWithCovarianceStamped.h>
+#include <nav_msgs/Odometry.h>
 #include <ros/ros.h>
 #include <sensor_msgs/Range.h>
 #include <tf2_ros/buffer.h>
@@ -33,9 +34,15 @@ namespace uwb_novelty_ekf
 ///
 /// Frames (REP-105): the filter estimates the tag in world_frame; with odom_frame (the
 /// default, "odom") the robot's own odom -> base_frame at the ranges' stamp gives the
-/// heading (BaseFrameEstimator), the lever arm is taken off, and the tf published is
-/// world -> odom. With odom_frame empty (a robot without odometry): world -> base, no
-/// heading, the lever arm ignored.
+/// heading (the pipeline's BaseFrameEstimator), the lever arm is taken off, and the tf
+/// published is world -> odom. With odom_frame empty (a robot without odometry): world ->
+/// base, no heading, the lever arm ignored.
+///
+/// With motion_model odometry the robot's odometry comes from the `odom` topic instead
+/// (nav_msgs/Odometry, its pose: odom -> base): each range message waits (at most
+/// odom_max_age) for the odometry that covers its stamp and is processed in stamp order
+/// with the odometry interpolated there, as replay_bag does from a bag, so that both give
+/// the same estimates.
 class NoveltyEkfRos
 {
 public:
@@ -53,6 +60,11 @@ private:
   void processRanges(const std_msgs::Header& header);      // ranges_ filled by the callback
   void resolveTagOffset(const std::string& tag_frame);     // from tf, when tag_offset is not set
   std::optional<Pose2D> lookupOdom(const ros::Time& stamp, double& odom_stamp);
+  /// The robot's odometry at `stamp`: from tf (constant-velocity model) or the odom topic.
+  std::optional<OdometryPose> odometryAt(const ros::Time& stamp);
+  void onOdometry(const nav_msgs::Odometry::ConstPtr& msg);  // motion_model odometry
+  /// Processes the waiting range messages whose odometry has arrived or waited long enough.
+  void processWaitingRanges();
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
   void onSilenceTimer();
@@ -65,10 +77,9 @@ private:
   Config config_;
   std::string model_error_;  // why the configured model is not in use ("" = fine)
   std::unique_ptr<NoveltyPipeline> pipeline_;
-  std::unique_ptr<BaseFrameEstimator> base_;  // tag -> base: heading, lever arm, world -> odom
   mutable std::mutex mutex_;  // pipeline, statistics, reconfiguration
 
-  ros::Subscriber ranges_sub_, initial_pose_sub_;
+  ros::Subscriber ranges_sub_, initial_pose_sub_, odom_sub_;
   ros::Publisher odom_pub_, pose_pub_, velocity_pub_, novelty_pub_, markers_pub_;
   tf2_ros::Buffer tf_buffer_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
@@ -83,6 +94,18 @@ private:
   FrameStatus frames_;                           // the frames of the last estimate
   std::deque<geometry_msgs::Point> trail_;
   std::vector<RangeInput> ranges_;  // per-message scratch, reused
+  // motion_model odometry: the odom topic's poses (the last seconds), and the range
+  // messages waiting for the odometry at their stamp.
+  OdometryTrack odom_track_;
+  struct WaitingRanges
+  {
+    std_msgs::Header header;
+    std::vector<RangeInput> ranges;
+    ros::WallTime arrived;
+  };
+  std::deque<WaitingRanges> waiting_;
+  std::uint64_t odometry_missing_seen_ = 0;  // PipelineCounters::odometry_missing at the last message
+  bool usesOdometryTopic() const { return config_.params.motion_model == MotionModel::kOdometry; }
   ros::WallTime last_markers_wall_;
   bool tag_offset_resolved_ = false;  // given by tag_offset, found in tf, or not needed
   ros::WallTime last_tag_lookup_wall_;
