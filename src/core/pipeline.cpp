@@ -432,9 +432,10 @@ void NoveltyPipeline::beginEpoch(double stamp, const std::optional<OdometryPose>
 
 void NoveltyPipeline::engageOdometry(double yaw, double yaw_variance, const OdometryPose& odom)
 {
-  // The base at the odometry's instant (the estimate is the ranges'), its heading from the
-  // fit; the covariance is the filter's own (unscaled) with the heading's share, the
-  // base's position correlated with its heading through the lever arm.
+  // The base at the odometry's instant (the estimate is the ranges'), with the heading of
+  // the fit (or the one kept through a recovery); the covariance is the filter's own
+  // (unscaled) with the heading's share, the base's position correlated with its heading
+  // through the lever arm.
   const Eigen::Vector2d arm = rotate(yaw, heading_fit_.params().tag_offset);
   const Eigen::Vector2d d_base(arm.y(), -arm.x());  // d base / d yaw
   const Eigen::Vector4d tag = ekf_.state();

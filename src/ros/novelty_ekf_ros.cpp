@@ -53,11 +53,12 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
   if (usesOdometryTopic())
     odom_sub_ = nh_.subscribe("odom", 1000, &NoveltyEkfRos::onOdometry, this, ros::TransportHints().tcpNoDelay());
+  const std::string odometry_input = usesOdometryTopic() ? " on " + odom_sub_.getTopic() : "";
   ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, motion model %s%s, tf %s -> %s",
            config_.anchors.size(), toString(pipeline_->params().mode),
            pipeline_->hasModel() ? config_.model.c_str() : "(none)", ranges_sub_.getTopic().c_str(),
-           toString(config_.params.motion_model), usesOdometryTopic() ? (" on " + odom_sub_.getTopic()).c_str() : "",
-           config_.world_frame.c_str(), (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
+           toString(config_.params.motion_model), odometry_input.c_str(), config_.world_frame.c_str(),
+           (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
 }
 
 void NoveltyEkfRos::readConfiguration()
