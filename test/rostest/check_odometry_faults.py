@@ -39,7 +39,7 @@ class OdometryFaults(unittest.TestCase):
         cls.odometry_on, cls.estimates, cls.status = True, [], None
         cls.rng = np.random.default_rng(7)
         cls.ranges_pub = rospy.Publisher("/odo/uwb/ranges", UwbRanges, queue_size=100)
-        cls.odom_pub = rospy.Publisher("/odo/odom", Odometry, queue_size=100)
+        cls.odom_pub = rospy.Publisher("/odo/wheel_odom", Odometry, queue_size=100)  # the launch's odom_topic
         rospy.Subscriber("/odo/uwb/odometry", Odometry, lambda m: cls.recorder.store(cls.estimates, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, cls.on_diagnostics)
         cls.t0 = rospy.Time.now()
