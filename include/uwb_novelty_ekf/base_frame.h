@@ -109,7 +109,7 @@ private:
   struct PathSums
   {
     Eigen::Vector2d world_origin = Eigen::Vector2d::Zero(), odom_origin = Eigen::Vector2d::Zero();
-    double n = 0.0, world_sq = 0.0, odom_sq = 0.0;  // count, sum |w|^2, sum |o|^2
+    double world_sq = 0.0, odom_sq = 0.0;  // sum |w|^2, sum |o|^2
     Eigen::Vector2d world = Eigen::Vector2d::Zero(), odom = Eigen::Vector2d::Zero();
     Eigen::Matrix2d odom_world = Eigen::Matrix2d::Zero();  // sum o w^T
     int changes = 0;

@@ -213,6 +213,8 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
   if (!samples_.empty() && step < kSampleSpacing)
     return;
   const double path = samples_.empty() ? 0.0 : samples_.back().path + step;
+  if (samples_.empty())
+    sums_ = PathSums{world, odom};  // the origin of the sums: the window's first sample
   samples_.push_back({path, world, odom});
   sums_.add(samples_.back(), 1.0);
   while (path - samples_.front().path > params_.alignment_path_length)
@@ -227,13 +229,7 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
 
 void BaseFrameEstimator::PathSums::add(const Sample& s, double sign)
 {
-  if (n == 0.0 && sign > 0.0)
-  {
-    world_origin = s.world;
-    odom_origin = s.odom;
-  }
   const Eigen::Vector2d w = s.world - world_origin, o = s.odom - odom_origin;
-  n += sign;
   world += sign * w;
   odom += sign * o;
   world_sq += sign * w.squaredNorm();
@@ -244,7 +240,7 @@ void BaseFrameEstimator::PathSums::add(const Sample& s, double sign)
 
 void BaseFrameEstimator::PathSums::rebuild(const std::deque<Sample>& samples)
 {
-  *this = PathSums{};
+  *this = PathSums{samples.front().world, samples.front().odom};
   for (const Sample& s : samples)
     add(s, 1.0);
   changes = 0;
@@ -283,7 +279,7 @@ void BaseFrameEstimator::fit()
   fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
   has_fit_ = true;
   const double slack = fit_trusted_ ? kTrustHysteresis : 1.0;
-  const double spread = std::sqrt(spread2 / static_cast<double>(n));
+  const double spread = std::sqrt(spread2 / n);
   fit_spread_ = spread >= params_.alignment_min_spread;
   fit_trusted_ = spread * slack >= params_.alignment_min_spread &&
                  std::sqrt(fit_variance_) <= params_.alignment_max_stddev * slack;

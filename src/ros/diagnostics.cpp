@@ -33,9 +33,13 @@ void addFrames(diagnostic_updater::DiagnosticStatusWrapper& stat, const Config& 
   stat.add("tf", config.world_frame + " -> " + (config.odom_frame.empty() ? config.base_frame : config.odom_frame));
   stat.add("heading known (from odometry)", f.heading_known);
   stat.add("lever arm applied", f.lever_arm_applied);
-  stat.add("odom transform at the ranges' stamp", f.odom_at_stamp);
-  stat.add("odom transform: latest used (within odom_max_age)", f.odom_latest_used);
-  stat.add("odom transform missing (tf not published)", f.odom_missing);
+  // The odometry comes from tf odom -> base, or with motion_model odometry from the odom topic.
+  const std::string source =
+      config.params.motion_model == MotionModel::kOdometry ? "odometry (odom topic)" : "odom transform";
+  stat.add(source + " at the ranges' stamp", f.odom_at_stamp);
+  stat.add(source + ": latest used (within odom_max_age)", f.odom_latest_used);
+  stat.add(source + (config.params.motion_model == MotionModel::kOdometry ? " missing" : " missing (tf not published)"),
+           f.odom_missing);
 }
 }  // namespace
 

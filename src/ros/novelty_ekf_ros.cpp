@@ -174,13 +174,18 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     ranges_[i].range = msg->ranges[i].range;
   }
   resolveTagOffset(msg->header.frame_id);
-  if (usesOdometryTopic())
+  acceptRanges(msg->header);
+}
+
+void NoveltyEkfRos::acceptRanges(const std_msgs::Header& header)
+{
+  if (!usesOdometryTopic())
   {
-    waiting_.push_back({msg->header, ranges_, ros::WallTime::now()});
-    processWaitingRanges();
+    processRanges(header);
+    return;
   }
-  else
-    processRanges(msg->header);
+  waiting_.push_back({header, ranges_, ros::WallTime::now()});
+  processWaitingRanges();
 }
 
 void NoveltyEkfRos::onOdometry(const nav_msgs::Odometry::ConstPtr& msg)
@@ -232,13 +237,7 @@ void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
   }
   std_msgs::Header header = msg->header;
   header.frame_id.clear();  // the anchor's frame, not the tag's
-  if (usesOdometryTopic())
-  {
-    waiting_.push_back({header, ranges_, ros::WallTime::now()});
-    processWaitingRanges();
-  }
-  else
-    processRanges(header);
+  acceptRanges(header);
 }
 
 void NoveltyEkfRos::processRanges(const std_msgs::Header& header)

@@ -57,7 +57,10 @@ private:
 
   void onRanges(const UwbRanges::ConstPtr& msg);
   void onRange(const sensor_msgs::Range::ConstPtr& msg);  // input_type: range
-  void processRanges(const std_msgs::Header& header);      // ranges_ filled by the callback
+  /// ranges_ filled by the callback: processed now, or with motion_model odometry queued
+  /// for the odometry at their stamp (processWaitingRanges).
+  void acceptRanges(const std_msgs::Header& header);
+  void processRanges(const std_msgs::Header& header);
   void resolveTagOffset(const std::string& tag_frame);     // from tf, when tag_offset is not set
   std::optional<Pose2D> lookupOdom(const ros::Time& stamp, double& odom_stamp);
   /// The robot's odometry at `stamp`: from tf (constant-velocity model) or the odom topic.
