@@ -40,19 +40,35 @@ catkin_package(
 # per-message pipeline, configuration file. Links MRPT, Eigen and OpenCV only.
 # ---------------------------------------------------------------------------
 add_library(uwb_novelty_ekf_core
-  src/core/anchors.cpp
-  src/core/autoencoder.cpp
-  src/core/base_frame.cpp
-  src/core/config_file.cpp
-  src/core/least_squares_fix.cpp
-  src/core/mrpt_1x1_instantiation.cpp
-  src/core/novelty_mapping.cpp
-  src/core/odometry_ekf.cpp
-  src/core/pipeline.cpp
-  src/core/range_ekf.cpp
-  src/core/scalar_range_filter.cpp
-  src/core/trilateration.cpp
-  src/core/yaml_values.cpp
+  # configuration: the parameter table and the YAML file reader
+  src/core/configuration/config_file.cpp
+  src/core/configuration/parameters.cpp
+  src/core/configuration/yaml_values.cpp
+  # filters: the MRPT filters and their shared scalar update
+  src/core/filters/mrpt_1x1_instantiation.cpp
+  src/core/filters/odometry_ekf.cpp
+  src/core/filters/range_ekf.cpp
+  src/core/filters/scalar_range_filter.cpp
+  # geometry: anchors, trilateration, least squares, the base frame
+  src/core/geometry/anchors.cpp
+  src/core/geometry/base_frame.cpp
+  src/core/geometry/least_squares_fix.cpp
+  src/core/geometry/trilateration.cpp
+  # novelty: the autoencoder runner and the maps
+  src/core/novelty/autoencoder.cpp
+  src/core/novelty/novelty_mapping.cpp
+  # pipeline: its stages and the class that orders them
+  src/core/pipeline/base_tracker.cpp
+  src/core/pipeline/health.cpp
+  src/core/pipeline/initialiser.cpp
+  src/core/pipeline/motion_models.cpp
+  src/core/pipeline/novelty_scorer.cpp
+  src/core/pipeline/pipeline.cpp
+  src/core/pipeline/pipeline_types.cpp
+  src/core/pipeline/range_intake.cpp
+  src/core/pipeline/range_weighting.cpp
+  src/core/pipeline/running_mean.cpp
+  src/core/pipeline/statistics.cpp
 )
 if(YAML_CPP_INCLUDE_DIR)
   target_include_directories(uwb_novelty_ekf_core SYSTEM PUBLIC ${YAML_CPP_INCLUDE_DIR})
@@ -64,7 +80,7 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node
 # ---------------------------------------------------------------------------
 add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/diagnostics.cpp src/ros/estimate_messages.cpp
-  src/ros/markers.cpp src/ros/parameters.cpp)
+  src/ros/estimate_publisher.cpp src/ros/markers.cpp src/ros/parameters.cpp src/ros/robot_frames.cpp)
 target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
 
@@ -121,7 +137,8 @@ endif()
 if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
-    test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame)
+    test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
+    test_stages_intake test_stages_novelty test_stages_filter)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)

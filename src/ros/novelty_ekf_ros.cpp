@@ -1,35 +1,16 @@
 #include "uwb_novelty_ekf/ros/novelty_ekf_ros.h"
 
-#include "uwb_novelty_ekf/NoveltyScores.h"
 #include "uwb_novelty_ekf/errors.h"
-#include "uwb_novelty_ekf/ros/estimate_messages.h"
-#include "uwb_novelty_ekf/ros/markers.h"
 #include "uwb_novelty_ekf/ros/parameters.h"
 
-#include <Eigen/Eigenvalues>
 #include <opencv2/core/utility.hpp>
-#include <geometry_msgs/TransformStamped.h>
-#include <geometry_msgs/TwistWithCovarianceStamped.h>
-#include <nav_msgs/Odometry.h>
-#include <tf2/LinearMath/Quaternion.h>
-#include <tf2/LinearMath/Transform.h>
 #include <tf2/utils.h>
-#include <tf2_geometry_msgs/tf2_geometry_msgs.h>
-#include <visualization_msgs/MarkerArray.h>
 
-#include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <limits>
 
 namespace uwb_novelty_ekf
 {
-namespace
-{
-constexpr double kMarkerPeriod = 0.05;  // s: markers at most at 20 Hz
-
-}  // namespace
-
 NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   : nh_(nh), pnh_(private_nh),
     // Named after the nodelet, not the process: several nodelets share one manager.
@@ -37,11 +18,7 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
 {
   readConfiguration();
   buildPipeline();
-  odom_pub_ = nh_.advertise<nav_msgs::Odometry>("uwb/odometry", 10);
-  pose_pub_ = nh_.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", 10);
-  velocity_pub_ = nh_.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", 10);
-  novelty_pub_ = nh_.advertise<NoveltyScores>("uwb/novelty", 10);
-  markers_pub_ = nh_.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
+  publisher_ = std::make_unique<EstimatePublisher>(nh_, config_, *pipeline_);
   startReconfigure();
   startDiagnostics();
   silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
@@ -95,8 +72,6 @@ void NoveltyEkfRos::readConfiguration()
     ROS_INFO("uwb_novelty_ekf: OpenCV threads set to %d for the whole process (opencv_threads)",
              config_.node.opencv_threads);
   }
-  // An explicit tag_offset wins; otherwise the ranges' frame is looked up in tf.
-  tag_offset_resolved_ = config_.explicit_keys.count("tag_offset") > 0;
   if (config_.odom_frame.empty() && config_.base.tag_offset.squaredNorm() > 0.0)
     ROS_WARN("uwb_novelty_ekf: tag_offset is ignored without odom_frame: the ranges give no heading to turn it with");
 }
@@ -133,6 +108,7 @@ void NoveltyEkfRos::buildPipeline()
     pnh_.setParam("mode", "static");  // what dynamic_reconfigure starts from
   }
   statistics_ = std::make_unique<NodeDiagnostics>(config_, *pipeline_);
+  robot_frames_ = std::make_unique<RobotFrames>(config_, tf_buffer_);
 }
 
 void NoveltyEkfRos::startReconfigure()
@@ -153,10 +129,15 @@ void NoveltyEkfRos::startReconfigure()
 void NoveltyEkfRos::startDiagnostics()
 {
   diagnostics_.setHardwareID("uwb:" + config_.world_frame);
-  diagnostics_.add("filter", this, &NoveltyEkfRos::diagnoseFilter);
+  diagnostics_.add("filter", [this](diagnostic_updater::DiagnosticStatusWrapper& s) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    statistics_->reportFilter(s, model_error_, frames_);
+  });
   for (std::size_t i = 0; i < config_.anchors.size(); ++i)
-    diagnostics_.add("anchor " + config_.anchors[i].id,
-                     [this, i](diagnostic_updater::DiagnosticStatusWrapper& s) { diagnoseAnchor(i, s); });
+    diagnostics_.add("anchor " + config_.anchors[i].id, [this, i](diagnostic_updater::DiagnosticStatusWrapper& s) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      statistics_->reportAnchor(i, s);
+    });
   // At the updater's period (~diagnostic_period, which diagnostic_updater reads itself).
   // update() would wait a full period after each report and so skip timer ticks that
   // come a little early: force_update() on the timer reports at exactly that period.
@@ -173,7 +154,8 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
     ranges_[i].anchor_id = msg->ranges[i].anchor_id;
     ranges_[i].range = msg->ranges[i].range;
   }
-  resolveTagOffset(msg->header.frame_id);
+  if (const auto offset = robot_frames_->resolveTagOffset(msg->header.frame_id))
+    pipeline_->setTagOffset(*offset);
   acceptRanges(msg->header);
 }
 
@@ -191,11 +173,7 @@ void NoveltyEkfRos::acceptRanges(const std_msgs::Header& header)
 void NoveltyEkfRos::onOdometry(const nav_msgs::Odometry::ConstPtr& msg)
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  const double stamp = msg->header.stamp.toSec();
-  if (stamp < odom_track_.lastStamp())
-    odom_track_.clear();  // a looping bag or a restarted robot: its odometry starts over
-  odom_track_.add(stamp, Pose2D{msg->pose.pose.position.x, msg->pose.pose.position.y,
-                                tf2::getYaw(msg->pose.pose.orientation)});
+  robot_frames_->addOdometry(*msg);
   processWaitingRanges();
 }
 
@@ -208,16 +186,15 @@ void NoveltyEkfRos::processWaitingRanges()
   while (!waiting_.empty())
   {
     WaitingRanges& w = waiting_.front();
-    if (odom_track_.lastStamp() < w.header.stamp.toSec() && (now - w.arrived).toSec() <= config_.node.odom_max_age)
+    if (robot_frames_->lastOdometryStamp() < w.header.stamp.toSec() &&
+        (now - w.arrived).toSec() <= config_.node.odom_max_age)
       return;
     ranges_.swap(w.ranges);
     const std_msgs::Header header = w.header;
     waiting_.pop_front();
     processRanges(header);
   }
-  // Keep what interpolation at the next stamps can need.
-  if (!odom_track_.empty())
-    odom_track_.dropBefore(odom_track_.lastStamp() - std::max(2.0 * config_.node.odom_max_age, 1.0));
+  robot_frames_->dropOldOdometry();
 }
 
 void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
@@ -243,13 +220,13 @@ void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
 void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
 {
   const ros::WallTime start = ros::WallTime::now();
-  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_, odometryAt(header.stamp));
+  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_, robot_frames_->odometryAt(header.stamp, frames_));
   if (out.reset_by_time_jump)
   {
     // A looping bag or a restarted clock: forget tf history from the "future" too.
     ROS_WARN("uwb_novelty_ekf: time jumped back by more than %.1f s: filter reset", pipeline_->params().time_jump_reset);
     tf_buffer_.clear();
-    trail_.clear();
+    publisher_->clearTrail();
   }
   frames_.motion = out.motion;
   const std::uint64_t missing = pipeline_->counters().odometry_missing;
@@ -260,7 +237,7 @@ void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
   frames_.odometry_missing = missing > odometry_missing_seen_;
   odometry_missing_seen_ = missing;
   statistics_->recordMessage(out, start, header.stamp);
-  publish(header, out);
+  publisher_->publish(header, out, frames_);
   statistics_->recordCallback(start);
 }
 
@@ -278,170 +255,10 @@ void NoveltyEkfRos::onSilenceTimer()
   const double ahead = (now - statistics_->lastRangeStamp()).toSec();
   if (ahead <= 0.0 || ahead > 10.0 * config_.node.input_error_timeout)
     return;
-  const PipelineOutput& out = pipeline_->predictTo(now.toSec(), odometryAt(now));
+  const PipelineOutput& out = pipeline_->predictTo(now.toSec(), robot_frames_->odometryAt(now, frames_));
   if (out.outcome != MessageOutcome::kUpdated)
     return;
-  publishEstimate(now, out);
-}
-
-void NoveltyEkfRos::publish(const std_msgs::Header& header, const PipelineOutput& out)
-{
-  NoveltyScores scores;
-  scores.header = header;
-  for (const RangeOutcome& r : out.ranges)
-  {
-    scores.anchor_ids.push_back(r.anchor_id);
-    scores.ranges.push_back(r.range);
-    scores.reconstructed.push_back(r.reconstructed);
-    scores.scores.push_back(r.score);
-    scores.variances.push_back(r.variance);
-    scores.biases.push_back(r.bias);
-    scores.used.push_back(r.used);
-  }
-  novelty_pub_.publish(scores);
-  if (!out.initialised)
-    return;
-  publishEstimate(header.stamp, out);
-}
-
-void NoveltyEkfRos::resolveTagOffset(const std::string& tag_frame)
-{
-  if (tag_offset_resolved_)
-    return;
-  if (tag_frame.empty() || tag_frame == config_.base_frame)
-  {
-    tag_offset_resolved_ = true;  // the ranges are measured at the base
-    return;
-  }
-  const ros::WallTime now = ros::WallTime::now();
-  if ((now - last_tag_lookup_wall_).toSec() < 1.0)  // a missing frame costs an exception: once a second
-    return;
-  last_tag_lookup_wall_ = now;
-  try
-  {
-    const auto t = tf_buffer_.lookupTransform(config_.base_frame, tag_frame, ros::Time(0));
-    const Eigen::Vector2d offset(t.transform.translation.x, t.transform.translation.y);
-    pipeline_->setTagOffset(offset);
-    tag_offset_resolved_ = true;
-    ROS_INFO("uwb_novelty_ekf: tag offset from tf %s -> %s: (%.3f, %.3f) m", config_.base_frame.c_str(),
-             tag_frame.c_str(), offset.x(), offset.y());
-  }
-  catch (const tf2::TransformException& e)
-  {
-    ROS_WARN_THROTTLE(30.0, "uwb_novelty_ekf: the ranges' frame '%s' has no tf from %s (%s): the tag is taken to be "
-                      "at the base until it has; set tag_offset (e.g. [0, 0]) to say where it is",
-                      tag_frame.c_str(), config_.base_frame.c_str(), e.what());
-  }
-}
-
-std::optional<OdometryPose> NoveltyEkfRos::odometryAt(const ros::Time& stamp)
-{
-  if (usesOdometryTopic())
-  {
-    const auto pose = odom_track_.at(stamp.toSec(), config_.node.odom_max_age);
-    if (!pose)
-    {
-      ++frames_.odom_missing;
-      return std::nullopt;
-    }
-    ++(pose->second == stamp.toSec() ? frames_.odom_at_stamp : frames_.odom_latest_used);
-    return OdometryPose{pose->first, pose->second};
-  }
-  if (config_.odom_frame.empty())
-    return std::nullopt;
-  double odom_stamp = stamp.toSec();
-  const std::optional<Pose2D> pose = lookupOdom(stamp, odom_stamp);
-  return pose ? std::optional<OdometryPose>(OdometryPose{*pose, odom_stamp}) : std::nullopt;
-}
-
-std::optional<Pose2D> NoveltyEkfRos::lookupOdom(const ros::Time& stamp, double& odom_stamp)
-{
-  // canTransform() first: a missing transform is then a bool, not an exception per message.
-  const std::string& odom = config_.odom_frame;
-  const std::string& base = config_.base_frame;
-  std::string why;
-  geometry_msgs::TransformStamped t;
-  try
-  {
-    if (tf_buffer_.canTransform(odom, base, stamp, &why))
-    {
-      t = tf_buffer_.lookupTransform(odom, base, stamp);
-      ++frames_.odom_at_stamp;
-    }
-    else if (tf_buffer_.canTransform(odom, base, ros::Time(0), &why))
-    {
-      // Odometry usually lags the ranges by a few ms: the latest one, if recent enough, is
-      // paired with the estimate moved back to its stamp (BaseFrameEstimator).
-      t = tf_buffer_.lookupTransform(odom, base, ros::Time(0));
-      const double age = (stamp - t.header.stamp).toSec();
-      if (std::abs(age) > config_.node.odom_max_age)
-        why = "the latest is " + std::to_string(age) + " s from the ranges' stamp (odom_max_age " +
-              std::to_string(config_.node.odom_max_age) + " s)";
-      else
-      {
-        why.clear();
-        ++frames_.odom_latest_used;
-      }
-    }
-  }
-  catch (const tf2::TransformException& e)
-  {
-    why = e.what();
-  }
-  if (!why.empty() || t.header.frame_id.empty())
-  {
-    ++frames_.odom_missing;
-    frames_.problem = "no " + odom + " -> " + base + " transform at the ranges' stamp (" + why + "): tf not published";
-    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: %s (%llu estimates so far; set odom_frame to \"\" for a robot "
-                      "without odometry)", frames_.problem.c_str(), static_cast<unsigned long long>(frames_.odom_missing));
-    return std::nullopt;
-  }
-  frames_.problem.clear();
-  odom_stamp = t.header.stamp.toSec();
-  return Pose2D{t.transform.translation.x, t.transform.translation.y, tf2::getYaw(t.transform.rotation)};
-}
-
-void NoveltyEkfRos::publishEstimate(const ros::Time& stamp, const PipelineOutput& out)
-{
-  const BaseEstimate& base = out.base;
-  frames_.heading_known = base.heading_known;
-  frames_.lever_arm_applied = base.lever_arm_applied;
-  const BaseFrameParams& base_params = pipeline_->baseFrameParams();
-  if (!base.heading_known && base_params.tag_offset.squaredNorm() > 0.0 && !warned_arm_ignored_)
-  {
-    warned_arm_ignored_ = true;
-    ROS_WARN("uwb_novelty_ekf: the tag's lever arm is ignored until the heading is known (odometry and about %.1f m "
-             "of path); the estimate is the tag's position until then", base_params.alignment_min_spread);
-  }
-
-  std_msgs::Header header;
-  header.stamp = stamp;
-  header.frame_id = config_.world_frame;
-  const nav_msgs::Odometry odom = odometryMessage(header, config_.base_frame, base);
-  odom_pub_.publish(odom);
-  geometry_msgs::PoseWithCovarianceStamped pose;
-  pose.header = header;
-  pose.pose = odom.pose;
-  pose_pub_.publish(pose);
-  velocity_pub_.publish(worldVelocityMessage(header, base));
-
-  if (config_.node.trail_length > 0)
-  {
-    trail_.push_back(point(base.position.x(), base.position.y(), 0.02));
-    while (static_cast<int>(trail_.size()) > config_.node.trail_length)
-      trail_.pop_front();
-  }
-  const ros::WallTime now = ros::WallTime::now();
-  if (markers_pub_.getNumSubscribers() > 0 && (now - last_markers_wall_).toSec() >= kMarkerPeriod)
-  {
-    last_markers_wall_ = now;
-    markers_pub_.publish(buildNoveltyMarkers({header, pipeline_->anchors(), pipeline_->anchorStatistics(), out, base,
-                                              pipeline_->params().mapping, pipeline_->params().ekf.tag_height,
-                                              config_.node.anchor_timeout, trail_}));
-  }
-  if (config_.node.publish_tf)
-    if (const auto t = estimateTransform(header, config_.odom_frame, config_.base_frame, base))
-      tf_broadcaster_.sendTransform(*t);
+  publisher_->publishEstimate(now, out, frames_);
 }
 
 void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg)
@@ -489,15 +306,4 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
   toReconfigure(pipeline_->params(), cfg);
 }
 
-void NoveltyEkfRos::diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat)
-{
-  std::lock_guard<std::mutex> lock(mutex_);
-  statistics_->reportFilter(stat, model_error_, frames_);
-}
-
-void NoveltyEkfRos::diagnoseAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat)
-{
-  std::lock_guard<std::mutex> lock(mutex_);
-  statistics_->reportAnchor(anchor, stat);
-}
 }  // namespace uwb_novelty_ekf

@@ -2,10 +2,10 @@
 // reconfigure level, the paper's value, whether the site calibration sets it, one line of
 // doc), which the validation, the configuration reader, paper_defaults and
 // dynamic_reconfigure read; with --node, the table of the nodelet's and node's numeric
-// options. The README's two tables are this tool's Markdown output, and the Python side
+// options. doc/configuration.md's two tables are this tool's Markdown output, and the Python side
 // reads its defaults from here; a pytest checks both.
-#include "uwb_novelty_ekf/config_file.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include <boost/program_options.hpp>
 #include <yaml-cpp/yaml.h>
@@ -89,7 +89,7 @@ int main(int argc, char** argv)
   po::options_description d("options");
   d.add_options()("help,h", "this text")(
       "format", po::value(&format)->default_value("yaml")->value_name("yaml|markdown"),
-      "yaml: KEY: {default, min, max, unit, level, paper, calibrated, doc} per key; markdown: the README's table")(
+      "yaml: KEY: {default, min, max, unit, level, paper, calibrated, doc} per key; markdown: doc/configuration.md's table")(
       "node", "the nodelet's and node's numeric options instead (yaml: {default, min, max, integer, unit, doc})");
   po::variables_map vm;
   try

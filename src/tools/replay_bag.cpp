@@ -1,9 +1,9 @@
 // replay_bag: runs the filter of the nodelet (the core NoveltyPipeline) over every
 // /uwb/ranges message of a bag as fast as it can, and writes one CSV row per message.
 // `replay_bag --help` for the options (parsed with boost::program_options).
-#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/errors.h"
-#include "uwb_novelty_ekf/least_squares_fix.h"
+#include "uwb_novelty_ekf/geometry/least_squares_fix.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
 
 #include <boost/program_options.hpp>
@@ -219,6 +219,23 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
   if (!rejected.empty())
     std::fprintf(stderr, "replay_bag: rejected ranges:%s\n", rejected.c_str());
 }
+// One message through the filter (or the least-squares baseline), its rows written.
+void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, const std::vector<RangeInput>& ranges,
+                   File& out, File* novelty)
+{
+  if (filter.least_squares)
+  {
+    writeLeastSquares(out.f, stamp, filter.least_squares->process(stamp, ranges));
+    return;
+  }
+  std::optional<OdometryPose> odom;
+  if (const auto pose = odometry.at(stamp, filter.config.node.odom_max_age))
+    odom = OdometryPose{pose->first, pose->second};
+  const PipelineOutput& o = filter.pipeline->process(stamp, ranges, odom);
+  writeEstimate(out.f, *filter.pipeline, stamp, o);
+  if (novelty)
+    writeNovelty(novelty->f, stamp, o);
+}
 }  // namespace
 
 int main(int argc, char** argv)
@@ -264,18 +281,7 @@ int main(int argc, char** argv)
     ranges.resize(msg->ranges.size());
     for (std::size_t i = 0; i < ranges.size(); ++i)
       ranges[i] = {msg->ranges[i].anchor_id, msg->ranges[i].range};
-    if (filter.least_squares)
-      writeLeastSquares(out.f, stamp, filter.least_squares->process(stamp, ranges));
-    else
-    {
-      std::optional<OdometryPose> odom;
-      if (const auto pose = odometry.at(stamp, filter.config.node.odom_max_age))
-        odom = OdometryPose{pose->first, pose->second};
-      const PipelineOutput& o = filter.pipeline->process(stamp, ranges, odom);
-      writeEstimate(out.f, *filter.pipeline, stamp, o);
-      if (novelty)
-        writeNovelty(novelty->f, stamp, o);
-    }
+    replayMessage(filter, odometry, stamp, ranges, out, novelty.get());
     first_stamp = messages++ == 0 ? stamp : first_stamp;
     last_stamp = stamp;
   }

@@ -5,7 +5,7 @@
 //
 // RANGES.csv: a header with the model's anchor ids (in any order), one row of ranges (m)
 // per line. SCORES.csv: recon_<id>... then score_<id>..., in the model's input order.
-#include "uwb_novelty_ekf/autoencoder.h"
+#include "uwb_novelty_ekf/novelty/autoencoder.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include <boost/program_options.hpp>

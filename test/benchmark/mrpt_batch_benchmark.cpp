@@ -1,9 +1,9 @@
 // What one MRPT CKalmanFilterCapable iteration costs with a 4-state constant-velocity model:
 // six scalar iterations in MRPT's generic update (kfEKFNaive) and in its scalar-at-a-time
 // one (kfEKFAlaDavison, what RangeEkf runs), one iteration with a fixed observation size
-// of 6 or 8 (the whitened, zero-padded batch formulation issue #11 proposed), and a
+// of 6 or 8 (the whitened, zero-padded batch formulation once proposed), and a
 // prediction alone. The models are trivial, so the figures are MRPT's own overhead.
-#include "uwb_novelty_ekf/scalar_range_filter.h"  // the lazy MRPT_LOG_DEBUG and the 1x1 instantiation
+#include "uwb_novelty_ekf/filters/scalar_range_filter.h"  // the lazy MRPT_LOG_DEBUG and the 1x1 instantiation
 
 #include <benchmark/benchmark.h>
 

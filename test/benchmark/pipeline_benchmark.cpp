@@ -1,10 +1,9 @@
 // Per-message cost of the pipeline (6 anchors) against the bare cv::dnn forward pass of
 // the same model. Run: catkin_make uwb_novelty_ekf_benchmark, then
 //   .ws/devel/lib/uwb_novelty_ekf/uwb_novelty_ekf_benchmark
-// Targets: issue #2, novelty_full median <= 2x the bare forward pass and < 20 us; issue
-// #11, single-threaded: novelty_full <= 1.5x the forward pass and <= 4 us, static <= 1.5 us;
-// issue #12: novelty_full with motion_model odometry <= 1.3x novelty_full.
-#include "uwb_novelty_ekf/config_file.h"
+// Targets: novelty_full median <= 2x the bare forward pass and < 20 us; single-threaded: novelty_full <= 1.5x the forward pass and <= 4 us, static <= 1.5 us;
+// novelty_full with motion_model odometry <= 1.3x novelty_full.
+#include "uwb_novelty_ekf/configuration/config_file.h"
 
 #include <benchmark/benchmark.h>
 #include <opencv2/dnn/dnn.hpp>

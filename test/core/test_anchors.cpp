@@ -1,4 +1,4 @@
-#include "uwb_novelty_ekf/anchors.h"
+#include "uwb_novelty_ekf/geometry/anchors.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-#include "uwb_novelty_ekf/autoencoder.h"
+#include "uwb_novelty_ekf/novelty/autoencoder.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include "test_helpers.h"

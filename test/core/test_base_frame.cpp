@@ -1,4 +1,4 @@
-#include "uwb_novelty_ekf/base_frame.h"
+#include "uwb_novelty_ekf/geometry/base_frame.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include <gtest/gtest.h>

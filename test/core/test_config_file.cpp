@@ -1,4 +1,4 @@
-#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include "test_helpers.h"

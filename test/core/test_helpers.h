@@ -1,7 +1,7 @@
 // Shared fixtures of the core tests: the test configuration and a synthetic trajectory.
 #pragma once
 
-#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
 
 #include <cmath>
 #include <random>

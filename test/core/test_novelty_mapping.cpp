@@ -1,6 +1,6 @@
 #include "uwb_novelty_ekf/errors.h"
-#include "uwb_novelty_ekf/novelty_mapping.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/novelty/novelty_mapping.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include <gtest/gtest.h>
 

@@ -1,4 +1,4 @@
-#include "uwb_novelty_ekf/odometry_ekf.h"
+#include "uwb_novelty_ekf/filters/odometry_ekf.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include "test_helpers.h"

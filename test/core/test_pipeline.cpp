@@ -1,5 +1,5 @@
 #include "uwb_novelty_ekf/errors.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include "test_helpers.h"
 

@@ -1,7 +1,7 @@
-// The pipeline with motion_model odometry (issue #12): the constant-velocity filter until
+// The pipeline with motion_model odometry: the constant-velocity filter until
 // the ranges fix the heading, the odometry filter from then on, the constant-velocity
 // prediction while odometry is missing, and back.
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include "test_helpers.h"
 

@@ -1,6 +1,6 @@
-#include "uwb_novelty_ekf/trilateration.h"
+#include "uwb_novelty_ekf/geometry/trilateration.h"
 #include "uwb_novelty_ekf/errors.h"
-#include "uwb_novelty_ekf/least_squares_fix.h"
+#include "uwb_novelty_ekf/geometry/least_squares_fix.h"
 
 #include <Eigen/LU>
 

@@ -2,7 +2,7 @@
 // messages (ids, ranges, stamps, sizes), parameter changes, pose resets and resets. The
 // state and covariance must stay finite and nothing may crash (ASan + UBSan on).
 // Built by test/sanitizers/CMakeLists.txt; run by scripts/dev/fuzz.
-#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include <fuzzer/FuzzedDataProvider.h>
@@ -78,7 +78,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   std::vector<RangeInput> msg;
   double stamp = 1000.0;
   Pose2D odom_pose;  // the robot's odometry: mostly smooth, sometimes anything
-  // The robot's odometry for a message (issue #12): none, a smooth step, or fuzzed values.
+  // The robot's odometry for a message: none, a smooth step, or fuzzed values.
   const auto odometry = [&](double at) -> std::optional<OdometryPose> {
     const int kind = in.ConsumeIntegralInRange(0, 3);
     if (kind == 0)

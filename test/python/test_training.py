@@ -156,7 +156,7 @@ def test_correlation_inflation_is_one_for_white_residuals_and_large_for_correlat
 
 
 def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_model, tmp_path):
-    """Issue #12: with /odom and ground truth in the training bag, the trainer scales the
+    """with /odom and ground truth in the training bag, the trainer scales the
     core's four odometry-noise defaults by one factor, the smallest at which the
     odometry-driven filter's estimates on that run lie inside their 95 % ellipse at least
     95 % of the time; replaying the run with the model's sidecar (which applies it) holds

@@ -174,7 +174,7 @@ TEST(EstimateMessages, TwistInTheBaseFrameAndTheTransformByFrames)
   EXPECT_NEAR(o.twist.twist.linear.y, 0.0, 1e-12);
   EXPECT_DOUBLE_EQ(o.twist.twist.angular.z, 0.1);
   EXPECT_NEAR(o.twist.covariance[7], 0.04, 1e-12) << "world vx is the base's sideways axis";
-  // Issue #12: the heading and its variance (before, yaw stayed unobserved).
+  // the heading and its variance (before, yaw stayed unobserved).
   base.yaw_variance = 0.003;
   const nav_msgs::Odometry with_heading = odometryMessage(h, "base_link", base);
   EXPECT_NEAR(with_heading.pose.pose.orientation.z, std::sin(M_PI / 4), 1e-12);

@@ -19,7 +19,7 @@ find_package(Threads REQUIRED)
 
 set(SANITIZE -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
 # The same sources as the catkin target uwb_novelty_ekf_core.
-file(GLOB CORE_SOURCES ${REPO}/src/core/*.cpp)
+file(GLOB_RECURSE CORE_SOURCES ${REPO}/src/core/*.cpp)
 
 add_library(core_sanitized STATIC ${CORE_SOURCES})
 target_include_directories(core_sanitized PUBLIC ${REPO}/include)

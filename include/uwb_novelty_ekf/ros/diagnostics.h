@@ -3,8 +3,8 @@
 // statuses made of them and of the pipeline's own counters.
 #pragma once
 
-#include "uwb_novelty_ekf/config_file.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include <diagnostic_updater/DiagnosticStatusWrapper.h>
 #include <ros/time.h>

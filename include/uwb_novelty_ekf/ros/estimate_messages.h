@@ -2,7 +2,7 @@
 // and the frames, tested without a master (test/ros/test_markers.cpp).
 #pragma once
 
-#include "uwb_novelty_ekf/base_frame.h"
+#include "uwb_novelty_ekf/geometry/base_frame.h"
 
 #include <geometry_msgs/TransformStamped.h>
 #include <geometry_msgs/TwistWithCovarianceStamped.h>

@@ -2,8 +2,8 @@
 // parameters, so that it is tested without a ROS master (test/ros/test_markers.cpp).
 #pragma once
 
-#include "uwb_novelty_ekf/base_frame.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/geometry/base_frame.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include <geometry_msgs/Point.h>
 #include <std_msgs/ColorRGBA.h>

@@ -4,10 +4,12 @@
 
 #include "uwb_novelty_ekf/NoveltyEkfConfig.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
-#include "uwb_novelty_ekf/base_frame.h"
-#include "uwb_novelty_ekf/config_file.h"
-#include "uwb_novelty_ekf/pipeline.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
+#include "uwb_novelty_ekf/geometry/base_frame.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 #include "uwb_novelty_ekf/ros/diagnostics.h"
+#include "uwb_novelty_ekf/ros/estimate_publisher.h"
+#include "uwb_novelty_ekf/ros/robot_frames.h"
 
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <dynamic_reconfigure/server.h>
@@ -16,7 +18,6 @@
 #include <ros/ros.h>
 #include <sensor_msgs/Range.h>
 #include <tf2_ros/buffer.h>
-#include <tf2_ros/transform_broadcaster.h>
 #include <tf2_ros/transform_listener.h>
 
 #include <deque>
@@ -49,32 +50,32 @@ public:
   NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh);
 
 private:
+  struct WaitingRanges
+  {
+    std_msgs::Header header;
+    std::vector<RangeInput> ranges;
+    ros::WallTime arrived;
+  };
+
   // Start-up, in this order; each logs one FATAL and throws when it cannot go on.
-  void readConfiguration();  // parameters, anchors from tf, the tag offset's source
+  void readConfiguration();  // parameters, anchors from tf, OpenCV threads
   void buildPipeline();      // assemblePipeline: require_model refuses, else static on a model error
   void startReconfigure();
   void startDiagnostics();
 
   void onRanges(const UwbRanges::ConstPtr& msg);
   void onRange(const sensor_msgs::Range::ConstPtr& msg);  // input_type: range
-  /// ranges_ filled by the callback: processed now, or with motion_model odometry queued
-  /// for the odometry at their stamp (processWaitingRanges).
-  void acceptRanges(const std_msgs::Header& header);
-  void processRanges(const std_msgs::Header& header);
-  void resolveTagOffset(const std::string& tag_frame);     // from tf, when tag_offset is not set
-  std::optional<Pose2D> lookupOdom(const ros::Time& stamp, double& odom_stamp);
-  /// The robot's odometry at `stamp`: from tf (constant-velocity model) or the odom topic.
-  std::optional<OdometryPose> odometryAt(const ros::Time& stamp);
   void onOdometry(const nav_msgs::Odometry::ConstPtr& msg);  // motion_model odometry
-  /// Processes the waiting range messages whose odometry has arrived or waited long enough.
-  void processWaitingRanges();
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
   void onSilenceTimer();
-  void publish(const std_msgs::Header& header, const PipelineOutput& out);
-  void publishEstimate(const ros::Time& stamp, const PipelineOutput& out);  // odometry, pose, velocity, tf
-  void diagnoseFilter(diagnostic_updater::DiagnosticStatusWrapper& stat);
-  void diagnoseAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// ranges_ filled by a callback: processed now, or with motion_model odometry queued
+  /// for the odometry at their stamp (processWaitingRanges).
+  void acceptRanges(const std_msgs::Header& header);
+  /// Processes the waiting range messages whose odometry has arrived or waited long enough.
+  void processWaitingRanges();
+  void processRanges(const std_msgs::Header& header);
+  bool usesOdometryTopic() const { return config_.params.motion_model == MotionModel::kOdometry; }
 
   ros::NodeHandle nh_, pnh_;
   Config config_;
@@ -83,10 +84,10 @@ private:
   mutable std::mutex mutex_;  // pipeline, statistics, reconfiguration
 
   ros::Subscriber ranges_sub_, initial_pose_sub_, odom_sub_;
-  ros::Publisher odom_pub_, pose_pub_, velocity_pub_, novelty_pub_, markers_pub_;
   tf2_ros::Buffer tf_buffer_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
-  tf2_ros::TransformBroadcaster tf_broadcaster_;
+  std::unique_ptr<RobotFrames> robot_frames_;      // odometry and the tag's offset from the robot
+  std::unique_ptr<EstimatePublisher> publisher_;  // the outputs
   boost::recursive_mutex reconfigure_mutex_;  // the server's, so that updateConfig() cannot deadlock
   std::unique_ptr<dynamic_reconfigure::Server<NoveltyEkfConfig>> reconfigure_;
   diagnostic_updater::Updater diagnostics_;
@@ -95,23 +96,8 @@ private:
   // Under mutex_.
   std::unique_ptr<NodeDiagnostics> statistics_;  // what the diagnostics report
   FrameStatus frames_;                           // the frames of the last estimate
-  std::deque<geometry_msgs::Point> trail_;
   std::vector<RangeInput> ranges_;  // per-message scratch, reused
-  // motion_model odometry: the odom topic's poses (the last seconds), and the range
-  // messages waiting for the odometry at their stamp.
-  OdometryTrack odom_track_;
-  struct WaitingRanges
-  {
-    std_msgs::Header header;
-    std::vector<RangeInput> ranges;
-    ros::WallTime arrived;
-  };
-  std::deque<WaitingRanges> waiting_;
+  std::deque<WaitingRanges> waiting_;  // motion_model odometry: messages waiting for the odometry at their stamp
   std::uint64_t odometry_missing_seen_ = 0;  // PipelineCounters::odometry_missing at the last message
-  bool usesOdometryTopic() const { return config_.params.motion_model == MotionModel::kOdometry; }
-  ros::WallTime last_markers_wall_;
-  bool tag_offset_resolved_ = false;  // given by tag_offset, found in tf, or not needed
-  ros::WallTime last_tag_lookup_wall_;
-  bool warned_arm_ignored_ = false;
 };
 }  // namespace uwb_novelty_ekf

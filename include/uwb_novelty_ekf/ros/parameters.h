@@ -3,7 +3,7 @@
 #pragma once
 
 #include "uwb_novelty_ekf/NoveltyEkfConfig.h"
-#include "uwb_novelty_ekf/config_file.h"
+#include "uwb_novelty_ekf/configuration/config_file.h"
 
 #include <ros/node_handle.h>
 

@@ -1,0 +1,135 @@
+// The pipeline's parameters and the one table of its scalar parameters: key, bounds,
+// unit, doc, reconfigure level, the paper's value and whether a site calibration sets it.
+// The table serves validate(), the configuration file's key-by-key access, paper_defaults,
+// the sidecar's calibration keys, dynamic_reconfigure's ranges in the ROS layer and
+// list_parameters (doc/configuration.md's tables are its output).
+#pragma once
+
+#include "uwb_novelty_ekf/filters/odometry_ekf.h"
+#include "uwb_novelty_ekf/filters/scalar_range_filter.h"
+#include "uwb_novelty_ekf/novelty/novelty_mapping.h"
+
+#include <string>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+enum class FilterMode
+{
+  kStatic,       ///< fixed variance (static_variance), no bias, no autoencoder: the paper's baseline
+  kNoveltyCov,   ///< variance from the novelty score, no bias
+  kNoveltyFull,  ///< variance and bias from the novelty score: the paper's Nov-EKF
+};
+const char* toString(FilterMode mode);
+/// "static" | "novelty_cov" | "novelty_full"; throws ConfigError otherwise.
+FilterMode parseFilterMode(const std::string& name);
+
+/// How the filter predicts between range epochs (configuration key motion_model).
+enum class MotionModel
+{
+  kConstantVelocity,  ///< RangeEkf: the tag's [x, y, vx, vy], white acceleration (the paper's; the default)
+  kOdometry,          ///< OdometryEkf: the base's [x, y, yaw], driven by the robot's wheel odometry
+};
+const char* toString(MotionModel model);
+/// "constant_velocity" | "odometry"; throws ConfigError otherwise.
+MotionModel parseMotionModel(const std::string& name);
+
+struct PipelineParams
+{
+  FilterMode mode = FilterMode::kNoveltyFull;
+  EkfParams ekf;                 ///< accel_noise_density, tag_height, gate_threshold
+  NoveltyMappingParams mapping;  ///< score -> variance, score -> bias
+  double static_variance = 0.01;       ///< m^2, range variance in static mode (paper: 0.01)
+  double static_bias = 0.0;            ///< m, constant bias subtracted in static mode (paper: none)
+  double max_range = 100.0;            ///< m, longer ranges are rejected
+  double time_jump_reset = 1.0;        ///< s, a stamp this much older than the last one resets the filter
+  double init_window = 1.0;            ///< s, ranges of different messages combined for initialisation
+  double init_velocity_stddev = 1.0;   ///< m/s, initial velocity uncertainty
+  double divergence_variance = 1.0e4;  ///< m^2, position variance (trace) above which the filter re-initialises
+  /// s: when most ranges (a share decaying with this time constant, below one half) were
+  /// gated or down-weighted, the estimate disagrees with most anchors: the filter
+  /// re-initialises by trilateration of each anchor's latest range instead of waiting for
+  /// the covariance to grow (one blocked anchor of four or more never triggers it). Not
+  /// sooner than this long after an initialisation. 0 disables it (the paper).
+  double recovery_timeout = 2.0;
+  /// s: the reported covariance (PipelineOutput::covariance, covariance()) is the filter's
+  /// own times the mean NIS of the recent ranges when that mean is above 1: an a-posteriori
+  /// variance factor, averaged with this time constant, each NIS clipped at 25 (5 sigma)
+  /// so that one gross outlier counts as no more than that. When the ranges disagree with
+  /// the estimate more than their variances say (biased NLoS ranges that the maps under-
+  /// rate, two blocked anchors of four), the reported uncertainty grows with the
+  /// disagreement. The estimate, the gate and the weighting are unchanged. 0 disables it
+  /// (the paper).
+  double covariance_scaling = 2.0;
+  /// s: the innovation agreement (EkfParams::innovation_agreement) compares a raised
+  /// novelty variance with each anchor's recent innovations, averaged with this time
+  /// constant, instead of the range's own innovation alone. Why: with four anchors one
+  /// epoch cannot say which of two confounded anchors is blocked (score_sharing), and the
+  /// autoencoder may score the wrong one. The blocked anchor's innovations have been large
+  /// since the obstacle appeared; the other's were small until the estimate began to
+  /// follow the blocked one. The memory keeps the history that tells them apart, so the
+  /// shared score de-weights the anchor whose innovations say it is off, and not the
+  /// anchor that was right. Restarted at every (re)initialisation. 0: the single
+  /// innovation (as before; the paper has no agreement at all).
+  double agreement_memory = 1.0;
+  /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
+  /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
+  /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
+  std::vector<double> anchor_bias;
+  /// constant_velocity (default) or odometry. With odometry the filter starts as the
+  /// constant-velocity one, switches to OdometryEkf once the ranges have fixed the heading
+  /// (BaseFrameEstimator's fit of the odom frame, with its variance), and falls back to the
+  /// constant-velocity prediction for as long as an epoch has no odometry.
+  MotionModel motion_model = MotionModel::kConstantVelocity;
+  /// The odometry model's noise (its four terms are scalar parameters, odometry_noise_*).
+  OdometryNoise odometry_noise;
+
+  /// Throws ConfigError naming the first invalid parameter: outside its bounds
+  /// (scalarParameters()), or score_saturation <= score_nominal, variance_max < variance_min.
+  void validate() const;
+  /// validate(), and anchor_bias empty or one value per anchor.
+  void validateFor(std::size_t anchor_count) const;
+  /// anchor_bias[a], 0 when anchor_bias is empty.
+  double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
+};
+
+/// dynamic_reconfigure level bits of cfg/NoveltyEkf.cfg: which part of the filter a change
+/// touches (all of them apply from the next range message). kNotReconfigurable: the key is
+/// read at start-up only.
+enum ReconfigureLevel : int
+{
+  kNotReconfigurable = 0,
+  kLevelMode = 1,
+  kLevelMapping = 2,
+  kLevelStatic = 4,
+  kLevelProcess = 8,
+  kLevelGate = 16,
+};
+
+/// One scalar (real-valued) parameter of PipelineParams: its configuration key, its
+/// valid closed range, where it lives, and what a user reads about it. The one table of
+/// them serves validate(), the configuration's key-by-key access, paper_defaults, the
+/// sidecar's calibration keys, dynamic_reconfigure's ranges in the ROS layer, and
+/// list_parameters (doc/configuration.md's table); tests check cfg/NoveltyEkf.cfg against it.
+/// The bounds keep every product of the filter far from overflow and underflow; they are
+/// orders of magnitude beyond any sensible value.
+struct ScalarParameter
+{
+  const char* key;
+  double min, max;
+  double& (*field)(PipelineParams&);
+  const char* unit;  ///< "m", "m^2", "s", ...; "" when dimensionless
+  const char* doc;   ///< one line
+  int level;         ///< ReconfigureLevel
+  double paper;      ///< the paper's value, which paper_defaults restores; NaN: not one of its constants
+  bool calibrated;   ///< a model's site calibration (its sidecar) may set it
+  double get(const PipelineParams& p) const { return field(const_cast<PipelineParams&>(p)); }
+  /// The default: the value in a default-constructed PipelineParams (its initialisers).
+  double defaultValue() const { return get(PipelineParams{}); }
+  bool isPaperConstant() const { return paper == paper; }  // not NaN
+};
+const std::vector<ScalarParameter>& scalarParameters();
+/// The entry of `key`, nullptr if `key` is not a scalar parameter of PipelineParams.
+const ScalarParameter* findScalarParameter(const std::string& key);
+
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,63 @@
+// Constant-velocity EKF over UWB ranges, built on MRPT's CKalmanFilterCapable.
+#pragma once
+
+#include "uwb_novelty_ekf/filters/scalar_range_filter.h"
+
+namespace uwb_novelty_ekf
+{
+/// State [x, y, vx, vy] in the world frame. One runOneKalmanIteration() per range, so that
+/// each range has its own variance (MRPT asks for one R per iteration), in MRPT's
+/// scalar-at-a-time method (kfEKFAlaDavison: P -= S K K^T, no dynamic-size matrices; a
+/// third of the cost of kfEKFNaive, equal to it to 1e-9, tested); the first range
+/// of an epoch carries the prediction over dt, the others use dt = 0 (no prediction).
+/// All ranges of an epoch are linearised at the epoch's predicted state, which makes the
+/// sequence of scalar updates exactly equal to one batch EKF update with a diagonal R.
+class RangeEkf : public ScalarRangeFilter<4, 1>
+{
+public:
+  using Vector4 = Eigen::Matrix<double, 4, 1>;
+  using Matrix4 = Eigen::Matrix<double, 4, 4>;
+
+  explicit RangeEkf(const EkfParams& params);
+
+  /// Replaces the parameters (validated by the caller); applies from the next iteration.
+  void setParams(const EkfParams& params) { params_ = params; }
+
+  /// Sets state and covariance (covariance is symmetrised and repaired if not PD).
+  void reset(const Vector4& x, const Matrix4& P);
+
+  /// Starts an epoch dt seconds after the previous one. The prediction itself is applied
+  /// by the epoch's first update(), or by predictOnly() when the epoch has no range.
+  void beginEpoch(double dt);
+  /// Applies the epoch's pending prediction without an observation.
+  void predictOnly();
+  /// One range update: `corrected_range` = raw range - bias, with its variance (m^2).
+  /// `nominal_variance` > 0: the range's variance without novelty, for
+  /// EkfParams::innovation_agreement (0: no such limit).
+  /// `excess_memory` (optional): the anchor's running mean of its innovations' excess
+  /// innovation^2 - (H P H^T + nominal_variance), m^2, kept by the caller. It is moved
+  /// towards this range's excess by `memory_weight` (0..1) and is then what the innovation
+  /// agreement compares the raised variance with, instead of this innovation alone.
+  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                     double nominal_variance = 0.0, double* excess_memory = nullptr, double memory_weight = 1.0);
+
+  /// State and covariance as they would be after the pending prediction of this epoch.
+  Vector4 state() const;
+  Matrix4 covariance() const;
+  /// Predicted range to `anchor` from the predicted state of the current epoch.
+  double predictedRange(const Eigen::Vector3d& anchor) const;
+
+protected:
+  void OnGetAction(KFArray_ACT& out_u) const override;
+  void OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const override;
+  void OnTransitionJacobian(KFMatrix_VxV& out_F) const override;
+  void OnTransitionNoise(KFMatrix_VxV& out_Q) const override;
+
+private:
+  /// Range and its Jacobian at the linearisation point.
+  void linearise(const Eigen::Vector3d& anchor);
+
+  EkfParams params_;
+  double pending_dt_ = 0.0;  // prediction not yet applied in this epoch
+};
+}  // namespace uwb_novelty_ekf

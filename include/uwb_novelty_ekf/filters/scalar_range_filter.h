@@ -1,0 +1,227 @@
+// What the filters over UWB ranges share (RangeEkf, OdometryEkf): MRPT's
+// CKalmanFilterCapable run one range at a time, each range with its own variance, every
+// range of an epoch linearised at the epoch's predicted state.
+#pragma once
+
+#include <mrpt/math/CMatrixFixed.h>
+#include <mrpt/math/MatrixVectorBase.h>
+
+// libmrpt-math ships no instantiation of the 1x1 in-place subtraction, yet the base
+// class's default OnSubstractObservationVectors references it when OBS_SIZE = 1. Declare
+// the specialization here (before the KF header instantiates it); it is defined once in
+// src/core/filters/mrpt_1x1_instantiation.cpp.
+namespace mrpt::math
+{
+template <>
+void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfsubs(
+    const CMatrixFixed<double, 1, 1>& m2);
+}  // namespace mrpt::math
+
+// MRPT 2.5's runOneKalmanIteration() ends with MRPT_LOG_DEBUG(mrpt::format(...)), which
+// formats four floats on every iteration even when debug output is off: 40% of an
+// iteration here. Macros expand where the template is defined, so redefining the macro
+// around this include makes that one message lazy (still logged when DEBUG is visible).
+#include <mrpt/system/COutputLogger.h>
+#pragma push_macro("MRPT_LOG_DEBUG")
+#undef MRPT_LOG_DEBUG
+#define MRPT_LOG_DEBUG(_STRING)                                  \
+  do                                                             \
+  {                                                              \
+    if (this->isLoggingLevelVisible(::mrpt::system::LVL_DEBUG))  \
+      this->logStr(::mrpt::system::LVL_DEBUG, _STRING);          \
+  } while (0)
+#include <mrpt/bayes/CKalmanFilterCapable.h>
+#pragma pop_macro("MRPT_LOG_DEBUG")
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+/// A covariance made symmetric and, when it is not positive definite, repaired (eigenvalues
+/// floored at 1e-12); a non-finite one is left non-finite (the pipeline resets on it).
+/// Shared by the filters over ranges.
+template <int N>
+Eigen::Matrix<double, N, N> symmetricPositiveDefinite(const Eigen::Matrix<double, N, N>& covariance)
+{
+  constexpr double kMinEigenvalue = 1e-12;  // m^2, (m/s)^2 or rad^2
+  Eigen::Matrix<double, N, N> P = 0.5 * covariance + 0.5 * covariance.transpose();  // no overflow near DBL_MAX
+  if (P.allFinite() && P.llt().info() != Eigen::Success)
+  {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, N, N>> eig(P);
+    const Eigen::Matrix<double, N, 1> lambda = eig.eigenvalues().cwiseMax(kMinEigenvalue);
+    P = eig.eigenvectors() * lambda.asDiagonal() * eig.eigenvectors().transpose();
+  }
+  return P;
+}
+
+/// The range filters' parameters: the tag's height and how a range is weighed (shared),
+/// and the constant-velocity model's process noise (RangeEkf only).
+struct EkfParams
+{
+  /// Spectral density of the white acceleration driving the constant-velocity model, per
+  /// axis (m^2/s^3). Q over dt is q * [[dt^3/3, dt^2/2], [dt^2/2, dt]] per axis.
+  double accel_noise_density = 0.5;
+  /// z of the tag in the world frame (m): the robot moves in a plane.
+  double tag_height = 0.0;
+  /// Normalised innovation squared above which a range is rejected (1 degree of freedom;
+  /// 25 = 5 sigma). 0 disables the gate (the paper). The default rejects gross outliers;
+  /// the Huber weighting handles the rest, and the recovery rule
+  /// (PipelineParams::recovery_timeout) keeps the gate from locking the filter out.
+  double gate_threshold = 25.0;
+  /// Huber threshold k in innovation standard deviations: a range whose innovation is
+  /// r > k standard deviations is down-weighted (its variance inflated) so that it moves
+  /// the estimate as far as an innovation of exactly k would. A single gross outlier then
+  /// pulls the estimate by a bounded amount instead of metres. 0 disables it (the paper).
+  double robust_threshold = 1.5;
+  /// In [0, 1]: how far a range's raised (novelty) variance is limited to what its own
+  /// innovation supports: the variance used is nominal + min(raised - nominal,
+  /// max(0, innovation^2 - (H P H^T + nominal))) at 1 (the default), the raised one at 0
+  /// (the paper), a blend between; the excess is the anchor's recent mean when update() is
+  /// given one (PipelineParams::agreement_memory). A high score on an anchor that agrees
+  /// with the estimate then does not de-weight it (an autoencoder can blame the wrong
+  /// anchor): measured over six training seeds, it keeps the default Nov-EKF within 1.02x
+  /// of the best baseline in every scenario with 6 and 5 anchors, and with its memory and
+  /// score sharing with 4 (doc/results.md).
+  double innovation_agreement = 1.0;
+  // Bounds: PipelineParams::validate() (the one table of scalar parameters).
+};
+
+/// What happened to one range in update().
+struct RangeUpdate
+{
+  bool applied = false;        ///< false: rejected by the NIS gate
+  bool down_weighted = false;  ///< the robust (Huber) weighting inflated the variance
+  double innovation = 0.0;     ///< m, corrected range minus predicted range
+  double nis = 0.0;            ///< innovation^2 / S, with S from the range's own variance
+  double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
+};
+
+/// The gate, the innovation agreement and the robust (Huber) weighting of one range, from
+/// its innovation (m), H P_pred H^T (m^2), its variance and nominal variance (m^2) and the
+/// anchor's optional excess memory (ScalarRangeFilter::weighAndRun): what the update
+/// applies.
+RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
+                       double nominal_variance, double* excess_memory, double memory_weight);
+
+/// The observation side of a scalar range filter on MRPT (VEH states, ACT action
+/// components): the derived filter sets the range's linearisation (h0_, H0_ at
+/// linearisation_point_) and calls weighAndRun(); the MRPT callbacks here feed MRPT that one
+/// range with its variance, as a linear model around the linearisation point (so that the
+/// scalar updates of an epoch equal one batch update with a diagonal R).
+template <int VEH, int ACT>
+class ScalarRangeFilter : public mrpt::bayes::CKalmanFilterCapable<VEH, 1, 0, ACT>
+{
+public:
+  using Base = mrpt::bayes::CKalmanFilterCapable<VEH, 1, 0, ACT>;
+  using StateVector = Eigen::Matrix<double, VEH, 1>;
+  using StateMatrix = Eigen::Matrix<double, VEH, VEH>;
+
+protected:
+  ScalarRangeFilter()
+  {
+    this->KF_options.method = mrpt::bayes::kfEKFAlaDavison;
+    this->KF_options.enable_profiler = false;
+    this->KF_options.use_analytic_transition_jacobian = true;
+    this->KF_options.use_analytic_observation_jacobian = true;
+    this->KF_options.debug_verify_analytic_jacobians = false;  // numeric check asserts with FEAT_SIZE = 0
+    this->m_xkk.resize(VEH);
+    this->m_pkk.setSize(VEH, VEH);
+  }
+
+  /// One range, after the derived filter has linearised it (h0_, H0_): its innovation at
+  /// `predicted` (the epoch's state so far), weighed (weighRange) with H P_pred H^T =
+  /// `hph`, then one MRPT iteration, with the range or, gated, the pending prediction only.
+  RangeUpdate weighAndRun(const EkfParams& params, const StateVector& predicted, double hph, double corrected_range,
+                          double variance, double nominal_variance, double* excess_memory, double memory_weight)
+  {
+    const double innovation = corrected_range - (h0_ + H0_.dot(offsetFromLinearisation(predicted)));
+    const RangeUpdate u =
+        weighRange(params, innovation, hph, variance, nominal_variance, excess_memory, memory_weight);
+    obs_range_ = corrected_range;
+    obs_variance_ = u.variance;
+    has_observation_ = u.applied;
+    this->runOneKalmanIteration();
+    return u;
+  }
+  void runPredictionOnly()
+  {
+    has_observation_ = false;
+    this->runOneKalmanIteration();
+  }
+
+  /// The filter's state as MRPT holds it (before a pending prediction).
+  StateVector storedState() const
+  {
+    StateVector x;
+    for (int i = 0; i < VEH; ++i)
+      x[i] = this->m_xkk[i];
+    return x;
+  }
+  /// x minus the linearisation point (a state with an angle wraps it).
+  virtual StateVector offsetFromLinearisation(const StateVector& x) const { return x - linearisation_point_; }
+
+  void keepCovarianceSymmetricPositiveDefinite()
+  {
+    this->m_pkk.asEigen() = symmetricPositiveDefinite<VEH>(this->m_pkk.asEigen());
+  }
+
+  void OnGetObservationNoise(typename Base::KFMatrix_OxO& out_R) const override { out_R(0, 0) = obs_variance_; }
+
+  void OnGetObservationsAndDataAssociation(typename Base::vector_KFArray_OBS& out_z,
+                                           std::vector<int>& out_data_association,
+                                           const typename Base::vector_KFArray_OBS& /*in_all_predictions*/,
+                                           const typename Base::KFMatrix& /*in_S*/,
+                                           const std::vector<size_t>& /*in_lm_indices_in_S*/,
+                                           const typename Base::KFMatrix_OxO& /*in_R*/) override
+  {
+    out_z.clear();
+    out_data_association.clear();
+    if (!has_observation_)
+      return;  // prediction only (no range, or gated)
+    typename Base::KFArray_OBS z;
+    z[0] = obs_range_;
+    out_z.push_back(z);
+  }
+
+  void OnObservationModel(const std::vector<size_t>& /*idx_landmarks_to_predict*/,
+                          typename Base::vector_KFArray_OBS& out_predictions) const override
+  {
+    // Linear model around the epoch's linearisation point: h0 + H0 (x - x0).
+    out_predictions.resize(1);
+    out_predictions[0][0] = h0_ + H0_.dot(offsetFromLinearisation(storedState()));
+  }
+
+  void OnObservationJacobians(size_t /*idx_landmark_to_predict*/, typename Base::KFMatrix_OxV& Hx,
+                              typename Base::KFMatrix_OxF& /*Hy*/) const override
+  {
+    Hx.asEigen() = H0_;
+  }
+
+  void OnPostIteration() override
+  {
+    // MRPT's scalar update (kfEKFAlaDavison) writes P - S K K^T into both triangles, so P
+    // stays symmetric, and with R > 0 positive definite in exact arithmetic. Per range only
+    // the necessary condition is checked; a non-positive diagonal is repaired at once.
+    for (int i = 0; i < VEH; ++i)
+      if (!(this->m_pkk(i, i) > 0.0))
+      {
+        keepCovarianceSymmetricPositiveDefinite();
+        return;
+      }
+  }
+
+  StateVector linearisation_point_ = StateVector::Zero();
+  double h0_ = 0.0;  // range at the linearisation point
+  Eigen::Matrix<double, 1, VEH> H0_ = Eigen::Matrix<double, 1, VEH>::Zero();
+
+private:
+  // Inputs of the current iteration, read by the MRPT callbacks.
+  double obs_range_ = 0.0;
+  double obs_variance_ = 1.0;  // after the robust weighting
+  bool has_observation_ = false;
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,50 @@
+// The trilateration window: each anchor's latest valid range of the last init_window
+// seconds (asynchronous drivers deliver one anchor per message, never three at once), and
+// the initial fix from it, for the first estimate and for a re-initialisation.
+#pragma once
+
+#include "uwb_novelty_ekf/configuration/parameters.h"
+#include "uwb_novelty_ekf/geometry/anchors.h"
+#include "uwb_novelty_ekf/pipeline/pipeline_types.h"
+
+#include <Eigen/Core>
+
+#include <optional>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+/// A constant-velocity state [x, y, vx, vy] (velocity zero) and its covariance.
+struct InitialFix
+{
+  Eigen::Vector4d state = Eigen::Vector4d::Zero();
+  Eigen::Matrix4d covariance = Eigen::Matrix4d::Identity();
+};
+
+class Initialiser
+{
+public:
+  explicit Initialiser(std::size_t anchor_count);
+
+  /// Keeps this message's valid ranges (per anchor: `range_of_anchor` into `outcomes`) and
+  /// forgets the ranges older than `window` seconds.
+  void buffer(double stamp, const std::vector<int>& range_of_anchor, const std::vector<RangeOutcome>& outcomes,
+              double window);
+  /// Forgets every buffered range.
+  void clear();
+  /// The weighted trilateration of the buffered ranges, corrected by the bias the updates
+  /// would remove from a nominal range; nullopt with fewer than 3 anchors, no fix or a
+  /// covariance beyond divergence_variance. The fix's covariance is widened when its
+  /// residuals say the ranges were worse than static_variance (NLoS at start-up).
+  std::optional<InitialFix> fix(const AnchorSet& anchors, const PipelineParams& params) const;
+
+private:
+  struct BufferedRange
+  {
+    bool valid = false;
+    double range = 0.0;
+    double stamp = 0.0;
+  };
+  std::vector<BufferedRange> buffer_;  // per anchor
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,98 @@
+// The motion stage: the two filters over ranges and which of them predicts an epoch.
+// RangeEkf (the tag's [x, y, vx, vy], constant velocity) always exists; with
+// motion_model odometry, OdometryEkf (the base's [x, y, yaw], driven by the wheels) takes
+// over once the ranges have fixed the heading (engage), and hands back to the
+// constant-velocity filter for as long as an epoch has no odometry (fallBack).
+#pragma once
+
+#include "uwb_novelty_ekf/configuration/parameters.h"
+#include "uwb_novelty_ekf/filters/odometry_ekf.h"
+#include "uwb_novelty_ekf/filters/range_ekf.h"
+#include "uwb_novelty_ekf/pipeline/pipeline_types.h"
+
+#include <Eigen/Core>
+
+#include <optional>
+
+namespace uwb_novelty_ekf
+{
+/// How an epoch started.
+struct EpochStart
+{
+  MotionModel motion = MotionModel::kConstantVelocity;  ///< the model that predicts it
+  /// The odometry jumped faster than a ground robot drives: its frame moved (a reset), so
+  /// did any heading fitted in it.
+  bool odometry_reset = false;
+};
+
+class MotionModels
+{
+public:
+  /// rad: the odometry model takes over once the fitted heading is this certain (1 sigma),
+  /// and a re-initialisation that keeps its heading widens it by this much. Not the heading
+  /// the constant-velocity model publishes (alignment_max_stddev, which the lever arm
+  /// needs): the odometry filter refines the heading from the motion itself and only needs
+  /// a start its linearisation converges from (gtest: from 0.5 rad off).
+  static constexpr double kEngageHeadingStddev = 0.3;
+
+  /// The odometry noise applies once setParams() has validated it.
+  MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset);
+
+  void setParams(const EkfParams& ekf, const OdometryNoise& odometry_noise);
+  /// The tag's offset in the base frame; an engaged odometry model falls back first (its
+  /// state is the base's under the old offset).
+  void setTagOffset(const Eigen::Vector2d& tag_offset, double init_velocity_stddev, PipelineCounters& counters);
+  /// The constant-velocity filter at `tag_state`, the odometry model disengaged.
+  void reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance);
+  bool odometryActive() const { return odometry_active_; }
+
+  /// Starts the epoch `dt` after the last in the model that predicts it: the odometry
+  /// model by the odometry's increment since its last epoch, when it is engaged, the
+  /// configuration asks for it and `odom` is there and plausible; else the constant-
+  /// velocity filter (after falling back, when the odometry model was engaged).
+  EpochStart beginEpoch(double dt, const std::optional<OdometryPose>& odom, const PipelineParams& params,
+                        PipelineCounters& counters);
+  /// One range through the model that predicts the epoch (ScalarRangeFilter::weighAndRun).
+  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance, double nominal_variance,
+                     double* excess_memory, double memory_weight);
+  /// Applies the epoch's pending prediction without a range.
+  void predictOnly();
+  /// The state predicted `dt` after the last epoch (or, with the odometry model, by the
+  /// odometry since then), until cancelPrediction(); true when `odom` moved it.
+  bool predictAhead(double dt, const std::optional<OdometryPose>& odom);
+  void cancelPrediction();
+
+  /// The odometry model takes over at the constant-velocity estimate as of `stamp`, moved
+  /// to the odometry's instant, with heading `yaw` and its variance.
+  void engage(double yaw, double yaw_variance, const OdometryPose& odom, double stamp, PipelineCounters& counters);
+  /// The constant-velocity filter takes over from the odometry one (no odometry).
+  void fallBack(double init_velocity_stddev, PipelineCounters& counters);
+  /// The engaged odometry model's heading and its variance, and the odometry its state is
+  /// at: what a re-initialisation keeps (the odometry's own heading is continuous).
+  std::pair<double, double> heading() const;
+  const OdometryPose& lastOdometry() const { return last_odom_; }
+
+  /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts, and its
+  /// covariance (unscaled).
+  Eigen::Vector4d tagState() const;
+  Eigen::Matrix4d tagCovariance() const;
+  /// Predicted range to `anchor` from the predicted state of the current epoch.
+  double predictedRange(const Eigen::Vector3d& anchor) const;
+  /// The base as the engaged odometry model has it: pose, heading and their covariance
+  /// (times `covariance_scale`), the velocity's covariance from `tag_covariance`, world ->
+  /// odom from `filter_odom`.
+  BaseEstimate odometryBase(double covariance_scale, const Eigen::Matrix4d& tag_covariance,
+                            const std::optional<OdometryPose>& filter_odom) const;
+
+private:
+  RangeEkf ekf_;
+  OdometryEkf odometry_ekf_;
+  bool odometry_active_ = false;
+  // The odometry of the odometry model's last epoch, and the base's velocity it implied
+  // (base frame), its turn rate and the velocity's variance.
+  OdometryPose last_odom_;
+  Eigen::Vector2d odom_velocity_ = Eigen::Vector2d::Zero();
+  double odom_yaw_rate_ = 0.0;
+  double odom_velocity_variance_ = 0.0;
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,116 @@
+// The per-message pipeline: the one class that the nodelet, the node and the offline
+// replay tool drive. A message goes through its stages in order (process()):
+//   range intake (stamp, validation) -> initialiser (trilateration window) ->
+//   motion models (predict the epoch) -> novelty scorer (autoencoder, sharing, smoothing) ->
+//   range weighting (variance and bias) -> update (one scalar EKF update per range) ->
+//   health (covariance scaling, divergence, recovery) -> the base (heading, lever arm) ->
+//   statistics.
+// Each stage owns its state (src/core/pipeline/, one file each); this class only orders
+// them and assembles the output.
+#pragma once
+
+#include "uwb_novelty_ekf/configuration/parameters.h"
+#include "uwb_novelty_ekf/geometry/anchors.h"
+#include "uwb_novelty_ekf/geometry/base_frame.h"
+#include "uwb_novelty_ekf/novelty/autoencoder.h"
+#include "uwb_novelty_ekf/pipeline/base_tracker.h"
+#include "uwb_novelty_ekf/pipeline/health.h"
+#include "uwb_novelty_ekf/pipeline/initialiser.h"
+#include "uwb_novelty_ekf/pipeline/motion_models.h"
+#include "uwb_novelty_ekf/pipeline/novelty_scorer.h"
+#include "uwb_novelty_ekf/pipeline/pipeline_types.h"
+#include "uwb_novelty_ekf/pipeline/range_intake.h"
+#include "uwb_novelty_ekf/pipeline/range_weighting.h"
+#include "uwb_novelty_ekf/pipeline/statistics.h"
+
+#include <Eigen/Core>
+
+#include <optional>
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+class NoveltyPipeline
+{
+public:
+  /// Throws ConfigError for invalid parameters, or a novelty mode without a model, and
+  /// ModelError when the model's anchors differ from `anchors`.
+  /// `base`: the tag's lever arm and the heading fit (BaseFrameEstimator) that turn the
+  /// estimate into the base's (PipelineOutput::base).
+  NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model,
+                  const BaseFrameParams& base = BaseFrameParams{});
+
+  /// Replaces the parameters from the next message on (validated as in the constructor;
+  /// on error nothing changes). The filter state is kept.
+  void setParams(const PipelineParams& params);
+  const PipelineParams& params() const { return params_; }
+
+  /// Processes one ranging epoch. `odom`: the robot's odometry for it (nullopt: none, or
+  /// none recent enough; non-finite values, coordinates beyond 1e6 m or a stamp more than
+  /// 1 s from `stamp` count as none); it gives the base its heading, and with motion_model
+  /// odometry it predicts the epoch. Never throws; the returned reference is valid until the next
+  /// call. Not thread-safe: drivers serialise calls (and setParams) with a lock.
+  const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges,
+                                const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
+
+  /// The estimate predicted to `stamp` without a range (not committed to the filter): for
+  /// drivers that keep publishing while the input is silent, so that the covariance grows
+  /// honestly. A prediction whose covariance exceeds divergence_variance resets the filter.
+  /// Ignored before initialisation or for a stamp not after the last message. Never throws.
+  const PipelineOutput& predictTo(double stamp, const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
+
+  /// Forgets the state: the next messages re-initialise by trilateration.
+  void reset();
+  /// Sets the position (velocity zero) with the given position covariance, as at `stamp`.
+  /// Throws ConfigError for a non-finite pose or a covariance that is not positive definite.
+  void resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance);
+
+  /// The tag's offset in the base frame (a driver that learns it from tf); forgets the
+  /// heading fit, and the odometry model starts again from the constant-velocity one.
+  /// Throws ConfigError for an invalid offset.
+  void setTagOffset(const Eigen::Vector2d& tag_offset);
+  const BaseFrameParams& baseFrameParams() const { return base_.params(); }
+
+  bool initialised() const { return initialised_; }
+  bool hasModel() const { return scorer_.hasModel(); }
+  const AnchorSet& anchors() const { return anchors_; }
+  const PipelineCounters& counters() const { return statistics_.counters(); }
+  const std::vector<AnchorStatistics>& anchorStatistics() const { return statistics_.anchors(); }
+  /// Current estimate (as of the last processed message); the covariance as reported
+  /// (times covariance_scale, see PipelineParams::covariance_scaling).
+  /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts.
+  Eigen::Vector4d state() const { return motion_.tagState(); }
+  Eigen::Matrix4d covariance() const { return motion_.tagCovariance() * scaler_.scale(); }
+
+private:
+  void processUnchecked(double stamp, const std::vector<RangeInput>& ranges, const std::optional<OdometryPose>& odom);
+  /// A message with a valid, not stale stamp and at least one range.
+  void processAccepted(double stamp, const std::vector<RangeInput>& ranges, const std::optional<OdometryPose>& odom);
+  /// The initial fix from the trilateration window, when there is one.
+  bool initialise();
+  /// Novelty scores (novelty modes) and each valid range's variance and bias.
+  void scoreRanges();
+  /// One update per valid range, in input order, through the model that predicts the epoch.
+  void updateFilter();
+  void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
+  void checkRecovery(double stamp);
+  void publishEstimate();  // out_'s state and (reported) covariance
+  /// Innovations before a (re)initialisation were measured against another estimate.
+  void restartInnovationHistory();
+  void startOutput(double stamp);
+
+  AnchorSet anchors_;
+  PipelineParams params_;
+  bool initialised_ = false;
+  RangeIntake intake_;
+  Initialiser initialiser_;
+  MotionModels motion_;
+  NoveltyScorer scorer_;
+  RangeWeighting weighting_;
+  RecoveryMonitor recovery_;
+  CovarianceScaler scaler_;
+  BaseTracker base_;
+  PipelineStatistics statistics_;
+  PipelineOutput out_;
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,42 @@
+// The weighting stage: each valid range's variance and bias (static_variance, or the
+// novelty maps of its effective score, plus the anchor's calibrated offset), and each
+// anchor's memory of its recent innovations that the innovation agreement reads
+// (agreement_memory). The gate, the agreement and the Huber weighting themselves are the
+// filters' (weighRange), applied in the update.
+#pragma once
+
+#include "uwb_novelty_ekf/configuration/parameters.h"
+#include "uwb_novelty_ekf/pipeline/pipeline_types.h"
+#include "uwb_novelty_ekf/pipeline/running_mean.h"
+
+#include <vector>
+
+namespace uwb_novelty_ekf
+{
+class RangeWeighting
+{
+public:
+  explicit RangeWeighting(std::size_t anchor_count);
+
+  /// Sets variance and bias of each valid range (`range_of_anchor` into `outcomes`) for
+  /// the mode: static_variance and static_bias, or the maps of its effective score; the
+  /// anchor's anchor_bias comes on top in every mode.
+  static void assign(const PipelineParams& params, const std::vector<int>& range_of_anchor,
+                     std::vector<RangeOutcome>& outcomes);
+  /// The variance a range has without novelty, which the innovation agreement compares a
+  /// raised one with: variance_min in the novelty modes; 0 in static mode (no agreement).
+  static double nominalVariance(const PipelineParams& params);
+
+  /// The anchor's innovation memory moved to `stamp`: its address and the weight this
+  /// range gets in it; nullptr without a memory (agreement_memory 0). A fresh memory (first
+  /// range, restart, clock jump, long silence) starts at "agrees": an anchor is not
+  /// de-weighted before its innovations have said so.
+  double* memory(std::size_t anchor, double stamp, double agreement_memory, double& weight);
+  /// Forgets the memories: innovations before a (re)initialisation were measured against
+  /// another estimate.
+  void restart();
+
+private:
+  std::vector<RunningMean> excess_;  // per anchor, m^2
+};
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,43 @@
+// The nodelet's output side: per message the NoveltyScores, and per estimate the odometry,
+// pose and velocity messages, the rviz markers (at most 20 Hz, only with subscribers), the
+// trail and tf. Built from the pure functions of estimate_messages.h and markers.h.
+#pragma once
+
+#include "uwb_novelty_ekf/configuration/config_file.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
+#include "uwb_novelty_ekf/ros/diagnostics.h"
+
+#include <geometry_msgs/Point.h>
+#include <ros/ros.h>
+#include <std_msgs/Header.h>
+#include <tf2_ros/transform_broadcaster.h>
+
+#include <deque>
+
+namespace uwb_novelty_ekf
+{
+class EstimatePublisher
+{
+public:
+  /// Advertises the topics on `nh`. Keeps references to `config` and `pipeline`: they
+  /// outlive it (members of the same NoveltyEkfRos).
+  EstimatePublisher(ros::NodeHandle& nh, const Config& config, const NoveltyPipeline& pipeline);
+
+  /// What the pipeline made of one message: its NoveltyScores, and the estimate once the
+  /// filter is initialised.
+  void publish(const std_msgs::Header& header, const PipelineOutput& out, FrameStatus& frames);
+  /// The estimate at `stamp` (a message's, or the silence timer's prediction).
+  void publishEstimate(const ros::Time& stamp, const PipelineOutput& out, FrameStatus& frames);
+  /// Forgets the trail (a time jump: its points are of another run).
+  void clearTrail() { trail_.clear(); }
+
+private:
+  const Config& config_;
+  const NoveltyPipeline& pipeline_;
+  ros::Publisher odom_pub_, pose_pub_, velocity_pub_, novelty_pub_, markers_pub_;
+  tf2_ros::TransformBroadcaster tf_broadcaster_;
+  std::deque<geometry_msgs::Point> trail_;
+  ros::WallTime last_markers_wall_;
+  bool warned_arm_ignored_ = false;
+};
+}  // namespace uwb_novelty_ekf

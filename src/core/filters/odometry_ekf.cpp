@@ -1,0 +1,201 @@
+#include "uwb_novelty_ekf/filters/odometry_ekf.h"
+
+#include "uwb_novelty_ekf/geometry/base_frame.h"  // wrapAngle
+#include "uwb_novelty_ekf/errors.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+// Ranges closer than this (m, 3D) to an anchor have no usable direction.
+constexpr double kMinRangeForJacobian = 1e-6;
+}  // namespace
+
+OdometryIncrement odometryIncrement(double x0, double y0, double yaw0, double x1, double y1, double yaw1)
+{
+  const double c = std::cos(yaw0), s = std::sin(yaw0), dx = x1 - x0, dy = y1 - y0;
+  return {c * dx + s * dy, -s * dx + c * dy, wrapAngle(yaw1 - yaw0)};
+}
+
+void OdometryNoise::validate() const
+{
+  const std::pair<const char*, double> terms[] = {{"along", along},
+                                                  {"across", across},
+                                                  {"heading_per_turn", heading_per_turn},
+                                                  {"heading_per_metre", heading_per_metre},
+                                                  {"floor", floor}};
+  for (const auto& [name, value] : terms)
+    if (!(value >= 0.0) || !std::isfinite(value))
+      throw ConfigError(std::string("odometry noise '") + name + "' must be finite and >= 0");
+}
+
+OdometryEkf::OdometryEkf(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset)
+  : range_(range), noise_(noise), tag_offset_(tag_offset)
+{
+  noise_.validate();
+  if (!tag_offset_.allFinite())
+    throw ConfigError("tag_offset must be finite");
+  reset(Vector3::Zero(), Matrix3::Identity());
+}
+
+void OdometryEkf::reset(const Vector3& x, const Matrix3& P)
+{
+  m_xkk[0] = x[0];
+  m_xkk[1] = x[1];
+  m_xkk[2] = wrapAngle(x[2]);
+  m_pkk.asEigen() = P;
+  keepCovarianceSymmetricPositiveDefinite();
+  has_pending_ = false;
+  linearisation_point_ = state();
+}
+
+void OdometryEkf::beginEpoch(const OdometryIncrement& increment)
+{
+  keepCovarianceSymmetricPositiveDefinite();
+  pending_ = increment;
+  has_pending_ = true;
+  linearisation_point_ = state();
+}
+
+void OdometryEkf::predictOnly()
+{
+  if (!has_pending_)
+    return;
+  runPredictionOnly();
+  has_pending_ = false;
+}
+
+RangeUpdate OdometryEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                                double nominal_variance, double* excess_memory, double memory_weight)
+{
+  h0_ = rangeAndJacobian(linearisation_point_, anchor, H0_);
+  const Vector3 x = state();
+  const Vector3 ht = H0_.transpose();
+  const double hph = ht.dot(covariance() * ht);
+  const RangeUpdate u =
+      weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
+  has_pending_ = false;
+  return u;
+}
+
+OdometryEkf::Vector3 OdometryEkf::state() const
+{
+  const Vector3 x = storedState();
+  return has_pending_ ? move(x, pending_) : x;
+}
+
+OdometryEkf::Matrix3 OdometryEkf::covariance() const
+{
+  const Matrix3 P = m_pkk.asEigen();
+  if (!has_pending_)
+    return P;
+  const Vector3 x = storedState();
+  const Matrix3 F = moveJacobian(x, pending_);
+  return F * P * F.transpose() + moveNoise(x, pending_);
+}
+
+Eigen::Vector2d OdometryEkf::tagPosition(const Vector3& base) const
+{
+  const double c = std::cos(base[2]), s = std::sin(base[2]);
+  return {base[0] + c * tag_offset_.x() - s * tag_offset_.y(), base[1] + s * tag_offset_.x() + c * tag_offset_.y()};
+}
+
+Eigen::Vector2d OdometryEkf::tagPositionYawDerivative(const Vector3& base) const
+{
+  const double c = std::cos(base[2]), s = std::sin(base[2]);
+  return {-s * tag_offset_.x() - c * tag_offset_.y(), c * tag_offset_.x() - s * tag_offset_.y()};
+}
+
+double OdometryEkf::predictedRange(const Eigen::Vector3d& anchor) const
+{
+  const Eigen::Vector2d tag = tagPosition(linearisation_point_);
+  return (Eigen::Vector3d(tag.x(), tag.y(), range_.tag_height) - anchor).norm();
+}
+
+OdometryEkf::Vector3 OdometryEkf::move(const Vector3& x, const OdometryIncrement& u)
+{
+  const double c = std::cos(x[2]), s = std::sin(x[2]);
+  return {x[0] + c * u.dx - s * u.dy, x[1] + s * u.dx + c * u.dy, wrapAngle(x[2] + u.dyaw)};
+}
+
+OdometryEkf::Matrix3 OdometryEkf::moveJacobian(const Vector3& x, const OdometryIncrement& u)
+{
+  const double c = std::cos(x[2]), s = std::sin(x[2]);
+  Matrix3 F = Matrix3::Identity();
+  F(0, 2) = -s * u.dx - c * u.dy;
+  F(1, 2) = c * u.dx - s * u.dy;
+  return F;
+}
+
+OdometryEkf::Matrix3 OdometryEkf::moveNoise(const Vector3& x, const OdometryIncrement& u) const
+{
+  // In the base frame of the increment's start (along, across, heading), rotated into the
+  // world frame: an error along the travel stays along it whichever way the robot faces.
+  const double travel = std::hypot(u.dx, u.dy), turn = std::abs(u.dyaw);
+  const double along = noise_.along * travel + noise_.floor, across = noise_.across * travel + noise_.floor;
+  const double c = std::cos(x[2]), s = std::sin(x[2]);
+  Matrix3 Q = Matrix3::Zero();
+  Q(0, 0) = c * c * along + s * s * across;
+  Q(1, 1) = s * s * along + c * c * across;
+  Q(0, 1) = Q(1, 0) = c * s * (along - across);
+  Q(2, 2) = noise_.heading_per_turn * turn + noise_.heading_per_metre * travel + noise_.floor;
+  return Q;
+}
+
+double OdometryEkf::rangeAndJacobian(const Vector3& x, const Eigen::Vector3d& anchor,
+                                     Eigen::Matrix<double, 1, 3>& H) const
+{
+  const Eigen::Vector2d tag = tagPosition(x);
+  const Eigen::Vector3d d(tag.x() - anchor.x(), tag.y() - anchor.y(), range_.tag_height - anchor.z());
+  const double h = d.norm(), r = std::max(h, kMinRangeForJacobian);
+  // d tag / d yaw = R'(yaw) * tag_offset: the lever arm makes the heading observable.
+  const Eigen::Vector2d dt = tagPositionYawDerivative(x);
+  H << d.x() / r, d.y() / r, (d.x() * dt.x() + d.y() * dt.y()) / r;
+  return h;
+}
+
+void OdometryEkf::OnGetAction(KFArray_ACT& out_u) const
+{
+  out_u[0] = pending_.dx;
+  out_u[1] = pending_.dy;
+  out_u[2] = pending_.dyaw;
+}
+
+void OdometryEkf::OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const
+{
+  out_skip = !has_pending_;  // later ranges of an epoch: the covariance must not change
+  if (out_skip)
+    return;
+  const Vector3 x = move(Vector3(inout_x[0], inout_x[1], inout_x[2]), OdometryIncrement{in_u[0], in_u[1], in_u[2]});
+  for (int i = 0; i < 3; ++i)
+    inout_x[i] = x[i];
+}
+
+void OdometryEkf::OnTransitionJacobian(KFMatrix_VxV& out_F) const
+{
+  out_F.asEigen() = moveJacobian(storedState(), pending_);
+}
+
+void OdometryEkf::OnTransitionNoise(KFMatrix_VxV& out_Q) const
+{
+  out_Q.asEigen() = moveNoise(storedState(), pending_);
+}
+
+void OdometryEkf::OnPostIteration()
+{
+  m_xkk[2] = wrapAngle(m_xkk[2]);
+  ScalarRangeFilter::OnPostIteration();
+}
+
+OdometryEkf::Vector3 OdometryEkf::offsetFromLinearisation(const Vector3& x) const
+{
+  // The heading difference wrapped, so that a state just across +-pi is not 2 pi away.
+  Vector3 dx = x - linearisation_point_;
+  dx[2] = wrapAngle(dx[2]);
+  return dx;
+}
+}  // namespace uwb_novelty_ekf

@@ -1,0 +1,65 @@
+#include "uwb_novelty_ekf/pipeline/initialiser.h"
+
+#include "uwb_novelty_ekf/geometry/trilateration.h"
+
+#include <algorithm>
+
+namespace uwb_novelty_ekf
+{
+Initialiser::Initialiser(std::size_t anchor_count) : buffer_(anchor_count)
+{
+}
+
+void Initialiser::buffer(double stamp, const std::vector<int>& range_of_anchor,
+                         const std::vector<RangeOutcome>& outcomes, double window)
+{
+  for (std::size_t a = 0; a < buffer_.size(); ++a)
+  {
+    BufferedRange& b = buffer_[a];
+    if (range_of_anchor[a] >= 0)
+      b = BufferedRange{true, outcomes[static_cast<std::size_t>(range_of_anchor[a])].range, stamp};
+    else if (b.valid && stamp - b.stamp > window)
+      b.valid = false;
+  }
+}
+
+void Initialiser::clear()
+{
+  for (BufferedRange& b : buffer_)
+    b.valid = false;
+}
+
+std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const PipelineParams& params) const
+{
+  // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
+  // bias at score 0 (walls and furniture bias even line-of-sight ranges).
+  const double nominal_bias = params.mode == FilterMode::kNoveltyFull ? biasFromScore(params.mapping, 0.0)
+                              : params.mode == FilterMode::kStatic    ? params.static_bias
+                                                                      : 0.0;
+  std::vector<Eigen::Vector3d> positions;
+  std::vector<double> ranges, variances;
+  Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
+  for (std::size_t a = 0; a < anchors.size(); ++a)
+  {
+    centroid += anchors[a].position.head<2>() / static_cast<double>(anchors.size());
+    if (!buffer_[a].valid)
+      continue;
+    positions.push_back(anchors[a].position);
+    ranges.push_back(std::max(buffer_[a].range - nominal_bias - params.anchorBias(a), 0.0));
+    variances.push_back(params.static_variance);
+  }
+  if (positions.size() < 3)
+    return std::nullopt;
+  const TrilaterationResult fix = trilaterate(positions, ranges, variances, params.ekf.tag_height, centroid);
+  if (!fix.ok || !(fix.covariance.trace() <= params.divergence_variance))
+    return std::nullopt;
+  const double scale = std::max(1.0, fix.rms_residual * fix.rms_residual / params.static_variance);
+  InitialFix out;
+  out.state = Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0);
+  out.covariance = Eigen::Matrix4d::Zero();
+  out.covariance.topLeftCorner<2, 2>() = fix.covariance * scale;
+  out.covariance.bottomRightCorner<2, 2>() =
+      Eigen::Matrix2d::Identity() * params.init_velocity_stddev * params.init_velocity_stddev;
+  return out;
+}
+}  // namespace uwb_novelty_ekf

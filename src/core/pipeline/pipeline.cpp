@@ -1,0 +1,322 @@
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
+
+#include "uwb_novelty_ekf/errors.h"
+
+#include <Eigen/Cholesky>
+
+#include <cmath>
+
+namespace uwb_novelty_ekf
+{
+namespace
+{
+AnchorSet requireThreeAnchors(AnchorSet anchors)
+{
+  if (anchors.size() < 3)
+    throw ConfigError("anchors: at least 3 anchors are needed, got " + std::to_string(anchors.size()));
+  return anchors;
+}
+}  // namespace
+
+NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model,
+                                 const BaseFrameParams& base)
+  : anchors_(requireThreeAnchors(std::move(anchors)))
+  , intake_(anchors_.size())
+  , initialiser_(anchors_.size())
+  , motion_(params.ekf, base.tag_offset)  // the odometry noise once validated (setParams)
+  , scorer_(std::move(model), anchors_)
+  , weighting_(anchors_.size())
+  , base_(base)
+  , statistics_(anchors_.size())
+{
+  setParams(params);
+}
+
+void NoveltyPipeline::setParams(const PipelineParams& params)
+{
+  params.validateFor(anchors_.size());
+  if (params.mode != FilterMode::kStatic && !scorer_.hasModel())
+    throw ConfigError(std::string("mode: '") + toString(params.mode) +
+                      "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
+  params_ = params;
+  motion_.setParams(params_.ekf, params_.odometry_noise);
+}
+
+void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
+{
+  base_.setTagOffset(tag_offset);  // validates
+  motion_.setTagOffset(tag_offset, params_.init_velocity_stddev, statistics_.counters());
+}
+
+void NoveltyPipeline::reset()
+{
+  initialised_ = false;
+  // A benign state, so that outputs stay finite until the next initialisation even when
+  // the reset was caused by a non-finite or exploded estimate.
+  motion_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
+  restartInnovationHistory();
+  initialiser_.clear();
+}
+
+void NoveltyPipeline::resetToPose(double stamp, const Eigen::Vector2d& position, const Eigen::Matrix2d& position_covariance)
+{
+  // Beyond these the estimate could not be used anyway (and would overflow on prediction).
+  constexpr double kMaxCoordinate = 1e6;  // m
+  if (!std::isfinite(stamp) || !position.allFinite() || !position_covariance.allFinite())
+    throw ConfigError("reset pose: stamp, position and covariance must be finite");
+  if (position.cwiseAbs().maxCoeff() > kMaxCoordinate)
+    throw ConfigError("reset pose: position beyond 1e6 m");
+  const Eigen::Matrix2d sym = 0.5 * position_covariance + 0.5 * position_covariance.transpose();
+  if (sym.llt().info() != Eigen::Success || !(sym.trace() <= params_.divergence_variance))
+    throw ConfigError("reset pose: the position covariance must be positive definite with a trace up to "
+                      "divergence_variance");
+  Eigen::Matrix4d P = Eigen::Matrix4d::Zero();
+  P.topLeftCorner<2, 2>() = sym;
+  P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * params_.init_velocity_stddev * params_.init_velocity_stddev;
+  // The heading is not given: the odometry model engages once it is known.
+  motion_.reset(Eigen::Vector4d(position.x(), position.y(), 0.0, 0.0), P);
+  restartInnovationHistory();
+  initialised_ = true;
+  intake_.accept(stamp);
+  recovery_.restart(stamp);
+}
+
+const PipelineOutput& NoveltyPipeline::process(double stamp, const std::vector<RangeInput>& ranges,
+                                               const std::optional<OdometryPose>& odom) noexcept
+{
+  try
+  {
+    processUnchecked(stamp, ranges, usableOdometry(odom, stamp));
+  }
+  catch (const std::exception&)
+  {
+    // Nothing in the pipeline is expected to throw (inputs are validated first). Should an
+    // OpenCV or MRPT call fail anyway, drop this message's effect and start over cleanly.
+    ++statistics_.counters().internal_errors;
+    reset();
+    out_.initialised = false;
+  }
+  return out_;
+}
+
+void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInput>& ranges,
+                                       const std::optional<OdometryPose>& odom)
+{
+  PipelineCounters& count = statistics_.counters();
+  ++count.messages;
+  startOutput(stamp);
+  out_.ranges.resize(ranges.size());
+  const StampVerdict verdict = intake_.checkStamp(stamp, ranges.empty(), params_.time_jump_reset);
+  switch (verdict)
+  {
+    case StampVerdict::kInvalid:
+    case StampVerdict::kStale:
+    {
+      // Every range of the message refused for its stamp; the filter is not touched.
+      const bool invalid = verdict == StampVerdict::kInvalid;
+      ++(invalid ? count.invalid_stamp_messages : count.stale_messages);
+      RangeIntake::rejectAll(ranges, invalid ? RangeRejection::kInvalidStamp : RangeRejection::kStaleStamp,
+                             out_.ranges);
+      statistics_.countRejectedMessage(anchors_, out_.ranges);
+      out_.outcome = invalid ? MessageOutcome::kInvalidStamp : MessageOutcome::kStaleStamp;
+      break;
+    }
+    case StampVerdict::kEmpty:
+      ++count.empty_messages;
+      out_.outcome = MessageOutcome::kEmpty;
+      break;
+    case StampVerdict::kTimeJump:
+    case StampVerdict::kAccepted:
+      processAccepted(stamp, ranges, odom);
+      break;
+  }
+  publishEstimate();
+  if (out_.reset_by_time_jump || out_.reset_by_divergence)
+    base_.reset();  // the path it fitted the heading on was another (or the diverged) one
+  if (!initialised_ || out_.outcome == MessageOutcome::kInvalidStamp)
+    return;  // the base of the last message stands (a non-finite stamp is no instant)
+  base_.update(out_, motion_, scaler_.scale(),
+               motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom, odom);
+  base_.engageWhenReady(motion_, params_, out_, odom, statistics_.counters());
+}
+
+void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges,
+                                      const std::optional<OdometryPose>& odom)
+{
+  if (intake_.hasLastStamp() && stamp < intake_.lastStamp())
+  {
+    // A large jump backwards: a looping bag or a restarted clock. Start over.
+    ++statistics_.counters().time_jump_resets;
+    out_.reset_by_time_jump = true;
+    reset();
+  }
+  intake_.validate(anchors_, ranges, params_.max_range, out_.ranges);
+  initialiser_.buffer(stamp, intake_.rangeOfAnchor(), out_.ranges, params_.init_window);
+  out_.motion = MotionModel::kConstantVelocity;
+  if (initialised_)
+  {
+    const EpochStart epoch = motion_.beginEpoch(stamp - intake_.lastStamp(), odom, params_, statistics_.counters());
+    out_.motion = epoch.motion;
+    if (epoch.odometry_reset)
+      base_.reset();  // the odometry's frame moved, so did the heading fitted in it
+    scoreRanges();
+    updateFilter();
+    scaler_.update(stamp, out_.ranges, params_.covariance_scaling);
+    out_.outcome = MessageOutcome::kUpdated;
+    checkDivergence();
+    if (initialised_)
+      checkRecovery(stamp);
+  }
+  else if (initialise())
+  {
+    scoreRanges();  // scores for the output; the ranges were spent on the fix
+    for (RangeOutcome& r : out_.ranges)
+      r.used = r.rejection == RangeRejection::kNone;
+    out_.outcome = MessageOutcome::kInitialised;
+    recovery_.restart(stamp);
+  }
+  else
+    out_.outcome = MessageOutcome::kAwaitingInitialisation;
+  intake_.accept(stamp);
+  statistics_.record(stamp, out_.ranges, intake_.anchorOfRange());
+}
+
+const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::optional<OdometryPose>& odom_in) noexcept
+{
+  try
+  {
+    startOutput(stamp);
+    out_.ranges.clear();
+    out_.outcome = MessageOutcome::kEmpty;
+    const std::optional<OdometryPose> odom = usableOdometry(odom_in, stamp);
+    std::optional<OdometryPose> filter_odom =
+        motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom;
+    if (initialised_ && std::isfinite(stamp) && stamp > intake_.lastStamp())
+    {
+      // Not committed: the next message predicts from the last one itself, so a range
+      // stamped a little before `stamp` (driver latency) is still in order.
+      if (motion_.predictAhead(stamp - intake_.lastStamp(), odom))
+        filter_odom = odom;
+      out_.outcome = MessageOutcome::kUpdated;
+      checkDivergence();
+    }
+    publishEstimate();
+    if (out_.reset_by_divergence)
+      base_.reset();
+    if (initialised_ && out_.outcome == MessageOutcome::kUpdated)
+      base_.update(out_, motion_, scaler_.scale(), filter_odom, odom);
+    motion_.cancelPrediction();
+  }
+  catch (const std::exception&)
+  {
+    ++statistics_.counters().internal_errors;
+    reset();
+    out_.initialised = false;
+  }
+  return out_;
+}
+
+void NoveltyPipeline::startOutput(double stamp)
+{
+  out_.stamp = stamp;
+  out_.reset_by_time_jump = false;
+  out_.reset_by_divergence = false;
+  out_.reset_by_recovery = false;
+}
+
+bool NoveltyPipeline::initialise()
+{
+  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_);
+  if (!fix)
+    return false;
+  motion_.reset(fix->state, fix->covariance);  // no heading: the odometry model engages once it is known
+  restartInnovationHistory();
+  initialised_ = true;
+  ++statistics_.counters().initialisations;
+  return true;
+}
+
+void NoveltyPipeline::scoreRanges()
+{
+  if (params_.mode != FilterMode::kStatic && scorer_.hasModel())
+    scorer_.score(anchors_, params_, intake_.rangeOfAnchor(), out_.ranges, out_.stamp,
+                  motion_.tagState().head<2>(),
+                  [this](std::size_t a) { return motion_.predictedRange(anchors_[a].position); });
+  RangeWeighting::assign(params_, intake_.rangeOfAnchor(), out_.ranges);
+}
+
+void NoveltyPipeline::updateFilter()
+{
+  const double nominal = RangeWeighting::nominalVariance(params_);
+  const std::vector<std::size_t>& anchor_of_range = intake_.anchorOfRange();
+  bool any = false;
+  for (std::size_t i = 0; i < out_.ranges.size(); ++i)
+  {
+    RangeOutcome& r = out_.ranges[i];
+    if (r.rejection != RangeRejection::kNone)
+      continue;
+    const std::size_t a = anchor_of_range[i];
+    double weight = 1.0;
+    double* memory = nominal > 0.0 ? weighting_.memory(a, out_.stamp, params_.agreement_memory, weight) : nullptr;
+    const RangeUpdate u = motion_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight);
+    any = true;
+    r.nis = u.nis;
+    r.innovation = u.innovation;
+    r.variance = u.variance;
+    r.down_weighted = u.down_weighted;
+    r.used = u.applied;
+    if (!u.applied)
+      r.rejection = RangeRejection::kGated;
+  }
+  if (!any)
+    motion_.predictOnly();
+}
+
+void NoveltyPipeline::checkDivergence()
+{
+  if (diverged(motion_.tagState(), motion_.tagCovariance(), params_.divergence_variance))
+  {
+    ++statistics_.counters().divergence_resets;
+    out_.reset_by_divergence = true;
+    reset();
+  }
+}
+
+void NoveltyPipeline::checkRecovery(double stamp)
+{
+  if (!recovery_.due(stamp, out_.ranges, params_.recovery_timeout))
+    return;
+  // The odometry model keeps its heading: the odometry's own is continuous, and waiting
+  // for a new fit would leave the wheels out for as long as that takes (minutes in a tight
+  // labyrinth). Its variance grows by the engagement's bound: the position was wrong, the
+  // heading may be too.
+  const bool keep_heading = motion_.odometryActive() && params_.motion_model == MotionModel::kOdometry;
+  const std::pair<double, double> heading = motion_.heading();
+  const double yaw_variance = heading.second + MotionModels::kEngageHeadingStddev * MotionModels::kEngageHeadingStddev;
+  initialised_ = false;
+  if (initialise())
+  {
+    ++statistics_.counters().recovery_resets;
+    out_.reset_by_recovery = true;
+    if (keep_heading)
+      motion_.engage(heading.first, yaw_variance, motion_.lastOdometry(), out_.stamp, statistics_.counters());
+  }
+  else
+    initialised_ = true;  // too few recent anchors for a fix: keep tracking
+  recovery_.restart(stamp);
+}
+
+void NoveltyPipeline::restartInnovationHistory()
+{
+  scaler_.restart();
+  weighting_.restart();
+}
+
+void NoveltyPipeline::publishEstimate()
+{
+  out_.initialised = initialised_;
+  out_.state = motion_.tagState();
+  out_.covariance_scale = scaler_.scale();
+  out_.covariance = motion_.tagCovariance() * scaler_.scale();
+}
+}  // namespace uwb_novelty_ekf

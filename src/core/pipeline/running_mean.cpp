@@ -1,0 +1,18 @@
+#include "uwb_novelty_ekf/pipeline/running_mean.h"
+
+#include <cmath>
+
+namespace uwb_novelty_ekf
+{
+double RunningMean::advance(double now, double tau, double restart)
+{
+  const double dt = now - stamp;
+  stamp = now;
+  if (!valid || !(dt >= 0.0) || dt > 10.0 * tau)
+  {
+    *this = RunningMean{true, restart, now};
+    return 0.0;
+  }
+  return 1.0 - std::exp(-dt / tau);
+}
+}  // namespace uwb_novelty_ekf

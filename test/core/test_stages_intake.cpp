@@ -1,0 +1,178 @@
+// The pipeline's first stages on their own: the range intake (stamps, validation, the
+// odometry's plausibility) and the initialiser (the trilateration window and its fix).
+#include "uwb_novelty_ekf/pipeline/initialiser.h"
+#include "uwb_novelty_ekf/pipeline/range_intake.h"
+
+#include "test_helpers.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+AnchorSet testAnchors() { return AnchorSet(test::testConfig().anchors); }
+
+/// Outcomes of `ranges` after validation, and the intake that made them.
+std::vector<RangeOutcome> validated(RangeIntake& intake, const std::vector<RangeInput>& ranges,
+                                    double max_range = 100.0)
+{
+  std::vector<RangeOutcome> out;
+  intake.validate(testAnchors(), ranges, max_range, out);
+  return out;
+}
+}  // namespace
+
+TEST(RangeIntake, StampVerdicts)
+{
+  RangeIntake intake(6);
+  EXPECT_EQ(intake.checkStamp(kNaN, false, 1.0), StampVerdict::kInvalid);
+  EXPECT_EQ(intake.checkStamp(5.0, true, 1.0), StampVerdict::kEmpty);
+  EXPECT_EQ(intake.checkStamp(5.0, false, 1.0), StampVerdict::kAccepted);  // the first message
+  intake.accept(5.0);
+  EXPECT_EQ(intake.checkStamp(5.0, false, 1.0), StampVerdict::kAccepted);  // the same stamp again
+  EXPECT_EQ(intake.checkStamp(4.5, false, 1.0), StampVerdict::kStale);
+  EXPECT_EQ(intake.checkStamp(4.0, false, 1.0), StampVerdict::kStale);      // exactly time_jump_reset back
+  EXPECT_EQ(intake.checkStamp(3.9, false, 1.0), StampVerdict::kTimeJump);
+  EXPECT_EQ(intake.checkStamp(kNaN, true, 1.0), StampVerdict::kInvalid);   // the stamp first
+  EXPECT_DOUBLE_EQ(intake.lastStamp(), 5.0);
+}
+
+TEST(RangeIntake, ValidatesEachRangeAndKeepsTheFirstOfAnAnchor)
+{
+  RangeIntake intake(6);
+  const auto out = validated(intake, {{"A0", 3.0}, {"A9", 2.0}, {"A1", kNaN}, {"A2", -1.0}, {"A3", 150.0},
+                                      {"A0", 4.0}, {"A4", 2.5}});
+  ASSERT_EQ(out.size(), 7u);
+  EXPECT_EQ(out[0].rejection, RangeRejection::kNone);
+  EXPECT_EQ(out[1].rejection, RangeRejection::kUnknownAnchor);
+  EXPECT_EQ(out[2].rejection, RangeRejection::kNonFinite);
+  EXPECT_EQ(out[3].rejection, RangeRejection::kNonPositive);
+  EXPECT_EQ(out[4].rejection, RangeRejection::kAboveMaxRange);
+  EXPECT_EQ(out[5].rejection, RangeRejection::kDuplicateAnchor);
+  EXPECT_EQ(out[6].rejection, RangeRejection::kNone);
+  // Fields later stages compute are NaN; the raw range and id are kept.
+  EXPECT_TRUE(std::isnan(out[0].score) && std::isnan(out[0].variance) && std::isnan(out[0].nis));
+  EXPECT_EQ(out[5].anchor_id, "A0");
+  EXPECT_DOUBLE_EQ(out[5].range, 4.0);
+  EXPECT_EQ(intake.rangeOfAnchor()[0], 0);
+  EXPECT_EQ(intake.rangeOfAnchor()[4], 6);
+  EXPECT_EQ(intake.rangeOfAnchor()[1], -1);  // its range was not finite
+  EXPECT_EQ(intake.anchorOfRange()[1], RangeIntake::kUnknownAnchor);
+  EXPECT_EQ(intake.anchorOfRange()[5], 0u);
+  // The next message starts afresh.
+  validated(intake, {{"A1", 2.0}});
+  EXPECT_EQ(intake.rangeOfAnchor()[0], -1);
+  EXPECT_EQ(intake.rangeOfAnchor()[1], 0);
+}
+
+TEST(RangeIntake, RejectAllKeepsIdsAndValues)
+{
+  std::vector<RangeOutcome> out;
+  RangeIntake::rejectAll({{"A0", 3.0}, {"zz", 1.0}}, RangeRejection::kStaleStamp, out);
+  ASSERT_EQ(out.size(), 2u);
+  EXPECT_EQ(out[1].anchor_id, "zz");
+  EXPECT_EQ(out[0].rejection, RangeRejection::kStaleStamp);
+  EXPECT_EQ(out[1].rejection, RangeRejection::kStaleStamp);
+  EXPECT_FALSE(out[0].used);
+}
+
+TEST(RangeIntake, OdometryOfAnotherInstantOrBeyondAnyRobotIsNone)
+{
+  const OdometryPose good{Pose2D{1.0, 2.0, 0.3}, 10.0};
+  EXPECT_TRUE(usableOdometry(good, 10.5));
+  EXPECT_FALSE(usableOdometry(good, 11.5));  // more than 1 s from the ranges
+  EXPECT_FALSE(usableOdometry(std::nullopt, 10.0));
+  EXPECT_FALSE(usableOdometry(OdometryPose{Pose2D{2e6, 0.0, 0.0}, 10.0}, 10.0));
+  EXPECT_FALSE(usableOdometry(OdometryPose{Pose2D{0.0, 0.0, kNaN}, 10.0}, 10.0));
+  EXPECT_FALSE(usableOdometry(OdometryPose{Pose2D{0.0, 0.0, 0.0}, kNaN}, 10.0));
+}
+
+namespace
+{
+/// The initialiser fed ranges from `position` (exact, plus `bias`) of the given anchors at `stamp`.
+void feed(Initialiser& init, const AnchorSet& anchors, const std::vector<std::size_t>& which,
+          const Eigen::Vector2d& position, double stamp, double tag_height, double bias = 0.0)
+{
+  std::vector<RangeOutcome> outcomes;
+  std::vector<int> range_of_anchor(anchors.size(), -1);
+  for (std::size_t a : which)
+  {
+    RangeOutcome r;
+    r.range = (Eigen::Vector3d(position.x(), position.y(), tag_height) - anchors[a].position).norm() + bias;
+    range_of_anchor[a] = static_cast<int>(outcomes.size());
+    outcomes.push_back(r);
+  }
+  init.buffer(stamp, range_of_anchor, outcomes, 1.0);
+}
+
+PipelineParams staticParams()
+{
+  PipelineParams p = test::testConfig().params;
+  p.mode = FilterMode::kStatic;
+  return p;
+}
+}  // namespace
+
+TEST(Initialiser, FixesFromThreeAnchorsCombinedOverMessages)
+{
+  const AnchorSet anchors = testAnchors();
+  const PipelineParams p = staticParams();
+  Initialiser init(anchors.size());
+  const Eigen::Vector2d truth(2.0, 1.2);
+  feed(init, anchors, {0}, truth, 0.0, p.ekf.tag_height);
+  feed(init, anchors, {2}, truth, 0.1, p.ekf.tag_height);
+  EXPECT_FALSE(init.fix(anchors, p));  // two anchors so far
+  feed(init, anchors, {4}, truth, 0.2, p.ekf.tag_height);
+  const auto fix = init.fix(anchors, p);
+  ASSERT_TRUE(fix);
+  EXPECT_LT((fix->state.head<2>() - truth).norm(), 1e-6);
+  EXPECT_EQ(fix->state.tail<2>(), Eigen::Vector2d::Zero());
+  EXPECT_DOUBLE_EQ(fix->covariance(2, 2), p.init_velocity_stddev * p.init_velocity_stddev);
+  EXPECT_GT(fix->covariance(0, 0), 0.0);
+  init.clear();
+  EXPECT_FALSE(init.fix(anchors, p));
+}
+
+TEST(Initialiser, ForgetsRangesOlderThanTheWindow)
+{
+  const AnchorSet anchors = testAnchors();
+  const PipelineParams p = staticParams();
+  Initialiser init(anchors.size());
+  const Eigen::Vector2d truth(3.0, 1.0);
+  feed(init, anchors, {0, 1}, truth, 0.0, p.ekf.tag_height);
+  feed(init, anchors, {3}, truth, 1.5, p.ekf.tag_height);  // A0 and A1 are 1.5 s old: gone
+  EXPECT_FALSE(init.fix(anchors, p));
+  feed(init, anchors, {4, 5}, truth, 1.6, p.ekf.tag_height);
+  EXPECT_TRUE(init.fix(anchors, p));
+}
+
+TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
+{
+  const AnchorSet anchors = testAnchors();
+  PipelineParams p = staticParams();
+  p.static_bias = 0.3;
+  Initialiser init(anchors.size());
+  const Eigen::Vector2d truth(2.5, 1.5);
+  feed(init, anchors, {0, 1, 2, 3, 4, 5}, truth, 0.0, p.ekf.tag_height, 0.3);
+  const auto fix = init.fix(anchors, p);
+  ASSERT_TRUE(fix);
+  EXPECT_LT((fix->state.head<2>() - truth).norm(), 1e-6);  // the 0.3 m bias came off
+  // Ranges 1 m apart from each other's geometry: residuals far above static_variance.
+  Initialiser bad(anchors.size());
+  std::vector<RangeOutcome> outcomes(6);
+  std::vector<int> range_of_anchor = {0, 1, 2, 3, 4, 5};
+  for (std::size_t a = 0; a < 6; ++a)
+    outcomes[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm() +
+                        (a % 2 ? 1.0 : -0.5);
+  bad.buffer(0.0, range_of_anchor, outcomes, 1.0);
+  const auto wide = bad.fix(anchors, p);
+  ASSERT_TRUE(wide);
+  const double wide_trace = wide->covariance.block(0, 0, 2, 2).trace();
+  EXPECT_GT(wide_trace, 10.0 * fix->covariance.block(0, 0, 2, 2).trace());
+}
