@@ -138,7 +138,7 @@ if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
-    test_stages_intake test_stages_novelty test_stages_filter)
+    test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)

@@ -5,6 +5,7 @@
 #include "uwb_novelty_ekf/errors.h"
 #include "uwb_novelty_ekf/geometry/least_squares_fix.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
+#include "uwb_novelty_ekf/pipeline/reorder_buffer.h"
 
 #include <boost/program_options.hpp>
 #include <nav_msgs/Odometry.h>
@@ -207,11 +208,11 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
   const PipelineCounters& c = pipeline.counters();
   std::fprintf(stderr,
                "replay_bag: %zu messages, %.1f s of bag in %.3f s (%.0fx real time, %.2f us per message); "
-               "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence) %llu (recovery)\n",
+               "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence) %llu (recovery) %llu (gap)\n",
                messages, span, wall, wall > 0 ? span / wall : 0.0, 1e6 * wall / std::max<std::size_t>(messages, 1),
                toString(pipeline.params().mode), static_cast<unsigned long long>(c.initialisations),
                static_cast<unsigned long long>(c.time_jump_resets), static_cast<unsigned long long>(c.divergence_resets),
-               static_cast<unsigned long long>(c.recovery_resets));
+               static_cast<unsigned long long>(c.recovery_resets), static_cast<unsigned long long>(c.gap_resets));
   std::string rejected;
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     if (c.rejected[i])
@@ -236,6 +237,64 @@ void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, 
   if (novelty)
     writeNovelty(novelty->f, stamp, o);
 }
+// The bag's range messages as the nodelet receives them: a zero stamp or one more than
+// max_stamp_ahead after the bag's record time (the ROS time at which the recorder received
+// it) refused and counted; the rest put back in stamp order (ReorderBuffer, as the nodelet).
+class Stream
+{
+public:
+  explicit Stream(const Config& config)
+    : reorder_(config.node.reorder_window, config.params.time_jump_reset), max_ahead_(config.node.max_stamp_ahead)
+  {
+  }
+  template <class Replay>
+  void push(const UwbRanges& msg, double record_time, Replay&& replay)
+  {
+    const double stamp = msg.header.stamp.toSec();
+    if (msg.header.stamp.isZero() || stamp > record_time + max_ahead_)
+    {
+      ++(msg.header.stamp.isZero() ? zero_stamps_ : ahead_stamps_);
+      return;
+    }
+    std::vector<RangeInput> ranges(msg.ranges.size());
+    for (std::size_t i = 0; i < ranges.size(); ++i)
+      ranges[i] = {msg.ranges[i].anchor_id, msg.ranges[i].range};
+    ReorderVerdict verdict = reorder_.push(stamp, ranges);
+    if (verdict == ReorderVerdict::kNewStream)
+    {
+      flush(replay);  // the old stream first; the pipeline then sees the jump back
+      reorder_.restart();
+      verdict = reorder_.push(stamp, ranges);
+    }
+    if (verdict == ReorderVerdict::kTooLate)
+    {
+      ++late_;
+      replay(stamp, ranges);  // refused by the pipeline as stale: counted, no state touched
+    }
+    while (auto ready = reorder_.popReady())
+      replay(ready->first, ready->second);
+  }
+  template <class Replay>
+  void flush(Replay&& replay)
+  {
+    while (auto m = reorder_.popOldest())
+      replay(m->first, m->second);
+  }
+  void printSummary(const OdometryTrack& odometry) const
+  {
+    if (zero_stamps_ + ahead_stamps_ + late_ + odometry.refused() > 0)
+      std::fprintf(stderr,
+                   "replay_bag: refused range messages: %llu zero stamps, %llu stamped ahead of the record time; "
+                   "%llu later than the reorder window (%.3f s); odometry messages refused (stamp not advancing): "
+                   "%zu\n",
+                   zero_stamps_, ahead_stamps_, late_, reorder_.window(), odometry.refused());
+  }
+
+private:
+  ReorderBuffer<std::vector<RangeInput>> reorder_;
+  double max_ahead_;
+  unsigned long long zero_stamps_ = 0, ahead_stamps_ = 0, late_ = 0;
+};
 }  // namespace
 
 int main(int argc, char** argv)
@@ -268,25 +327,28 @@ int main(int argc, char** argv)
     novelty = std::make_unique<File>(opt.novelty_output,
                                      "stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection,"
                                      "innovation,down_weighted,effective_score\n");
-  std::vector<RangeInput> ranges;
+  Stream stream(filter.config);
   std::size_t messages = 0;
   double first_stamp = 0.0, last_stamp = 0.0;
   const auto start = std::chrono::steady_clock::now();
+  const auto replay = [&](double stamp, const std::vector<RangeInput>& ranges) {
+    replayMessage(filter, odometry, stamp, ranges, out, novelty.get());
+    first_stamp = messages++ == 0 ? stamp : first_stamp;
+    last_stamp = stamp;
+  };
   for (const rosbag::MessageInstance& m : view)
   {
     const UwbRanges::ConstPtr msg = m.instantiate<UwbRanges>();
     if (!msg)
       fail(opt.bag + ": " + opt.topic + " carries " + m.getDataType() + ", not uwb_novelty_ekf/UwbRanges", 1);
-    const double stamp = msg->header.stamp.toSec();
-    ranges.resize(msg->ranges.size());
-    for (std::size_t i = 0; i < ranges.size(); ++i)
-      ranges[i] = {msg->ranges[i].anchor_id, msg->ranges[i].range};
-    replayMessage(filter, odometry, stamp, ranges, out, novelty.get());
-    first_stamp = messages++ == 0 ? stamp : first_stamp;
-    last_stamp = stamp;
+    stream.push(*msg, m.getTime().toSec(), replay);
   }
+  stream.flush(replay);
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (!opt.quiet)
+  {
     printSummary(*filter.pipeline, messages, last_stamp - first_stamp, wall);
+    stream.printSummary(odometry);
+  }
   return 0;
 }

@@ -3,7 +3,7 @@
 The network is fully connected N -> E1 -> E2 -> D1 -> N (paper: 15/30/15), ReLU after
 every layer but the last, LeakyReLU after the last. Inputs are ranges normalised per
 anchor to [0, 1] with the sidecar's range_min / range_max; the C++ runner
-(include/uwb_novelty_ekf/autoencoder.h) reads the same sidecar.
+(include/uwb_novelty_ekf/novelty/autoencoder.h) reads the same sidecar.
 """
 import numpy as np
 import torch

@@ -13,7 +13,7 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
-- the odometry model's noise (issue #12; only when every bag has /odom and ground truth):
+- the odometry model's noise (only when every bag has /odom and ground truth):
   the core's four defaults scaled together, by the smallest factor of ODOMETRY_SCALES at
   which the odometry-driven static filter's estimates on the training runs lie inside their
   own 95 % ellipse at least ODOMETRY_CONSISTENCY of the time (the robot's wheels, not our

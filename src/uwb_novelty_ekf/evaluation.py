@@ -28,7 +28,7 @@ METHODS = {
     "novelty_cov": ("novelty_cov", PAPER, "Nov-EKF (paper), covariance only"),
     "novelty_full_paper": ("novelty_full", PAPER, "Nov-EKF (paper)"),
     "novelty_full": ("novelty_full", {}, "Nov-EKF (default: calibrated + robust)"),
-    # Issue #12: the same two filters with the robot's wheel odometry as the motion model
+    # the same two filters with the robot's wheel odometry as the motion model
     # (bags with /odom; without it they are the constant-velocity filters).
     "static_robust_odometry": ("static", {"motion_model": "odometry"}, "static EKF, calibrated + robust + odometry"),
     "novelty_full_odometry": ("novelty_full", {"motion_model": "odometry"}, "Nov-EKF + odometry"),
@@ -45,7 +45,7 @@ def override_default_filter(overrides):
     METHODS["novelty_full"] = (mode, dict(base, **overrides), label)
 
 
-# The baselines the default Nov-EKF must not lose to (issue: never worse than a simple
+# The baselines the default Nov-EKF must not lose to (the rule: never worse than a simple
 # robust filter), and the calibrated static ones it must beat where novelty matters.
 BASELINES = ["static", "static_gated", "static_calibrated", "static_calibrated_gated", "static_robust", "least_squares"]
 CALIBRATED_STATIC = ["static_calibrated", "static_calibrated_gated", "static_robust"]

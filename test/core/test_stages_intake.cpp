@@ -2,6 +2,7 @@
 // odometry's plausibility) and the initialiser (the trilateration window and its fix).
 #include "uwb_novelty_ekf/pipeline/initialiser.h"
 #include "uwb_novelty_ekf/pipeline/range_intake.h"
+#include "uwb_novelty_ekf/pipeline/reorder_buffer.h"
 
 #include "test_helpers.h"
 
@@ -175,4 +176,64 @@ TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
   ASSERT_TRUE(wide);
   const double wide_trace = wide->covariance.block(0, 0, 2, 2).trace();
   EXPECT_GT(wide_trace, 10.0 * fix->covariance.block(0, 0, 2, 2).trace());
+}
+
+TEST(ReorderBuffer, PutsMessagesBackInStampOrderWithinTheWindow)
+{
+  ReorderBuffer<int> buffer(0.25, 1.0);
+  std::vector<int> released;
+  const auto drain = [&] {
+    while (auto m = buffer.popReady())
+      released.push_back(m->second);
+  };
+  // Stamps 0.0, 0.1, 0.3 (arrived before 0.2), 0.2, 0.4, 0.5, 0.6 ...
+  for (const auto& [stamp, id] : std::vector<std::pair<double, int>>{
+           {0.0, 0}, {0.1, 1}, {0.3, 3}, {0.2, 2}, {0.4, 4}, {0.5, 5}, {0.6, 6}, {0.7, 7}})
+  {
+    EXPECT_EQ(buffer.push(stamp, id), ReorderVerdict::kHeld);
+    drain();
+  }
+  EXPECT_EQ(released, (std::vector<int>{0, 1, 2, 3, 4}));  // 0.5 waits for 0.75
+  // 0.35 is older than 0.4, already released: too late.
+  EXPECT_EQ(buffer.push(0.35, 99), ReorderVerdict::kTooLate);
+  EXPECT_EQ(buffer.size(), 3u);
+  while (auto m = buffer.popOldest())
+    released.push_back(m->second);
+  EXPECT_EQ(released, (std::vector<int>{0, 1, 2, 3, 4, 5, 6, 7}));
+  // A clock that jumped back by more than the time jump: a new stream.
+  EXPECT_EQ(buffer.push(-5.0, 100), ReorderVerdict::kNewStream);
+  buffer.restart();
+  EXPECT_EQ(buffer.push(-5.0, 100), ReorderVerdict::kHeld);
+}
+
+TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTheMedianInterval)
+{
+  ReorderBuffer<int> buffer(-1.0, 1.0);
+  EXPECT_EQ(buffer.window(), 0.0);  // nothing known of the rate yet
+  int id = 0;
+  for (int cycle = 0; cycle < 20; ++cycle)
+    for (int anchor = 0; anchor < 3; ++anchor)  // one range per message, a cycle's anchors stamped alike
+      buffer.push(0.1 * cycle, id++);
+  EXPECT_NEAR(buffer.window(), 0.2, 1e-12);  // the positive intervals are the cycles' 0.1 s
+  std::vector<int> released;
+  while (auto m = buffer.popOldest())
+    released.push_back(m->second);
+  for (int i = 0; i < id; ++i)
+    EXPECT_EQ(released[static_cast<std::size_t>(i)], i);
+  ReorderBuffer<int> off(0.0, 1.0);  // 0: arrival order, each message released at once
+  off.push(1.0, 1);
+  EXPECT_TRUE(off.popReady());
+}
+
+TEST(OdometryTrack, AStampThatDoesNotAdvanceIsRefusedAndCounted)
+{
+  OdometryTrack track;
+  EXPECT_TRUE(track.add(0.0, Pose2D{0.0, 0.0, 0.0}));
+  for (int i = 0; i < 200000; ++i)
+    EXPECT_FALSE(track.add(0.0, Pose2D{0.01 * i, 0.0, 0.0}));  // a driver that leaves its stamp at 0
+  EXPECT_EQ(track.size(), 1u);
+  EXPECT_EQ(track.refused(), 200000u);
+  EXPECT_FALSE(track.add(kNaN, Pose2D{}));
+  EXPECT_TRUE(track.add(0.02, Pose2D{1.0, 0.0, 0.0}));
+  EXPECT_EQ(track.size(), 2u);
 }

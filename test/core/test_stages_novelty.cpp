@@ -63,10 +63,18 @@ TEST(NoveltyScorer, ScoresAreTheAutoencodersWithAPredictedRangeForASilentAnchor)
   const Eigen::Vector2d p(2.0, 1.5);
   Epoch e = epochAt(cfg, p, 0.0, {"A3"});  // A3 silent: its input is the predicted range
   int predicted_calls = 0;
-  scorer.score(anchors, paramsOf(cfg, 0.0, 0.0), e.range_of_anchor, e.outcomes, 1.0, p, [&](std::size_t a) {
-    ++predicted_calls;
-    return e.truth[a];
-  });
+  int tag_calls = 0;
+  scorer.score(
+      anchors, paramsOf(cfg, 0.0, 0.0), e.range_of_anchor, e.outcomes, 1.0,
+      [&](std::size_t a) {
+        ++predicted_calls;
+        return e.truth[a];
+      },
+      [&] {
+        ++tag_calls;
+        return p;
+      });
+  EXPECT_EQ(tag_calls, 0);  // only sharing needs the tag
   EXPECT_EQ(predicted_calls, 1);
   std::vector<double> recon(6), scores(6);
   reference.run(e.truth.data(), recon.data(), scores.data());
@@ -91,10 +99,11 @@ TEST(NoveltyScorer, SmoothingIsARunningMeanThatLetsASaturatedScoreThrough)
   const PipelineParams params = paramsOf(cfg, 1.0, 0.0);
   const auto predicted = [](std::size_t) { return 0.0; };
   const Eigen::Vector2d p(3.0, 1.0);
+  const auto tag = [&] { return p; };
   Epoch first = epochAt(cfg, p);
-  scorer.score(anchors, params, first.range_of_anchor, first.outcomes, 0.0, p, predicted);
+  scorer.score(anchors, params, first.range_of_anchor, first.outcomes, 0.0, predicted, tag);
   Epoch second = epochAt(cfg, p, 0.8);  // A2 biased: a higher score
-  scorer.score(anchors, params, second.range_of_anchor, second.outcomes, 0.1, p, predicted);
+  scorer.score(anchors, params, second.range_of_anchor, second.outcomes, 0.1, predicted, tag);
   const RangeOutcome& a2_first = first.outcomes[2];
   const RangeOutcome& a2 = second.outcomes[2];
   ASSERT_LT(a2.score, params.mapping.score_saturation);
@@ -104,7 +113,7 @@ TEST(NoveltyScorer, SmoothingIsARunningMeanThatLetsASaturatedScoreThrough)
   EXPECT_LT(a2.effective_score, a2.score);
   // A score at or above saturation counts in full at once.
   Epoch third = epochAt(cfg, p, 6.0);
-  scorer.score(anchors, params, third.range_of_anchor, third.outcomes, 0.2, p, predicted);
+  scorer.score(anchors, params, third.range_of_anchor, third.outcomes, 0.2, predicted, tag);
   ASSERT_GE(third.outcomes[2].score, params.mapping.score_saturation);
   EXPECT_DOUBLE_EQ(third.outcomes[2].effective_score, third.outcomes[2].score);
 }
@@ -116,9 +125,10 @@ TEST(NoveltyScorer, SharingGivesConfoundedAnchorsPartOfAHighScore)
   NoveltyScorer plain(Autoencoder::load(kOnnx), anchors), shared(Autoencoder::load(kOnnx), anchors);
   const auto predicted = [](std::size_t) { return 0.0; };
   const Eigen::Vector2d p(3.0, 1.5);
+  const auto tag = [&] { return p; };
   Epoch a = epochAt(cfg, p, 0.8), b = epochAt(cfg, p, 0.8);
-  plain.score(anchors, paramsOf(cfg, 0.0, 0.0), a.range_of_anchor, a.outcomes, 0.0, p, predicted);
-  shared.score(anchors, paramsOf(cfg, 0.0, 1.0), b.range_of_anchor, b.outcomes, 0.0, p, predicted);
+  plain.score(anchors, paramsOf(cfg, 0.0, 0.0), a.range_of_anchor, a.outcomes, 0.0, predicted, tag);
+  shared.score(anchors, paramsOf(cfg, 0.0, 1.0), b.range_of_anchor, b.outcomes, 0.0, predicted, tag);
   int raised = 0;
   for (std::size_t i = 0; i < 6; ++i)
   {

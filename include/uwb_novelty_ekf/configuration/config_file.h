@@ -42,6 +42,15 @@ struct NodeOptions
   /// fastest for one small network per message (no pool hand-over: 7.6 -> 2.0 us per
   /// forward pass on this machine) when nothing else in the process needs OpenCV's pool.
   int opencv_threads = -1;
+  /// s: range messages are put back in stamp order over this window before they reach the
+  /// filter (a message is processed once one this much newer has arrived; an older one than
+  /// was already processed is counted and dropped). -1: derived from the input's own rate,
+  /// twice the median interval between its stamps (ReorderBuffer); 0: arrival order.
+  double reorder_window = -1.0;
+  /// s: a range message stamped more than this after ROS time (replay_bag: after the bag's
+  /// record time) has a bad clock: counted, refused, never on tf. A bound on the clocks of
+  /// one robot's computers, which NTP or chrony keep within milliseconds.
+  double max_stamp_ahead = 1.0;
 
   /// Throws ConfigError naming the first invalid option: a numeric one outside its bounds
   /// (nodeParameters()), input_error_timeout < input_timeout, an unknown input_type.

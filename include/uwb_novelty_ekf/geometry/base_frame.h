@@ -77,6 +77,10 @@ public:
   /// The result is valid until the next call.
   const BaseEstimate& update(double stamp, const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& tag_covariance,
                              const std::optional<Pose2D>& odom_base, double odom_stamp);
+  /// What update() would give with the fit as it is, recording nothing: for a prediction
+  /// that must not change the fit (the silence timer's).
+  BaseEstimate preview(double stamp, const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& tag_covariance,
+                       const std::optional<Pose2D>& odom_base, double odom_stamp) const;
 
   /// Forgets the fit (after a filter reset, a time jump or an odometry reset).
   void reset();
@@ -109,6 +113,10 @@ private:
     void add(const Sample& s, double sign);
     void rebuild(const std::deque<Sample>& samples);
   };
+  static std::optional<Pose2D> usableOdometry(const std::optional<Pose2D>& odom_base, double odom_stamp);
+  /// The base from the estimate and the fit as it stands.
+  BaseEstimate compose(double stamp, const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& tag_covariance,
+                       const std::optional<Pose2D>& odom, double odom_stamp) const;
   void recordOdometry(const Pose2D& odom_base, double odom_stamp, const Eigen::Vector4d& tag_state,
                       const Eigen::Matrix4d& tag_covariance, double stamp);
   void addSample(const Eigen::Vector2d& world, const Eigen::Vector2d& odom, double position_variance);
@@ -130,8 +138,11 @@ private:
 class OdometryTrack
 {
 public:
-  /// Stamps must not decrease; a pose with an older stamp than the last is ignored.
-  void add(double stamp, const Pose2D& pose);
+  /// Stamps must advance: a pose not newer than the last (a driver that leaves its stamp
+  /// at 0 or repeats it) is refused and counted, as is a non-finite one; false then.
+  bool add(double stamp, const Pose2D& pose);
+  /// Poses refused by add() so far.
+  std::size_t refused() const { return refused_; }
   /// The pose at `stamp`, with the stamp it is of: interpolated between the poses around
   /// it when they are at most `max_age` apart; else the pose before it (the last one)
   /// when `stamp` is at most `max_age` after it (a gap in the odometry is missing
@@ -147,6 +158,7 @@ public:
 private:
   std::vector<double> stamps_;
   std::vector<Pose2D> poses_;
+  std::size_t refused_ = 0;
 };
 
 /// The rotation by `yaw`, and `a` rotated by it.

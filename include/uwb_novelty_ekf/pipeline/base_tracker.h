@@ -35,6 +35,9 @@ public:
   /// filter's state is at (world -> odom); `odom`: this message's, for the fit.
   void update(PipelineOutput& out, const MotionModels& motion, double covariance_scale,
               const std::optional<OdometryPose>& filter_odom, const std::optional<OdometryPose>& odom);
+  /// update() recording nothing in the fit: the base of a prediction (predictTo).
+  void preview(PipelineOutput& out, const MotionModels& motion, double covariance_scale,
+               const std::optional<OdometryPose>& filter_odom, const std::optional<OdometryPose>& odom) const;
   /// With motion_model odometry, after an update: the odometry model takes over from the
   /// next epoch on once the fitted heading is certain enough for it to refine
   /// (MotionModels::kEngageHeadingStddev).

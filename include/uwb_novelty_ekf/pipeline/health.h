@@ -46,6 +46,15 @@ private:
   double nis_sum_ = 0.0, nis_count_ = 0.0, stamp_ = 0.0, scale_ = 1.0;
 };
 
+/// The expected error of linearising the range to `anchor` at the predicted tag position
+/// `tag` (at `tag_height`) under its position covariance `P` (m): half the variance across
+/// the line of sight over the distance, the second-order term of the range's Taylor
+/// series. A linearised (EKF) update is only as good as this is small against the range's
+/// own noise: after a gap the prior is so wide that one update lands metres off with a
+/// small covariance.
+double rangeLinearisationError(const Eigen::Matrix2d& P, const Eigen::Vector2d& tag, double tag_height,
+                               const Eigen::Vector3d& anchor);
+
 /// A non-finite estimate, or a position variance (x + y) above `divergence_variance`.
 bool diverged(const Eigen::Vector4d& state, const Eigen::Matrix4d& covariance, double divergence_variance);
 }  // namespace uwb_novelty_ekf

@@ -30,11 +30,12 @@ public:
   /// range (`range_of_anchor` into `outcomes`). An anchor without a valid range in this
   /// message gets `predicted_range(anchor)`, the range from the filter's predicted state:
   /// that input is nominal by construction, so it neither raises nor hides the novelty of
-  /// the anchors that did report. `tag`: the predicted tag position (score_sharing).
-  template <class PredictedRange>
+  /// the anchors that did report. `predicted_tag()`: the predicted tag position, which
+  /// score_sharing needs (not called without it).
+  template <class PredictedRange, class PredictedTag>
   void score(const AnchorSet& anchors, const PipelineParams& params, const std::vector<int>& range_of_anchor,
-             std::vector<RangeOutcome>& outcomes, double stamp, const Eigen::Vector2d& tag,
-             PredictedRange predicted_range);
+             std::vector<RangeOutcome>& outcomes, double stamp, PredictedRange predicted_range,
+             PredictedTag predicted_tag);
 
 private:
   void run(const AnchorSet& anchors, const PipelineParams& params, const std::vector<int>& range_of_anchor,
@@ -51,14 +52,17 @@ private:
   std::vector<RunningMean> smoothed_;         // per anchor (score_smoothing)
 };
 
-template <class PredictedRange>
+template <class PredictedRange, class PredictedTag>
 void NoveltyScorer::score(const AnchorSet& anchors, const PipelineParams& params,
                           const std::vector<int>& range_of_anchor, std::vector<RangeOutcome>& outcomes, double stamp,
-                          const Eigen::Vector2d& tag, PredictedRange predicted_range)
+                          PredictedRange predicted_range, PredictedTag predicted_tag)
 {
   for (std::size_t a = 0; a < anchors.size(); ++a)
     input_[a] = range_of_anchor[a] >= 0 ? outcomes[static_cast<std::size_t>(range_of_anchor[a])].range
                                         : predicted_range(a);
+  Eigen::Vector2d tag = Eigen::Vector2d::Zero();
+  if (params.mapping.score_sharing > 0.0)
+    tag = predicted_tag();
   run(anchors, params, range_of_anchor, outcomes, stamp, tag);
 }
 }  // namespace uwb_novelty_ekf

@@ -53,10 +53,11 @@ public:
   const PipelineOutput& process(double stamp, const std::vector<RangeInput>& ranges,
                                 const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
 
-  /// The estimate predicted to `stamp` without a range (not committed to the filter): for
-  /// drivers that keep publishing while the input is silent, so that the covariance grows
-  /// honestly. A prediction whose covariance exceeds divergence_variance resets the filter.
-  /// Ignored before initialisation or for a stamp not after the last message. Never throws.
+  /// The estimate predicted to `stamp` without a range, committing nothing (the filter, the
+  /// heading fit, the counters are as they were): for drivers that keep publishing while
+  /// the input is silent, so that the covariance grows honestly. outcome kUpdated when
+  /// there is a prediction to publish; kEmpty before initialisation, for a stamp not after
+  /// the last message, or when the prediction has diverged. Never throws.
   const PipelineOutput& predictTo(double stamp, const std::optional<OdometryPose>& odom = std::nullopt) noexcept;
 
   /// Forgets the state: the next messages re-initialise by trilateration.
@@ -92,6 +93,9 @@ private:
   void scoreRanges();
   /// One update per valid range, in input order, through the model that predicts the epoch.
   void updateFilter();
+  /// Whether one linearised update from the epoch's prediction is reliable for every range
+  /// of the message (rangeLinearisationError within the ranges' nominal noise).
+  bool predictionLinearisable() const;
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void checkRecovery(double stamp);
   void publishEstimate();  // out_'s state and (reported) covariance

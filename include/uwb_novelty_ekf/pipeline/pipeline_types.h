@@ -85,6 +85,9 @@ struct PipelineOutput
   bool reset_by_time_jump = false;  ///< the filter was reset before this message (looping bag)
   bool reset_by_divergence = false; ///< the filter was reset after this message
   bool reset_by_recovery = false;   ///< most ranges disagreed (recovery_timeout): re-initialised
+  /// the prediction to this message was too uncertain for a linearised update (after a
+  /// gap in the ranges): re-initialised from this message's ranges (or awaiting them)
+  bool reset_by_gap = false;
   bool initialised = false;
   /// Which model predicted this estimate: odometry only while motion_model is odometry,
   /// the heading is known and this epoch had odometry.
@@ -122,6 +125,7 @@ struct PipelineCounters
   std::uint64_t time_jump_resets = 0;
   std::uint64_t divergence_resets = 0;
   std::uint64_t recovery_resets = 0;  ///< re-initialisations by the recovery rule
+  std::uint64_t gap_resets = 0;       ///< re-initialisations after a prediction too uncertain to update
   std::uint64_t internal_errors = 0;  ///< exceptions caught inside process() (should stay 0)
   /// motion_model odometry: epochs predicted by the odometry, switches to the odometry
   /// model (heading fixed), epochs that had no odometry (predicted with constant

@@ -185,6 +185,12 @@ const std::vector<NodeParameter>& nodeParameters()
       {"opencv_threads", -1.0, 1024.0, true, "",
        "OpenCV's thread pool, process-wide: -1 leaves OpenCV alone, 1 is fastest for this network",
        UWB_NODE_OPTION(opencv_threads, int)},
+      {"reorder_window", -1.0, 10.0, false, "s",
+       "range messages put back in stamp order over this window; -1 = twice the input's median interval, 0 = off",
+       UWB_NODE_OPTION(reorder_window, double)},
+      {"max_stamp_ahead", 0.0, 1e6, false, "s",
+       "a range message stamped more than this after ROS time (bag: record time) is refused",
+       UWB_NODE_OPTION(max_stamp_ahead, double)},
   };
   return table;
 }

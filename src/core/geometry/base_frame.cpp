@@ -46,13 +46,17 @@ double wrapAngle(double a)
   return a <= -M_PI ? a + 2.0 * M_PI : a;
 }
 
-void OdometryTrack::add(double stamp, const Pose2D& pose)
+bool OdometryTrack::add(double stamp, const Pose2D& pose)
 {
   if (!std::isfinite(stamp) || !std::isfinite(pose.x) || !std::isfinite(pose.y) || !std::isfinite(pose.yaw) ||
-      (!stamps_.empty() && stamp < stamps_.back()))
-    return;
+      (!stamps_.empty() && !(stamp > stamps_.back())))
+  {
+    ++refused_;
+    return false;
+  }
   stamps_.push_back(stamp);
   poses_.push_back(pose);
+  return true;
 }
 
 void OdometryTrack::dropBefore(double stamp)
@@ -130,19 +134,38 @@ const BaseEstimate& BaseFrameEstimator::update(double stamp, const Eigen::Vector
                                                const Eigen::Matrix4d& tag_covariance,
                                                const std::optional<Pose2D>& odom_base, double odom_stamp)
 {
-  BaseEstimate& out = out_;
-  out = BaseEstimate{};
-  out.covariance = tag_covariance;
-  out.velocity = tag_state.tail<2>();
-  // Non-finite odometry (pose or stamp) is no odometry: it must not reach the fit or the
-  // published transform.
-  const bool odom_ok = odom_base && std::isfinite(odom_base->x) && std::isfinite(odom_base->y) &&
-                       std::isfinite(odom_base->yaw) && std::isfinite(odom_stamp);
-  const std::optional<Pose2D> odom = odom_ok ? odom_base : std::nullopt;
-  out.has_odom = odom.has_value();
+  const std::optional<Pose2D> odom = usableOdometry(odom_base, odom_stamp);
   if (odom)
     recordOdometry(*odom, odom_stamp, tag_state, tag_covariance, stamp);
-  else
+  out_ = compose(stamp, tag_state, tag_covariance, odom, odom_stamp);
+  return out_;
+}
+
+BaseEstimate BaseFrameEstimator::preview(double stamp, const Eigen::Vector4d& tag_state,
+                                         const Eigen::Matrix4d& tag_covariance,
+                                         const std::optional<Pose2D>& odom_base, double odom_stamp) const
+{
+  return compose(stamp, tag_state, tag_covariance, usableOdometry(odom_base, odom_stamp), odom_stamp);
+}
+
+std::optional<Pose2D> BaseFrameEstimator::usableOdometry(const std::optional<Pose2D>& odom_base, double odom_stamp)
+{
+  // Non-finite odometry (pose or stamp) is no odometry: it must not reach the fit or the
+  // published transform.
+  const bool ok = odom_base && std::isfinite(odom_base->x) && std::isfinite(odom_base->y) &&
+                  std::isfinite(odom_base->yaw) && std::isfinite(odom_stamp);
+  return ok ? odom_base : std::nullopt;
+}
+
+BaseEstimate BaseFrameEstimator::compose(double stamp, const Eigen::Vector4d& tag_state,
+                                         const Eigen::Matrix4d& tag_covariance, const std::optional<Pose2D>& odom,
+                                         double odom_stamp) const
+{
+  BaseEstimate out;
+  out.covariance = tag_covariance;
+  out.velocity = tag_state.tail<2>();
+  out.has_odom = odom.has_value();
+  if (!odom)
     odom_stamp = stamp;
   // The estimate at odometry's instant (no-op when equal), where the heading applies.
   const Eigen::Vector2d shift = out.velocity * (odom_stamp - stamp);

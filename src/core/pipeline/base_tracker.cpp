@@ -22,6 +22,16 @@ void BaseTracker::update(PipelineOutput& out, const MotionModels& motion, double
   out.base = motion.odometryActive() ? motion.odometryBase(covariance_scale, out.covariance, filter_odom) : fitted;
 }
 
+void BaseTracker::preview(PipelineOutput& out, const MotionModels& motion, double covariance_scale,
+                          const std::optional<OdometryPose>& filter_odom,
+                          const std::optional<OdometryPose>& odom) const
+{
+  const std::optional<Pose2D> pose = odom ? std::optional<Pose2D>(odom->pose) : std::nullopt;
+  out.base = motion.odometryActive()
+                 ? motion.odometryBase(covariance_scale, out.covariance, filter_odom)
+                 : fit_.preview(out.stamp, out.state, out.covariance, pose, odom ? odom->stamp : out.stamp);
+}
+
 void BaseTracker::engageWhenReady(MotionModels& motion, const PipelineParams& params, const PipelineOutput& out,
                                   const std::optional<OdometryPose>& odom, PipelineCounters& counters) const
 {

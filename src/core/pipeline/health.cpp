@@ -55,6 +55,16 @@ void CovarianceScaler::update(double stamp, const std::vector<RangeOutcome>& ran
   scale_ = nis_count_ > 0.0 ? std::max(1.0, nis_sum_ / nis_count_) : 1.0;
 }
 
+double rangeLinearisationError(const Eigen::Matrix2d& P, const Eigen::Vector2d& tag, double tag_height,
+                               const Eigen::Vector3d& anchor)
+{
+  const Eigen::Vector3d d = Eigen::Vector3d(tag.x(), tag.y(), tag_height) - anchor;
+  const double distance = std::max(d.norm(), 1e-3);
+  const Eigen::Vector2d u = d.head<2>() / distance;  // the line of sight in the plane (shortened by the height)
+  const double across = std::max(P.trace() - u.dot(P * u), 0.0);
+  return 0.5 * across / distance;
+}
+
 bool diverged(const Eigen::Vector4d& state, const Eigen::Matrix4d& covariance, double divergence_variance)
 {
   return !state.allFinite() || !covariance.allFinite() || covariance(0, 0) + covariance(1, 1) > divergence_variance;

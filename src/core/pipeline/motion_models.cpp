@@ -9,6 +9,17 @@ namespace
 // m/s: odometry that moved the base faster than this between two epochs was reset or is
 // corrupt (no ground robot drives that fast): the epoch is predicted without it.
 constexpr double kMaxOdometrySpeed = 20.0;
+
+/// The increment from `from` to `to`, or none when it is faster than a ground robot drives.
+std::optional<OdometryIncrement> plausibleIncrement(const OdometryPose& from, const OdometryPose& to, double& travel)
+{
+  const OdometryIncrement u =
+      odometryIncrement(from.pose.x, from.pose.y, from.pose.yaw, to.pose.x, to.pose.y, to.pose.yaw);
+  travel = std::hypot(u.dx, u.dy);
+  if (travel <= kMaxOdometrySpeed * (to.stamp - from.stamp) + 1e-3)
+    return u;
+  return std::nullopt;
+}
 }  // namespace
 
 MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset)
@@ -45,12 +56,11 @@ EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>
     ++counters.odometry_missing;
   if (odometry_active_ && odometry_model && odom && odom->stamp >= last_odom_.stamp)
   {
-    const OdometryPose& from = last_odom_;
-    const OdometryIncrement u =
-        odometryIncrement(from.pose.x, from.pose.y, from.pose.yaw, odom->pose.x, odom->pose.y, odom->pose.yaw);
-    const double odom_dt = odom->stamp - from.stamp, travel = std::hypot(u.dx, u.dy);
-    if (travel <= kMaxOdometrySpeed * odom_dt + 1e-3)
+    double travel = 0.0;
+    const double odom_dt = odom->stamp - last_odom_.stamp;
+    if (const std::optional<OdometryIncrement> increment = plausibleIncrement(last_odom_, *odom, travel))
     {
+      const OdometryIncrement& u = *increment;
       if (odom_dt > 0.0)
       {
         odom_velocity_ = Eigen::Vector2d(u.dx, u.dy) / odom_dt;
@@ -90,16 +100,19 @@ void MotionModels::predictOnly()
 
 bool MotionModels::predictAhead(double dt, const std::optional<OdometryPose>& odom)
 {
-  // The odometry model moves by the odometry so far (none: the estimate stays where it was).
-  if (odometry_active_ && odom && odom->stamp >= last_odom_.stamp)
-  {
-    odometry_ekf_.beginEpoch(odometryIncrement(last_odom_.pose.x, last_odom_.pose.y, last_odom_.pose.yaw,
-                                               odom->pose.x, odom->pose.y, odom->pose.yaw));
-    return true;
-  }
+  // The odometry model moves by the odometry so far (none, or an odometry reset: the
+  // estimate stays where it was).
   if (!odometry_active_)
+  {
     ekf_.beginEpoch(dt);
-  return false;
+    return false;
+  }
+  double travel = 0.0;
+  const std::optional<OdometryIncrement> increment =
+      odom && odom->stamp >= last_odom_.stamp ? plausibleIncrement(last_odom_, *odom, travel) : std::nullopt;
+  if (increment)
+    odometry_ekf_.beginEpoch(*increment);
+  return increment.has_value();
 }
 
 void MotionModels::cancelPrediction()

@@ -133,8 +133,8 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
   publishEstimate();
   if (out_.reset_by_time_jump || out_.reset_by_divergence)
     base_.reset();  // the path it fitted the heading on was another (or the diverged) one
-  if (!initialised_ || out_.outcome == MessageOutcome::kInvalidStamp)
-    return;  // the base of the last message stands (a non-finite stamp is no instant)
+  if (!initialised_ || (out_.outcome != MessageOutcome::kUpdated && out_.outcome != MessageOutcome::kInitialised))
+    return;  // a message that did not reach the filter leaves the base (and its heading fit) as it was
   base_.update(out_, motion_, scaler_.scale(),
                motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom, odom);
   base_.engageWhenReady(motion_, params_, out_, odom, statistics_.counters());
@@ -159,6 +159,16 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
     out_.motion = epoch.motion;
     if (epoch.odometry_reset)
       base_.reset();  // the odometry's frame moved, so did the heading fitted in it
+    if (!predictionLinearisable())
+    {
+      // After a gap: start over from this message's ranges (the window), as at start-up.
+      ++statistics_.counters().gap_resets;
+      out_.reset_by_gap = true;
+      initialised_ = false;
+    }
+  }
+  if (initialised_)
+  {
     scoreRanges();
     updateFilter();
     scaler_.update(stamp, out_.ranges, params_.covariance_scaling);
@@ -193,18 +203,18 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::option
         motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom;
     if (initialised_ && std::isfinite(stamp) && stamp > intake_.lastStamp())
     {
-      // Not committed: the next message predicts from the last one itself, so a range
-      // stamped a little before `stamp` (driver latency) is still in order.
+      // Nothing is committed: the next message predicts from the last one itself, so a
+      // range stamped a little before `stamp` (driver latency) is still in order, and the
+      // heading fit sees only the messages' odometry. A prediction that diverges is not
+      // published; the next message decides (the gap rule, or divergence).
       if (motion_.predictAhead(stamp - intake_.lastStamp(), odom))
         filter_odom = odom;
-      out_.outcome = MessageOutcome::kUpdated;
-      checkDivergence();
+      if (!diverged(motion_.tagState(), motion_.tagCovariance(), params_.divergence_variance))
+        out_.outcome = MessageOutcome::kUpdated;
     }
     publishEstimate();
-    if (out_.reset_by_divergence)
-      base_.reset();
-    if (initialised_ && out_.outcome == MessageOutcome::kUpdated)
-      base_.update(out_, motion_, scaler_.scale(), filter_odom, odom);
+    if (out_.outcome == MessageOutcome::kUpdated)
+      base_.preview(out_, motion_, scaler_.scale(), filter_odom, odom);
     motion_.cancelPrediction();
   }
   catch (const std::exception&)
@@ -222,6 +232,7 @@ void NoveltyPipeline::startOutput(double stamp)
   out_.reset_by_time_jump = false;
   out_.reset_by_divergence = false;
   out_.reset_by_recovery = false;
+  out_.reset_by_gap = false;
 }
 
 bool NoveltyPipeline::initialise()
@@ -239,9 +250,10 @@ bool NoveltyPipeline::initialise()
 void NoveltyPipeline::scoreRanges()
 {
   if (params_.mode != FilterMode::kStatic && scorer_.hasModel())
-    scorer_.score(anchors_, params_, intake_.rangeOfAnchor(), out_.ranges, out_.stamp,
-                  motion_.tagState().head<2>(),
-                  [this](std::size_t a) { return motion_.predictedRange(anchors_[a].position); });
+    scorer_.score(
+        anchors_, params_, intake_.rangeOfAnchor(), out_.ranges, out_.stamp,
+        [this](std::size_t a) { return motion_.predictedRange(anchors_[a].position); },
+        [this]() -> Eigen::Vector2d { return motion_.tagState().head<2>(); });
   RangeWeighting::assign(params_, intake_.rangeOfAnchor(), out_.ranges);
 }
 
@@ -270,6 +282,26 @@ void NoveltyPipeline::updateFilter()
   }
   if (!any)
     motion_.predictOnly();
+}
+
+bool NoveltyPipeline::predictionLinearisable() const
+{
+  // Against the ranges' nominal noise: the second-order term of a range, an error the
+  // update cannot see, must stay within the 99 % region of what it reports (3.03 standard
+  // deviations: the chi-square quantile with 2 degrees of freedom), or the estimate lands
+  // outside its own ellipse.
+  constexpr double kNinetyNinePercent = 3.035;  // sqrt(9.21)
+  const double noise = kNinetyNinePercent * std::sqrt(params_.mode == FilterMode::kStatic
+                                                          ? params_.static_variance
+                                                          : params_.mapping.variance_min);
+  const Eigen::Vector4d x = motion_.tagState();
+  const Eigen::Matrix2d P = motion_.tagCovariance().topLeftCorner<2, 2>();
+  const std::vector<int>& range_of_anchor = intake_.rangeOfAnchor();
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+    if (range_of_anchor[a] >= 0 &&
+        rangeLinearisationError(P, x.head<2>(), params_.ekf.tag_height, anchors_[a].position) > noise)
+      return false;
+  return true;
 }
 
 void NoveltyPipeline::checkDivergence()

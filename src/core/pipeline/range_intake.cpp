@@ -9,9 +9,15 @@ namespace
 {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-RangeOutcome unprocessed(const RangeInput& in, RangeRejection cause)
+/// `r` as the outcome of `in` before any stage computed a field (in place: the outcome's
+/// string keeps its buffer from message to message).
+void setUnprocessed(RangeOutcome& r, const RangeInput& in, RangeRejection cause)
 {
-  return RangeOutcome{in.anchor_id, in.range, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, kNaN, false, false, cause};
+  r.anchor_id = in.anchor_id;
+  r.range = in.range;
+  r.reconstructed = r.score = r.effective_score = r.variance = r.bias = r.nis = r.innovation = kNaN;
+  r.down_weighted = r.used = false;
+  r.rejection = cause;
 }
 }  // namespace
 
@@ -45,12 +51,12 @@ void RangeIntake::validate(const AnchorSet& anchors, const std::vector<RangeInpu
 {
   std::fill(range_of_anchor_.begin(), range_of_anchor_.end(), -1);
   anchor_of_range_.resize(ranges.size());
-  outcomes.resize(ranges.size());
+  outcomes.resize(ranges.size());  // the caller's size already, but this stage may not assume it
   for (std::size_t i = 0; i < ranges.size(); ++i)
   {
     const RangeInput& in = ranges[i];
     RangeOutcome& r = outcomes[i];
-    r = unprocessed(in, RangeRejection::kNone);
+    setUnprocessed(r, in, RangeRejection::kNone);
     const auto a = anchors.indexOf(in.anchor_id);
     anchor_of_range_[i] = a ? *a : kUnknownAnchor;
     if (!a)
@@ -73,7 +79,7 @@ void RangeIntake::rejectAll(const std::vector<RangeInput>& ranges, RangeRejectio
 {
   outcomes.resize(ranges.size());
   for (std::size_t i = 0; i < ranges.size(); ++i)
-    outcomes[i] = unprocessed(ranges[i], cause);
+    setUnprocessed(outcomes[i], ranges[i], cause);
 }
 
 void RangeIntake::accept(double stamp)
