@@ -80,7 +80,8 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node
 # ---------------------------------------------------------------------------
 add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/diagnostics.cpp src/ros/estimate_messages.cpp
-  src/ros/estimate_publisher.cpp src/ros/markers.cpp src/ros/parameters.cpp src/ros/robot_frames.cpp)
+  src/ros/estimate_publisher.cpp src/ros/markers.cpp src/ros/parameters.cpp src/ros/range_stream.cpp
+  src/ros/robot_frames.cpp)
 target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
 
@@ -157,7 +158,7 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame odometry_faults odometry_playback parameters range_input robot_chain
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
       output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()

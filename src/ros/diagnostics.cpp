@@ -23,6 +23,7 @@ void addCounters(diagnostic_updater::DiagnosticStatusWrapper& stat, const Pipeli
   stat.add("time jump resets", c.time_jump_resets);
   stat.add("divergence resets", c.divergence_resets);
   stat.add("recovery resets (re-initialised: every range disagreed for recovery_timeout)", c.recovery_resets);
+  stat.add("gap resets (re-initialised: the prediction too uncertain for one update)", c.gap_resets);
   stat.add("internal errors", c.internal_errors);
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), c.rejected[i]);
@@ -40,6 +41,15 @@ void addFrames(diagnostic_updater::DiagnosticStatusWrapper& stat, const Config& 
   stat.add(source + ": latest used (within odom_max_age)", f.odom_latest_used);
   stat.add(source + (config.params.motion_model == MotionModel::kOdometry ? " missing" : " missing (tf not published)"),
            f.odom_missing);
+}
+void addStream(diagnostic_updater::DiagnosticStatusWrapper& stat, const StreamStatus& s)
+{
+  stat.add("refused range messages: zero stamp", s.zero_stamps);
+  stat.add("refused range messages: stamped ahead of ROS time (max_stamp_ahead)", s.ahead_stamps);
+  stat.add("range messages later than the reorder window (dropped as stale)", s.late_messages);
+  stat.add("reorder window (s)", s.reorder_window);
+  stat.add("refused odometry: stamp not advancing", s.odometry_refused);
+  stat.add("odometry poses held", s.odometry_track);
 }
 }  // namespace
 
@@ -96,7 +106,7 @@ void NodeDiagnostics::addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapp
 }
 
 void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,
-                                   const FrameStatus& frames)
+                                   const FrameStatus& frames, const StreamStatus& stream)
 {
   const PipelineCounters& c = pipeline_.counters();
   const double silence = secondsSinceLastMessage();
@@ -135,6 +145,13 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   stat.add("seconds since last message", silence);
   stat.add("OpenCV threads (process-wide)", cv::getNumThreads());
   addFrames(stat, config_, frames);
+  addStream(stat, stream);
+  if (stream.zero_stamps + stream.ahead_stamps > stream_refused_reported_)
+    stat.mergeSummary(DiagnosticStatus::WARN, "range messages with a bad stamp refused");
+  if (stream.odometry_refused > odometry_refused_reported_)
+    stat.mergeSummary(DiagnosticStatus::WARN, "odometry with a stamp that does not advance refused");
+  stream_refused_reported_ = stream.zero_stamps + stream.ahead_stamps;
+  odometry_refused_reported_ = stream.odometry_refused;
   if (config_.node.input_type == "range")
     stat.add("ranges outside [min_range, max_range]", ranges_outside_limits_);
   stat.add("mean NIS (since last report)", nis_count_ ? nis_sum_ / static_cast<double>(nis_count_) : 0.0);

@@ -41,7 +41,7 @@ void EstimatePublisher::publish(const std_msgs::Header& header, const PipelineOu
     scores.used.push_back(r.used);
   }
   novelty_pub_.publish(scores);
-  if (!out.initialised)
+  if (!out.initialised || (out.outcome != MessageOutcome::kUpdated && out.outcome != MessageOutcome::kInitialised))
     return;
   publishEstimate(header.stamp, out, frames);
 }
@@ -84,8 +84,11 @@ void EstimatePublisher::publishEstimate(const ros::Time& stamp, const PipelineOu
                                               pipeline_.params().mapping, pipeline_.params().ekf.tag_height,
                                               config_.node.anchor_timeout, trail_}));
   }
-  if (config_.node.publish_tf)
+  if (config_.node.publish_tf && stamp > last_tf_stamp_)
     if (const auto t = estimateTransform(header, config_.odom_frame, config_.base_frame, base))
+    {
       tf_broadcaster_.sendTransform(*t);
+      last_tf_stamp_ = stamp;
+    }
 }
 }  // namespace uwb_novelty_ekf

@@ -38,11 +38,24 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
            (config_.odom_frame.empty() ? config_.base_frame : config_.odom_frame).c_str());
 }
 
+NoveltyEkfRos::~NoveltyEkfRos()
+{
+  // Nothing may call into members being destroyed: the inputs and timers go first.
+  ranges_sub_.shutdown();
+  odom_sub_.shutdown();
+  initial_pose_sub_.shutdown();
+  silence_timer_.stop();
+  diagnostics_timer_.stop();
+  reconfigure_.reset();
+}
+
 void NoveltyEkfRos::readConfiguration()
 {
   try
   {
-    config_ = readParameters(pnh_);
+    XmlRpc::XmlRpcValue user_settings;
+    config_ = readParameters(pnh_, &user_settings);
+    recordUserSettings(pnh_, user_settings);
   }
   catch (const ConfigError& e)
   {
@@ -105,10 +118,12 @@ void NoveltyEkfRos::buildPipeline()
   if (!model_error_.empty() && configured_mode != FilterMode::kStatic)
   {
     ROS_ERROR("uwb_novelty_ekf: %s; running in static mode", model_error_.c_str());
-    pnh_.setParam("mode", "static");  // what dynamic_reconfigure starts from
   }
   statistics_ = std::make_unique<NodeDiagnostics>(config_, *pipeline_);
   robot_frames_ = std::make_unique<RobotFrames>(config_, tf_buffer_);
+  stream_ = std::make_unique<RangeStream>(
+      config_, *robot_frames_, stream_status_,
+      [this](const std_msgs::Header& header, const std::vector<RangeInput>& ranges) { processRanges(header, ranges); });
 }
 
 void NoveltyEkfRos::startReconfigure()
@@ -123,6 +138,7 @@ void NoveltyEkfRos::startReconfigure()
   NoveltyEkfConfig in_force;
   toReconfigure(pipeline_->params(), in_force);
   reconfigure_->updateConfig(in_force);
+  recordWrittenParameters(in_force);
   reconfigure_->setCallback([this](NoveltyEkfConfig& cfg, uint32_t level) { onReconfigure(cfg, level); });
 }
 
@@ -131,7 +147,8 @@ void NoveltyEkfRos::startDiagnostics()
   diagnostics_.setHardwareID("uwb:" + config_.world_frame);
   diagnostics_.add("filter", [this](diagnostic_updater::DiagnosticStatusWrapper& s) {
     std::lock_guard<std::mutex> lock(mutex_);
-    statistics_->reportFilter(s, model_error_, frames_);
+    stream_status_.reorder_window = stream_->window();
+    statistics_->reportFilter(s, model_error_, frames_, stream_status_);
   });
   for (std::size_t i = 0; i < config_.anchors.size(); ++i)
     diagnostics_.add("anchor " + config_.anchors[i].id, [this, i](diagnostic_updater::DiagnosticStatusWrapper& s) {
@@ -156,45 +173,14 @@ void NoveltyEkfRos::onRanges(const UwbRanges::ConstPtr& msg)
   }
   if (const auto offset = robot_frames_->resolveTagOffset(msg->header.frame_id))
     pipeline_->setTagOffset(*offset);
-  acceptRanges(msg->header);
-}
-
-void NoveltyEkfRos::acceptRanges(const std_msgs::Header& header)
-{
-  if (!usesOdometryTopic())
-  {
-    processRanges(header);
-    return;
-  }
-  waiting_.push_back({header, ranges_, ros::WallTime::now()});
-  processWaitingRanges();
+  stream_->accept(msg->header, ranges_);
 }
 
 void NoveltyEkfRos::onOdometry(const nav_msgs::Odometry::ConstPtr& msg)
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  robot_frames_->addOdometry(*msg);
-  processWaitingRanges();
-}
-
-void NoveltyEkfRos::processWaitingRanges()
-{
-  // In stamp order: a message waits for the odometry past its stamp (interpolated there),
-  // or until odom_max_age has passed (the latest odometry, or none: counted, and the
-  // filter predicts with constant velocity).
-  const ros::WallTime now = ros::WallTime::now();
-  while (!waiting_.empty())
-  {
-    WaitingRanges& w = waiting_.front();
-    if (robot_frames_->lastOdometryStamp() < w.header.stamp.toSec() &&
-        (now - w.arrived).toSec() <= config_.node.odom_max_age)
-      return;
-    ranges_.swap(w.ranges);
-    const std_msgs::Header header = w.header;
-    waiting_.pop_front();
-    processRanges(header);
-  }
-  robot_frames_->dropOldOdometry();
+  robot_frames_->addOdometry(*msg, stream_status_);
+  stream_->odometryArrived();
 }
 
 void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
@@ -214,20 +200,25 @@ void NoveltyEkfRos::onRange(const sensor_msgs::Range::ConstPtr& msg)
   }
   std_msgs::Header header = msg->header;
   header.frame_id.clear();  // the anchor's frame, not the tag's
-  acceptRanges(header);
+  stream_->accept(header, ranges_);
 }
 
-void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
+void NoveltyEkfRos::processRanges(const std_msgs::Header& header, const std::vector<RangeInput>& ranges)
 {
   const ros::WallTime start = ros::WallTime::now();
-  const PipelineOutput& out = pipeline_->process(header.stamp.toSec(), ranges_, robot_frames_->odometryAt(header.stamp, frames_));
+  const PipelineOutput& out =
+      pipeline_->process(header.stamp.toSec(), ranges, robot_frames_->odometryAt(header.stamp, frames_));
   if (out.reset_by_time_jump)
   {
     // A looping bag or a restarted clock: forget tf history from the "future" too.
     ROS_WARN("uwb_novelty_ekf: time jumped back by more than %.1f s: filter reset", pipeline_->params().time_jump_reset);
     tf_buffer_.clear();
-    publisher_->clearTrail();
+    publisher_->startOver();
   }
+  if (out.reset_by_gap)
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: the prediction to %.3f was too uncertain for one update (a gap in the "
+                      "ranges): re-initialised from the ranges (%llu so far)", header.stamp.toSec(),
+                      static_cast<unsigned long long>(pipeline_->counters().gap_resets));
   frames_.motion = out.motion;
   const std::uint64_t missing = pipeline_->counters().odometry_missing;
   if (missing > odometry_missing_seen_)
@@ -244,8 +235,7 @@ void NoveltyEkfRos::processRanges(const std_msgs::Header& header)
 void NoveltyEkfRos::onSilenceTimer()
 {
   std::lock_guard<std::mutex> lock(mutex_);
-  if (usesOdometryTopic())
-    processWaitingRanges();  // those whose odometry is late
+  stream_->release();  // those held while the input fell silent, and those whose odometry is late
   if (!statistics_->anyMessage() || statistics_->secondsSinceLastMessage() < config_.node.input_timeout)
     return;
   // Keep publishing the prediction, with its growing covariance, while the ranges are
@@ -304,6 +294,12 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
   }
   // Report back what is in force (unchanged where the request was refused).
   toReconfigure(pipeline_->params(), cfg);
+  recordWrittenParameters(cfg);
 }
 
+void NoveltyEkfRos::recordWrittenParameters(const NoveltyEkfConfig& cfg)
+{
+  // The same keys and values the reconfigure server writes, under a key of their own.
+  cfg.__toServer__(ros::NodeHandle(pnh_, kWrittenByNode));
+}
 }  // namespace uwb_novelty_ekf

@@ -87,16 +87,33 @@ std::string resolveModelPath(const std::string& path, const std::string& paramet
                     "directory: give an absolute path or package://PACKAGE/PATH (launch files: $(find PACKAGE)/PATH)");
 }
 
-Config readParameters(const ros::NodeHandle& private_nh)
+Config readParameters(const ros::NodeHandle& private_nh, XmlRpc::XmlRpcValue* user_settings)
 {
-  XmlRpc::XmlRpcValue params;
+  XmlRpc::XmlRpcValue params, users;
   YAML::Node config(YAML::NodeType::Map);
   const std::string ns = private_nh.getNamespace();
   if (private_nh.getParam(ns, params) && params.getType() == XmlRpc::XmlRpcValue::TypeStruct)
-    for (auto& [key, value] : params)
+  {
+    XmlRpc::XmlRpcValue written, earlier;
+    if (params.hasMember(kWrittenByNode))
+      written = params[kWrittenByNode];
+    if (params.hasMember(kUserSettings))
+      earlier = params[kUserSettings];
+    const bool any_written = written.getType() == XmlRpc::XmlRpcValue::TypeStruct;
+    const bool any_earlier = earlier.getType() == XmlRpc::XmlRpcValue::TypeStruct;
+    for (auto& [key, given] : params)
     {
-      if (kLibraryParameters.count(key))
+      if (kLibraryParameters.count(key) || key == kWrittenByNode || key == kUserSettings)
         continue;
+      XmlRpc::XmlRpcValue value = given;
+      if (any_written && written.hasMember(key) && written[key] == value)
+      {
+        // The node's own value: the user's of the last start, if it was theirs.
+        if (!any_earlier || !earlier.hasMember(key))
+          continue;
+        value = earlier[key];
+      }
+      users[key] = value;
       if (key == "model")
       {
         if (value.getType() != XmlRpc::XmlRpcValue::TypeString)
@@ -106,7 +123,17 @@ Config readParameters(const ros::NodeHandle& private_nh)
       }
       config[key] = toNode(value);
     }
+  }
+  if (user_settings)
+    *user_settings = users;
   return parseConfig(config, "parameters of " + ns, "/");
+}
+
+void recordUserSettings(const ros::NodeHandle& private_nh, const XmlRpc::XmlRpcValue& user_settings)
+{
+  private_nh.deleteParam(kUserSettings);
+  if (user_settings.getType() == XmlRpc::XmlRpcValue::TypeStruct)
+    private_nh.setParam(kUserSettings, user_settings);
 }
 
 NoveltyEkfConfig reconfigureBound(bool maximum)

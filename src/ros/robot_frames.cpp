@@ -36,13 +36,19 @@ std::optional<OdometryPose> RobotFrames::odometryAt(const ros::Time& stamp, Fram
   return pose ? std::optional<OdometryPose>(OdometryPose{*pose, odom_stamp}) : std::nullopt;
 }
 
-void RobotFrames::addOdometry(const nav_msgs::Odometry& msg)
+bool RobotFrames::addOdometry(const nav_msgs::Odometry& msg, StreamStatus& stream)
 {
   const double stamp = msg.header.stamp.toSec();
   if (stamp < odom_track_.lastStamp())
     odom_track_.clear();  // a looping bag or a restarted robot: its odometry starts over
-  odom_track_.add(stamp, Pose2D{msg.pose.pose.position.x, msg.pose.pose.position.y,
-                                tf2::getYaw(msg.pose.pose.orientation)});
+  const bool added = odom_track_.add(stamp, Pose2D{msg.pose.pose.position.x, msg.pose.pose.position.y,
+                                                   tf2::getYaw(msg.pose.pose.orientation)});
+  stream.odometry_refused = odom_track_.refused();
+  stream.odometry_track = odom_track_.size();
+  if (!added)
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: odometry on the odom topic stamped %.3f, not after the last one: refused "
+                      "(%zu so far; does its driver set header.stamp?)", stamp, odom_track_.refused());
+  return added;
 }
 
 void RobotFrames::dropOldOdometry()

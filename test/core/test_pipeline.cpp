@@ -237,10 +237,14 @@ TEST(Pipeline, PredictToGrowsTheCovarianceWithoutRanges)
   EXPECT_GT(p2, p1);
   EXPECT_EQ(run.pipeline.predictTo(last - 0.5).outcome, MessageOutcome::kEmpty);  // not after the last message
   EXPECT_EQ(run.pipeline.counters().messages, messages);  // predictions are not messages
-  // Ranges after the silence are fused normally, even if stamped before the last prediction.
-  EXPECT_EQ(run.pipeline.process(last + 1.9, test::rangesAt(run.cfg, test::figureEight(last + 1.9), run.rng, 0.02, 0.1))
-                .outcome,
-            MessageOutcome::kUpdated);
+  // Ranges after the silence are taken, even if stamped before the last prediction: 1.9 s
+  // of prediction is too uncertain for one linearised update here (the gap rule), so they
+  // re-initialise the filter instead of updating it.
+  const PipelineOutput& after =
+      run.pipeline.process(last + 1.9, test::rangesAt(run.cfg, test::figureEight(last + 1.9), run.rng, 0.02, 0.1));
+  EXPECT_EQ(after.outcome, MessageOutcome::kInitialised);
+  EXPECT_TRUE(after.reset_by_gap);
+  EXPECT_LT((after.state.head<2>() - test::figureEight(last + 1.9)).norm(), 0.3);
 }
 
 TEST(Pipeline, GateRejectsAGrossOutlierWhenEnabled)

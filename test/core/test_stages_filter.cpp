@@ -139,21 +139,25 @@ TEST(MotionModels, AnOdometryJumpFallsBackAndSaysTheFrameMoved)
   EXPECT_NEAR(m.tagCovariance()(2, 2), v0 + params.ekf.accel_noise_density * 0.1, 1e-12);
 }
 
-TEST(MotionModels, APredictionAheadCommitsNothing)
+TEST(MotionModels, APredictionOnACopyLeavesTheFiltersAlone)
 {
-  PipelineCounters counters;
   PipelineParams params;
   MotionModels m(params.ekf, Eigen::Vector2d::Zero());
   m.setParams(params.ekf, params.odometry_noise);
   m.reset(Eigen::Vector4d(1.0, 1.0, 1.0, 0.0), startCovariance());
   const Eigen::Vector4d x0 = m.tagState();
   const Eigen::Matrix4d P0 = m.tagCovariance();
-  EXPECT_FALSE(m.predictAhead(2.0, std::nullopt));
-  EXPECT_NEAR(m.tagState()[0], 3.0, 1e-12);
-  EXPECT_GT(m.tagCovariance()(0, 0), P0(0, 0));
-  m.cancelPrediction();
-  EXPECT_TRUE(m.tagState().isApprox(x0, 1e-15));
-  EXPECT_TRUE(m.tagCovariance().isApprox(P0, 1e-15));
+  MotionModels preview = m;
+  EXPECT_FALSE(preview.predictAhead(2.0, std::nullopt));
+  EXPECT_NEAR(preview.tagState()[0], 3.0, 1e-12);  // 1 m/s for 2 s
+  EXPECT_GT(preview.tagCovariance()(0, 0), P0(0, 0));
+  EXPECT_EQ(m.tagState(), x0);  // to the bit
+  EXPECT_EQ(m.tagCovariance(), P0);
+  // The original goes on as if there had been no prediction.
+  PipelineCounters counters;
+  m.beginEpoch(0.1, std::nullopt, params, counters);
+  m.predictOnly();
+  EXPECT_NEAR(m.tagState()[0], 1.1, 1e-12);
 }
 
 TEST(BaseTracker, WithoutOdometryTheBaseIsTheTagAndNothingEngages)

@@ -3,6 +3,7 @@
 // state and covariance must stay finite and nothing may crash (ASan + UBSan on).
 // Built by test/sanitizers/CMakeLists.txt; run by scripts/dev/fuzz.
 #include "uwb_novelty_ekf/configuration/config_file.h"
+#include "uwb_novelty_ekf/pipeline/reorder_buffer.h"
 #include "uwb_novelty_ekf/errors.h"
 
 #include <fuzzer/FuzzedDataProvider.h>
@@ -54,6 +55,44 @@ double fuzzedDouble(FuzzedDataProvider& in)
   return in.ConsumeFloatingPoint<double>();
 }
 
+/// The next message's stamp as real streams have it: in order, repeated, a little out of
+/// order, after a gap, far in the future, zero, or anything.
+double nextStamp(FuzzedDataProvider& in, double stamp)
+{
+  switch (in.ConsumeIntegralInRange(0, 6))
+  {
+    case 0: return stamp;                                                   // a cycle's anchors stamped alike
+    case 1: return stamp - in.ConsumeFloatingPointInRange(0.0, 0.3);        // late
+    case 2: return stamp + in.ConsumeFloatingPointInRange(1.0, 120.0);      // a gap
+    case 3: return stamp + in.ConsumeFloatingPointInRange(1e3, 1e9);        // a bad clock
+    case 4: return 0.0;                                                     // no stamp set
+    case 5: return fuzzedDouble(in);
+    default: return stamp + in.ConsumeFloatingPointInRange(0.0, 0.2);
+  }
+}
+
+void checkFinite(const PipelineOutput& out);
+
+/// One message into the pipeline; one it does not take (stale, empty, invalid stamp) must
+/// leave its estimate and base exactly as they were.
+void processUnlessRefused(NoveltyPipeline& p, double stamp, const std::vector<RangeInput>& msg,
+                          const std::optional<OdometryPose>& odom)
+{
+  const Eigen::Vector4d x = p.state();
+  const Eigen::Matrix4d P = p.covariance();
+  const bool was = p.initialised();
+  const PipelineOutput& out = p.process(stamp, msg, odom);
+  checkFinite(out);
+  const bool refused = out.outcome == MessageOutcome::kStaleStamp || out.outcome == MessageOutcome::kEmpty ||
+                       out.outcome == MessageOutcome::kInvalidStamp;
+  if (refused && (p.initialised() != was || !(p.state().cwiseEqual(x).all() || !x.allFinite()) ||
+                  !(p.covariance().cwiseEqual(P).all() || !P.allFinite())))
+  {
+    std::fprintf(stderr, "a refused message (%s at %g) changed the filter\n", toString(out.outcome), stamp);
+    std::abort();
+  }
+}
+
 void checkFinite(const PipelineOutput& out)
 {
   const bool base_finite = !out.initialised || (out.base.position.allFinite() && out.base.covariance.allFinite() &&
@@ -78,6 +117,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   std::vector<RangeInput> msg;
   double stamp = 1000.0;
   Pose2D odom_pose;  // the robot's odometry: mostly smooth, sometimes anything
+  double stuck_stamp = stamp;
+  // The drivers' reorder window in front of the pipeline: fixed, derived from the rate, or off.
+  ReorderBuffer<std::vector<RangeInput>> reorder(in.ConsumeBool() ? -1.0 : in.ConsumeFloatingPointInRange(0.0, 0.5),
+                                                 defaults().time_jump_reset);
+  OdometryTrack track;  // stuck stamps must not make it grow
   // The robot's odometry for a message: none, a smooth step, or fuzzed values.
   const auto odometry = [&](double at) -> std::optional<OdometryPose> {
     const int kind = in.ConsumeIntegralInRange(0, 3);
@@ -85,6 +129,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       return std::nullopt;
     if (kind == 3)
       return OdometryPose{{fuzzedDouble(in), fuzzedDouble(in), fuzzedDouble(in)}, fuzzedDouble(in)};
+    if (in.ConsumeBool() && in.ConsumeBool())  // a driver whose stamp is stuck (at 0, or where it was)
+      return OdometryPose{odom_pose, in.ConsumeBool() ? 0.0 : stuck_stamp};
     odom_pose.x += in.ConsumeFloatingPointInRange(-0.3, 0.3);
     odom_pose.y += in.ConsumeFloatingPointInRange(-0.3, 0.3);
     odom_pose.yaw += in.ConsumeFloatingPointInRange(-0.5, 0.5);
@@ -95,7 +141,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const int op = in.ConsumeIntegralInRange(0, 14);
     if (op <= 8)
     {
-      stamp = in.ConsumeBool() ? stamp + in.ConsumeFloatingPointInRange(-2.0, 2.0) : fuzzedDouble(in);
+      stamp = nextStamp(in, stamp);
       msg.resize(in.ConsumeIntegralInRange<std::size_t>(0, 16));
       for (RangeInput& r : msg)
       {
@@ -103,7 +149,25 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
                                        : in.ConsumeRandomLengthString(12);
         r.range = in.ConsumeBool() ? in.ConsumeFloatingPointInRange(0.0, 12.0) : fuzzedDouble(in);
       }
-      checkFinite(p.process(stamp, msg, odometry(stamp)));
+      const std::optional<OdometryPose> odom = odometry(stamp);
+      if (odom && !track.add(odom->stamp, odom->pose))
+        stuck_stamp = odom->stamp;
+      if (track.size() > 100000)
+        track.dropBefore(track.lastStamp() - 1.0);
+      if (in.ConsumeBool())
+        processUnlessRefused(p, stamp, msg, odom);
+      else if (std::isfinite(stamp))  // through the drivers' reorder window
+      {
+        if (reorder.push(stamp, msg) == ReorderVerdict::kNewStream)
+        {
+          while (auto m = reorder.popOldest())
+            processUnlessRefused(p, m->first, m->second, odom);
+          reorder.restart();
+          reorder.push(stamp, msg);
+        }
+        while (auto m = in.ConsumeBool() ? reorder.popReady() : reorder.popOldest())
+          processUnlessRefused(p, m->first, m->second, odom);
+      }
     }
     else if (op == 9)
     {
@@ -138,7 +202,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     else if (op == 11)
     {
       const double at = in.ConsumeBool() ? stamp + in.ConsumeFloatingPointInRange(0.0, 3.0) : fuzzedDouble(in);
+      const Eigen::Vector4d x = p.state();
+      const Eigen::Matrix4d P = p.covariance();
       checkFinite(p.predictTo(at, odometry(at)));
+      if (!(p.state().cwiseEqual(x).all() || !x.allFinite()) || !(p.covariance().cwiseEqual(P).all() || !P.allFinite()))
+      {
+        std::fprintf(stderr, "predictTo(%g) changed the filter\n", at);
+        std::abort();
+      }
     }
     else if (op == 12)
     {

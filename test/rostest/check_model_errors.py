@@ -1,6 +1,9 @@
 #!/usr/bin/env python3
 """rostest: start-up errors (see model_errors.test)."""
+import os
+import subprocess
 import threading
+import time
 import unittest
 
 import numpy as np
@@ -89,6 +92,48 @@ class ModelErrors(unittest.TestCase):
         published = {t for t, _ in rosgraph.Master("/check_model_errors").getPublishedTopics("/")}
         for ns in cases:
             self.assertNotIn("/%s/uwb/odometry" % ns, published)
+
+
+    def test_what_the_node_wrote_is_not_the_users_setting_after_a_respawn(self):
+        """A model error runs static and the reconfigure server writes every key into the
+        private namespace; once the model is fixed, a respawn (unload, load with the same
+        parameter server) runs the user's mode with the model's site calibration."""
+        cfg = yaml.safe_load(open(rospy.get_param("~config")))
+        models = rospy.get_param("~models")
+        ns, name = "respawn", "/respawn/novelty_ekf"
+        rospy.set_param(name, dict(cfg, model="/nonexistent/site.onnx"))
+        env = dict(os.environ, PATH="/usr/bin:" + os.environ.get("PATH", ""))
+        load = ["rosrun", "nodelet", "nodelet", "load", "uwb_novelty_ekf/NoveltyEkfNodelet", "/manager",
+                "__name:=novelty_ekf", "__ns:=/" + ns]
+        loader = subprocess.Popen(load, env=env)
+        self.wait_for_mode(ns, "static")
+        self.assertEqual(rospy.get_param(name + "/mode"), "static")  # written back by the reconfigure server
+        subprocess.run(["rosrun", "nodelet", "nodelet", "unload", name, "/manager"], env=env, timeout=30, check=True)
+        loader.wait(timeout=30)
+        with self.lock:
+            for key in (name + ": filter", name.lstrip("/") + ": filter"):
+                self.status.pop(key, None)
+        rospy.set_param(name + "/model", models + "/lab_6_anchors.onnx")  # the user fixes the model
+        loader = subprocess.Popen(load, env=env)
+        try:
+            self.wait_for_mode(ns, "novelty_full")
+            sidecar = yaml.safe_load(open(models + "/lab_6_anchors.yaml"))["calibration"]
+            rospy.sleep(1.0)
+            self.assertAlmostEqual(rospy.get_param(name + "/variance_min"), sidecar["variance_min"], delta=1e-12)
+        finally:
+            subprocess.run(["rosrun", "nodelet", "nodelet", "unload", name, "/manager"], env=env, timeout=30)
+            loader.wait(timeout=30)
+
+    def wait_for_mode(self, ns, mode):
+        deadline = time.time() + 30.0
+        while time.time() < deadline:
+            with self.lock:
+                s = self.status.get("/%s/novelty_ekf: filter" % ns) or self.status.get("%s/novelty_ekf: filter" % ns)
+            values = {kv.key: kv.value for kv in s.values} if s else {}
+            if values.get("mode") == mode:
+                return
+            rospy.sleep(0.2)
+        self.fail("/%s never reported mode %s; last %s" % (ns, mode, values))
 
 
 if __name__ == "__main__":

@@ -10,15 +10,18 @@ import os
 import subprocess
 import tempfile
 import threading
+import time
 import unittest
 
 import numpy as np
+import rosbag
 import rospy
 import rostest
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from tf2_msgs.msg import TFMessage
 
 
 def yaw_of(q):
@@ -33,7 +36,15 @@ class OdometryPlayback(unittest.TestCase):
         rospy.Subscriber("/ground_truth/pose", PoseStamped, lambda m: self.store(self.gt, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
         self.tf_buffer = tf2_ros.Buffer(rospy.Duration(60))
+        self.world_to_odom_stamps = set()
+        rospy.Subscriber("/tf", TFMessage, self.on_tf)
+        with rosbag.Bag(rospy.get_param("~bag")) as bag:
+            self.range_stamps = {round(m.header.stamp.to_sec(), 6) for _, m, _ in bag.read_messages(["/uwb/ranges"])}
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
+
+    def on_tf(self, msg):
+        with self.lock:
+            self.world_to_odom_stamps.update(t.header.stamp for t in msg.transforms if t.child_frame_id == "odom")
 
     def store(self, where, msg):
         with self.lock:
@@ -47,27 +58,34 @@ class OdometryPlayback(unittest.TestCase):
                     self.status["_message"] = s.message
 
     def wait_for_bag_end(self):
-        deadline = rospy.Time.now() + rospy.Duration(100)
-        last, quiet_since, tf_checked = -1, rospy.Time.now(), 0
-        started = rospy.Time.now()
-        while not rospy.is_shutdown() and rospy.Time.now() < deadline:
-            rospy.sleep(0.5)
+        # Wall-clock waits: with the bag's simulated clock, ROS time stops with the bag.
+        deadline = time.time() + 100.0
+        last, quiet_since, tf_checked = -1, time.time(), 0
+        started = time.time()
+        while not rospy.is_shutdown() and time.time() < deadline:
+            time.sleep(0.5)
             with self.lock:
                 n = len(self.odom)
                 latest = self.odom[-1] if self.odom else None
-            if latest is not None and latest.pose.covariance[35] < 0.1:
+            # The estimates the nodelet sent world -> odom for (tf once per stamp, and none for an
+            # estimate without odometry), of range messages (not the silence timer's predictions).
+            if latest is not None and latest.pose.covariance[35] < 0.1 and \
+                    round(latest.header.stamp.to_sec(), 6) in self.range_stamps and \
+                    latest.header.stamp in self.world_to_odom_stamps and \
+                    sum(m.header.stamp == latest.header.stamp for m in self.odom[-10:]) == 1:
                 tf_checked += self.check_tf(latest)
-            if n == 0 and (rospy.Time.now() - started).to_sec() > 30.0:
+            if n == 0 and time.time() - started > 30.0:
                 self.fail("no estimate on /odo/uwb/odometry within 30 s")
             if n != last:
-                last, quiet_since = n, rospy.Time.now()
-            elif n > 0 and (rospy.Time.now() - quiet_since).to_sec() > 3.0:
+                last, quiet_since = n, time.time()
+            elif n > 0 and time.time() - quiet_since > 3.0:
                 break
         self.assertGreater(tf_checked, 0, "no world -> odom -> base_link at a published estimate")
 
     def check_tf(self, odom):
         try:
-            t = self.tf_buffer.lookup_transform("map", "base_link", odom.header.stamp, rospy.Duration(1.0))
+            wait = 0.0 if rospy.get_param("/use_sim_time", False) else 1.0  # a simulated clock may have stopped
+            t = self.tf_buffer.lookup_transform("map", "base_link", odom.header.stamp, rospy.Duration(wait))
         except tf2_ros.TransformException as e:
             rospy.logwarn("no map -> base_link at %.3f: %s", odom.header.stamp.to_sec(), e)
             return 0
@@ -82,7 +100,7 @@ class OdometryPlayback(unittest.TestCase):
         with self.lock:
             odom, gt, status = list(self.odom), np.array(sorted(
                 (m.header.stamp.to_sec(), m.pose.position.x, m.pose.position.y) for m in self.gt)), dict(self.status)
-        self.assertGreater(len(odom), 250)  # the bag has 300 range messages
+        self.assertGreater(len(odom), rospy.get_param("~min_estimates", 250))  # the bag has 300 range messages
         # The same filter as replay_bag, reading the bag's /odom.
         tool = subprocess.check_output(["catkin_find", "--first-only", "uwb_novelty_ekf", "replay_bag"],
                                        text=True).strip()
@@ -90,10 +108,14 @@ class OdometryPlayback(unittest.TestCase):
         subprocess.run([tool, "--bag", rospy.get_param("~bag"), "--config", rospy.get_param("~config"),
                         "--set", "motion_model=odometry", "--output", out, "--quiet"], check=True)
         rows = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding="utf-8")
-        by_stamp = {round(float(r["stamp"]), 6): r for r in rows}
+        # Rows by stamp, in order: messages that share a stamp (a repeated one) match in turn.
+        by_stamp = {}
+        for r in rows:
+            by_stamp.setdefault(round(float(r["stamp"]), 6), []).append(r)
         matched = with_odometry = 0
         for o in odom:
-            ref = by_stamp.get(round(o.header.stamp.to_sec(), 6))
+            refs = by_stamp.get(round(o.header.stamp.to_sec(), 6))
+            ref = refs.pop(0) if refs else None  # none: a prediction of the silence timer
             if ref is None or not math.isfinite(ref["x"]):
                 continue
             self.assertAlmostEqual(o.pose.pose.position.x, ref["x"], delta=1e-5)
@@ -104,7 +126,7 @@ class OdometryPlayback(unittest.TestCase):
                 self.assertAlmostEqual(o.pose.covariance[35], ref["var_yaw"], delta=1e-6 + 1e-4 * ref["var_yaw"])
             matched += 1
             with_odometry += ref["motion"] == "odometry"
-        self.assertGreater(matched, 0.95 * len(odom))
+        self.assertGreater(matched, rospy.get_param("~min_matched_share", 0.95) * len(odom))
         self.assertGreater(with_odometry, 0.5 * matched)  # the heading was fixed early in the run
         # The heading against the ground truth's direction of motion (the robot drives forward).
         errors = []

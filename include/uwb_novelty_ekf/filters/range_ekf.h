@@ -44,6 +44,9 @@ public:
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector4 state() const;
   Matrix4 covariance() const;
+  /// The trace of covariance()'s position block, without the 4x4 products: a cheap bound
+  /// on the position variance in any direction.
+  double positionVarianceTrace() const;
   /// Predicted range to `anchor` from the predicted state of the current epoch.
   double predictedRange(const Eigen::Vector3d& anchor) const;
 

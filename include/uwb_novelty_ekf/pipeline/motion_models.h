@@ -58,9 +58,9 @@ public:
   /// Applies the epoch's pending prediction without a range.
   void predictOnly();
   /// The state predicted `dt` after the last epoch (or, with the odometry model, by the
-  /// odometry since then), until cancelPrediction(); true when `odom` moved it.
+  /// odometry since then; not by an odometry jump); true when `odom` moved it. For a
+  /// prediction that must commit nothing, on a copy (the pipeline's predictTo).
   bool predictAhead(double dt, const std::optional<OdometryPose>& odom);
-  void cancelPrediction();
 
   /// The odometry model takes over at the constant-velocity estimate as of `stamp`, moved
   /// to the odometry's instant, with heading `yaw` and its variance.
@@ -78,6 +78,8 @@ public:
   Eigen::Matrix4d tagCovariance() const;
   /// Predicted range to `anchor` from the predicted state of the current epoch.
   double predictedRange(const Eigen::Vector3d& anchor) const;
+  /// The trace of tagCovariance()'s position block (cheap with the constant-velocity model).
+  double tagPositionVarianceTrace() const;
   /// The base as the engaged odometry model has it: pose, heading and their covariance
   /// (times `covariance_scale`), the velocity's covariance from `tag_covariance`, world ->
   /// odom from `filter_odom`.

@@ -25,6 +25,18 @@ struct FrameStatus
   bool odometry_missing = false;  ///< motion_model odometry: the last message had no odometry
 };
 
+/// What the nodelet refused of the input stream before the pipeline, and the order it
+/// restored.
+struct StreamStatus
+{
+  std::uint64_t zero_stamps = 0;      ///< range messages stamped 0 (a driver that sets no stamp)
+  std::uint64_t ahead_stamps = 0;     ///< stamped more than max_stamp_ahead after ROS time
+  std::uint64_t late_messages = 0;    ///< older than a message already processed (beyond the reorder window)
+  std::uint64_t odometry_refused = 0; ///< odometry whose stamp did not advance
+  std::size_t odometry_track = 0;     ///< odometry poses held for interpolation
+  double reorder_window = 0.0;        ///< s, in force
+};
+
 /// Not thread-safe: the ROS layer calls it under the lock it holds for the pipeline.
 class NodeDiagnostics
 {
@@ -45,7 +57,7 @@ public:
   ros::Time lastRangeStamp() const { return last_range_stamp_; }
 
   void reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,
-                    const FrameStatus& frames);
+                    const FrameStatus& frames, const StreamStatus& stream);
   void reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
 
 private:
@@ -63,6 +75,7 @@ private:
   std::uint64_t nis_count_ = 0;
   double covariance_scale_ = 1.0;  // of the last message
   std::uint64_t divergences_reported_ = 0;
+  std::uint64_t stream_refused_reported_ = 0, odometry_refused_reported_ = 0;  // WARN while they grow
   std::uint64_t ranges_outside_limits_ = 0;
   // Durations since the last report (us): the whole range callback, and the pipeline in it
   // (the rest is building and publishing the outputs and tf).

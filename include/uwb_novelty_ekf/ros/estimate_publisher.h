@@ -23,13 +23,20 @@ public:
   /// outlive it (members of the same NoveltyEkfRos).
   EstimatePublisher(ros::NodeHandle& nh, const Config& config, const NoveltyPipeline& pipeline);
 
-  /// What the pipeline made of one message: its NoveltyScores, and the estimate once the
-  /// filter is initialised.
+  /// What the pipeline made of one message: its NoveltyScores, and the estimate when the
+  /// message updated or initialised the filter (not for a stale or empty one: its stamp is
+  /// not the estimate's).
   void publish(const std_msgs::Header& header, const PipelineOutput& out, FrameStatus& frames);
-  /// The estimate at `stamp` (a message's, or the silence timer's prediction).
+  /// The estimate at `stamp` (a message's, or the silence timer's prediction). tf only when
+  /// its stamp advances: listeners refuse a repeated or older one (TF_REPEATED_DATA,
+  /// TF_OLD_DATA), as when a driver stamps a cycle's anchors alike or the clock is frozen.
   void publishEstimate(const ros::Time& stamp, const PipelineOutput& out, FrameStatus& frames);
-  /// Forgets the trail (a time jump: its points are of another run).
-  void clearTrail() { trail_.clear(); }
+  /// A time jump back: the trail is of another run, and tf starts over from the new stamps.
+  void startOver()
+  {
+    trail_.clear();
+    last_tf_stamp_ = ros::Time();
+  }
 
 private:
   const Config& config_;
@@ -38,6 +45,7 @@ private:
   tf2_ros::TransformBroadcaster tf_broadcaster_;
   std::deque<geometry_msgs::Point> trail_;
   ros::WallTime last_markers_wall_;
+  ros::Time last_tf_stamp_;
   bool warned_arm_ignored_ = false;
 };
 }  // namespace uwb_novelty_ekf

@@ -9,6 +9,7 @@
 #include "uwb_novelty_ekf/pipeline/pipeline.h"
 #include "uwb_novelty_ekf/ros/diagnostics.h"
 #include "uwb_novelty_ekf/ros/estimate_publisher.h"
+#include "uwb_novelty_ekf/ros/range_stream.h"
 #include "uwb_novelty_ekf/ros/robot_frames.h"
 
 #include <diagnostic_updater/diagnostic_updater.h>
@@ -48,15 +49,11 @@ class NoveltyEkfRos
 {
 public:
   NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh);
+  /// Stops the subscribers and timers first (a callback running in another thread of the
+  /// manager finishes), then the rest goes.
+  ~NoveltyEkfRos();
 
 private:
-  struct WaitingRanges
-  {
-    std_msgs::Header header;
-    std::vector<RangeInput> ranges;
-    ros::WallTime arrived;
-  };
-
   // Start-up, in this order; each logs one FATAL and throws when it cannot go on.
   void readConfiguration();  // parameters, anchors from tf, OpenCV threads
   void buildPipeline();      // assemblePipeline: require_model refuses, else static on a model error
@@ -69,12 +66,12 @@ private:
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
   void onSilenceTimer();
-  /// ranges_ filled by a callback: processed now, or with motion_model odometry queued
-  /// for the odometry at their stamp (processWaitingRanges).
-  void acceptRanges(const std_msgs::Header& header);
-  /// Processes the waiting range messages whose odometry has arrived or waited long enough.
-  void processWaitingRanges();
-  void processRanges(const std_msgs::Header& header);
+  /// One message, in stamp order (RangeStream), through the pipeline; its outputs published.
+  void processRanges(const std_msgs::Header& header, const std::vector<RangeInput>& ranges);
+  /// What this node writes into its private namespace (the reconfigure server writes every
+  /// key; a model error writes mode static), recorded so that the next start (a respawn)
+  /// does not read it as the user's setting (readParameters).
+  void recordWrittenParameters(const NoveltyEkfConfig& cfg);
   bool usesOdometryTopic() const { return config_.params.motion_model == MotionModel::kOdometry; }
 
   ros::NodeHandle nh_, pnh_;
@@ -97,7 +94,8 @@ private:
   std::unique_ptr<NodeDiagnostics> statistics_;  // what the diagnostics report
   FrameStatus frames_;                           // the frames of the last estimate
   std::vector<RangeInput> ranges_;  // per-message scratch, reused
-  std::deque<WaitingRanges> waiting_;  // motion_model odometry: messages waiting for the odometry at their stamp
+  StreamStatus stream_status_;           // what was refused of the input
+  std::unique_ptr<RangeStream> stream_;  // the input in stamp order, to processRanges
   std::uint64_t odometry_missing_seen_ = 0;  // PipelineCounters::odometry_missing at the last message
 };
 }  // namespace uwb_novelty_ekf

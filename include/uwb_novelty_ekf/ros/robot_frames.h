@@ -27,12 +27,14 @@ public:
   /// The robot's odometry at `stamp`, counted in `frames` (at the stamp, the latest one
   /// used, missing); nullopt without odometry (odom_frame "") or when none is recent enough.
   std::optional<OdometryPose> odometryAt(const ros::Time& stamp, FrameStatus& frames);
-  /// motion_model odometry: one message of the odom topic.
-  void addOdometry(const nav_msgs::Odometry& msg);
+  /// motion_model odometry: one message of the odom topic; false (counted in `stream`, with
+  /// a throttled warning) when its stamp does not advance.
+  bool addOdometry(const nav_msgs::Odometry& msg, StreamStatus& stream);
   /// The stamp of the latest odometry of the odom topic (-inf before the first).
   double lastOdometryStamp() const { return odom_track_.lastStamp(); }
   /// Forgets the odom topic's poses that interpolation at later stamps cannot need.
   void dropOldOdometry();
+  std::size_t odometryPoses() const { return odom_track_.size(); }
   /// The tag's offset from tf base -> `tag_frame`, once: nullopt while it is not known (or
   /// needs no lookup: tag_offset set, or the ranges measured at the base: then resolved()).
   /// A missing frame is looked up at most once a second, with a throttled warning.

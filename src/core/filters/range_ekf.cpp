@@ -102,6 +102,15 @@ RangeEkf::Matrix4 RangeEkf::covariance() const
   return F * P * F.transpose() + processNoise(params_.accel_noise_density, pending_dt_);
 }
 
+double RangeEkf::positionVarianceTrace() const
+{
+  // F P F^T + Q, position block: P_pp + dt (P_pv + P_vp) + dt^2 P_vv + q dt^3 / 3 per axis.
+  const Matrix4 P = m_pkk.asEigen();
+  const double dt = pending_dt_;
+  return P(0, 0) + P(1, 1) + 2.0 * dt * (P(0, 2) + P(1, 3)) + dt * dt * (P(2, 2) + P(3, 3)) +
+         2.0 * params_.accel_noise_density * dt * dt * dt / 3.0;
+}
+
 double RangeEkf::predictedRange(const Eigen::Vector3d& anchor) const
 {
   const Eigen::Vector3d tag(linearisation_point_[0], linearisation_point_[1], params_.tag_height);

@@ -115,12 +115,6 @@ bool MotionModels::predictAhead(double dt, const std::optional<OdometryPose>& od
   return increment.has_value();
 }
 
-void MotionModels::cancelPrediction()
-{
-  ekf_.beginEpoch(0.0);
-  odometry_ekf_.beginEpoch(OdometryIncrement{});
-}
-
 void MotionModels::engage(double yaw, double yaw_variance, const OdometryPose& odom, double stamp,
                           PipelineCounters& counters)
 {
@@ -189,6 +183,11 @@ Eigen::Matrix4d MotionModels::tagCovariance() const
   C.topLeftCorner<2, 2>() = J * P * J.transpose();
   C.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * odom_velocity_variance_;
   return C;
+}
+
+double MotionModels::tagPositionVarianceTrace() const
+{
+  return odometry_active_ ? tagCovariance().topLeftCorner<2, 2>().trace() : ekf_.positionVarianceTrace();
 }
 
 double MotionModels::predictedRange(const Eigen::Vector3d& anchor) const

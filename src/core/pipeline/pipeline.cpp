@@ -199,23 +199,30 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::option
     out_.ranges.clear();
     out_.outcome = MessageOutcome::kEmpty;
     const std::optional<OdometryPose> odom = usableOdometry(odom_in, stamp);
-    std::optional<OdometryPose> filter_odom =
-        motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom;
     if (initialised_ && std::isfinite(stamp) && stamp > intake_.lastStamp())
     {
-      // Nothing is committed: the next message predicts from the last one itself, so a
-      // range stamped a little before `stamp` (driver latency) is still in order, and the
-      // heading fit sees only the messages' odometry. A prediction that diverges is not
-      // published; the next message decides (the gap rule, or divergence).
-      if (motion_.predictAhead(stamp - intake_.lastStamp(), odom))
+      // On a copy of the filters: nothing is committed. The next message predicts from
+      // the last one itself, so a range stamped a little before `stamp` (driver latency)
+      // is still in order, and the heading fit sees only the messages' odometry. A
+      // prediction that diverges is not published; the next message decides (the gap
+      // rule, or divergence).
+      MotionModels preview = motion_;
+      std::optional<OdometryPose> filter_odom =
+          preview.odometryActive() ? std::optional<OdometryPose>(preview.lastOdometry()) : odom;
+      if (preview.predictAhead(stamp - intake_.lastStamp(), odom))
         filter_odom = odom;
-      if (!diverged(motion_.tagState(), motion_.tagCovariance(), params_.divergence_variance))
+      if (!diverged(preview.tagState(), preview.tagCovariance(), params_.divergence_variance))
+      {
         out_.outcome = MessageOutcome::kUpdated;
+        out_.initialised = true;
+        out_.state = preview.tagState();
+        out_.covariance_scale = scaler_.scale();
+        out_.covariance = preview.tagCovariance() * scaler_.scale();
+        base_.preview(out_, preview, scaler_.scale(), filter_odom, odom);
+        return out_;
+      }
     }
-    publishEstimate();
-    if (out_.outcome == MessageOutcome::kUpdated)
-      base_.preview(out_, motion_, scaler_.scale(), filter_odom, odom);
-    motion_.cancelPrediction();
+    publishEstimate();  // the estimate as it is (nothing new to publish)
   }
   catch (const std::exception&)
   {
@@ -294,13 +301,22 @@ bool NoveltyPipeline::predictionLinearisable() const
   const double noise = kNinetyNinePercent * std::sqrt(params_.mode == FilterMode::kStatic
                                                           ? params_.static_variance
                                                           : params_.mapping.variance_min);
+  // The variance across a line of sight is at most the position variance's trace: with it
+  // the exact test (the full predicted covariance) runs only when the bound is not enough.
+  const double trace = motion_.tagPositionVarianceTrace();
   const Eigen::Vector4d x = motion_.tagState();
-  const Eigen::Matrix2d P = motion_.tagCovariance().topLeftCorner<2, 2>();
+  const Eigen::Vector3d tag(x[0], x[1], params_.ekf.tag_height);
+  std::optional<Eigen::Matrix2d> P;
   const std::vector<int>& range_of_anchor = intake_.rangeOfAnchor();
   for (std::size_t a = 0; a < anchors_.size(); ++a)
-    if (range_of_anchor[a] >= 0 &&
-        rangeLinearisationError(P, x.head<2>(), params_.ekf.tag_height, anchors_[a].position) > noise)
+  {
+    if (range_of_anchor[a] < 0 || 0.5 * trace / std::max((tag - anchors_[a].position).norm(), 1e-3) <= noise)
+      continue;
+    if (!P)
+      P = motion_.tagCovariance().topLeftCorner<2, 2>();
+    if (rangeLinearisationError(*P, x.head<2>(), params_.ekf.tag_height, anchors_[a].position) > noise)
       return false;
+  }
   return true;
 }
 
