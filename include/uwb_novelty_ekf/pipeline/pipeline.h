@@ -105,6 +105,7 @@ private:
 
   AnchorSet anchors_;
   PipelineParams params_;
+  double min_anchor_height_ = 0.0;  // m, the anchors' smallest |z - tag_height| (predictionLinearisable)
   bool initialised_ = false;
   RangeIntake intake_;
   Initialiser initialiser_;

@@ -4,7 +4,9 @@
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace uwb_novelty_ekf
 {
@@ -40,6 +42,9 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
   params_ = params;
   motion_.setParams(params_.ekf, params_.odometry_noise);
+  min_anchor_height_ = std::numeric_limits<double>::infinity();
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+    min_anchor_height_ = std::min(min_anchor_height_, std::abs(anchors_[a].position.z() - params_.ekf.tag_height));
 }
 
 void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
@@ -304,6 +309,10 @@ bool NoveltyPipeline::predictionLinearisable() const
   // The variance across a line of sight is at most the position variance's trace: with it
   // the exact test (the full predicted covariance) runs only when the bound is not enough.
   const double trace = motion_.tagPositionVarianceTrace();
+  // Every range is at least the anchors' smallest height above or below the tag: when the
+  // bound holds there, it holds for every range (the common case, checked in a few operations).
+  if (0.5 * trace <= noise * min_anchor_height_)
+    return true;
   const Eigen::Vector4d x = motion_.tagState();
   const Eigen::Vector3d tag(x[0], x[1], params_.ekf.tag_height);
   std::optional<Eigen::Matrix2d> P;
