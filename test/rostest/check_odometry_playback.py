@@ -72,7 +72,7 @@ class OdometryPlayback(unittest.TestCase):
             if latest is not None and latest.pose.covariance[35] < 0.1 and \
                     round(latest.header.stamp.to_sec(), 6) in self.range_stamps and \
                     latest.header.stamp in self.world_to_odom_stamps and \
-                    latest.header.stamp.to_sec() < rospy.get_param("~tf_check_until", float("inf")) and \
+                    latest.header.stamp.to_sec() < float(rospy.get_param("~tf_check_until", "inf")) and \
                     sum(m.header.stamp == latest.header.stamp for m in self.odom[-10:]) == 1:
                 tf_checked += self.check_tf(latest)
             if n == 0 and time.time() - started > 30.0:
