@@ -52,6 +52,11 @@ private:
 /// series. A linearised (EKF) update is only as good as this is small against the range's
 /// own noise: after a gap the prior is so wide that one update lands metres off with a
 /// small covariance.
+/// m: distances below this are taken as this in rangeLinearisationError. A numerical guard
+/// (no division by zero), physical rather than tuned: no tag comes within a millimetre of
+/// a mounted anchor.
+constexpr double kMinLinearisationDistance = 1e-3;
+
 double rangeLinearisationError(const Eigen::Matrix2d& P, const Eigen::Vector2d& tag, double tag_height,
                                const Eigen::Vector3d& anchor);
 

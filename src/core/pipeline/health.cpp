@@ -59,7 +59,7 @@ double rangeLinearisationError(const Eigen::Matrix2d& P, const Eigen::Vector2d& 
                                const Eigen::Vector3d& anchor)
 {
   const Eigen::Vector3d d = Eigen::Vector3d(tag.x(), tag.y(), tag_height) - anchor;
-  const double distance = std::max(d.norm(), 1e-3);
+  const double distance = std::max(d.norm(), kMinLinearisationDistance);
   const Eigen::Vector2d u = d.head<2>() / distance;  // the line of sight in the plane (shortened by the height)
   const double across = std::max(P.trace() - u.dot(P * u), 0.0);
   return 0.5 * across / distance;

@@ -319,7 +319,7 @@ bool NoveltyPipeline::predictionLinearisable() const
   const std::vector<int>& range_of_anchor = intake_.rangeOfAnchor();
   for (std::size_t a = 0; a < anchors_.size(); ++a)
   {
-    if (range_of_anchor[a] < 0 || 0.5 * trace / std::max((tag - anchors_[a].position).norm(), 1e-3) <= noise)
+    if (range_of_anchor[a] < 0 || 0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance) <= noise)
       continue;
     if (!P)
       P = motion_.tagCovariance().topLeftCorner<2, 2>();
