@@ -5,7 +5,9 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
 
 - the score scale (score_nominal, score_saturation) from the distribution of the novelty
   scores the filter computes on the site's own nominal ranges;
-- each anchor's constant range bias (anchor_bias) and the nominal range variance
+- each anchor's range error model, range = (1 + anchor_scale) x distance + anchor_bias,
+  chosen among a common offset, per-anchor offsets, a common affine model and per-anchor
+  affine models by blocked cross-validation over time (range_error_model.py), and the nominal range variance
   (variance_min, = static_variance; variance_max = VARIANCE_RANGE x variance_min, the
   paper's ratio 0.1 / 0.001) from range residuals: against the ground truth when every
   bag has it, otherwise from the innovations of a static EKF run over the bags
@@ -31,7 +33,7 @@ import tempfile
 
 import numpy as np
 
-from . import bag_io, evaluation
+from . import bag_io, evaluation, range_error_model, self_calibration
 from .autoencoder_model import write_yaml
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
@@ -43,7 +45,6 @@ CORRELATION_WINDOW = 1.0       # s, block length of the correlation inflation (~
 MAX_INFLATION = 50.0
 MIN_NOVEL_RANGES = 30          # a bias slope needs at least this many ranges above score_saturation
 MAD_TO_SIGMA = 1.4826
-INNOVATION_ITERATIONS = 16
 ODOMETRY_NOISE_KEYS = ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift")
 ODOMETRY_SCALES = tuple(10.0 ** (k / 4.0) for k in range(-4, 8))  # 0.1 .. 56, four per decade
 ODOMETRY_CONSISTENCY = 0.95    # share inside the 95 % ellipse the odometry noise must give on the training runs
@@ -83,6 +84,41 @@ def correlation_inflation(stamps, residuals, window=CORRELATION_WINDOW):
     n = float(np.median(counts[full]))
     var = robust_sigma(r) ** 2
     return float(np.clip(n * robust_sigma(means) ** 2 / var, 1.0, MAX_INFLATION)) if var > 0 else 1.0
+
+
+def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log):
+    """The range error model and the range noise without ground truth (self_calibration.py):
+    returns (the model, per-anchor robust sigma, per-anchor correlation inflation). The
+    starting path is the static filter's, uncalibrated (the configuration's defaults)."""
+    parts = {"bag": [], "stamp": [], "anchor": [], "range": []}
+    start_stamps, start_xy = {}, {}
+    for b, (bag, rows) in enumerate(zip(bags, scored)):
+        est, _, _ = evaluation.run_replay_bag(bag, cfg_path, "static", {}, os.path.join(work, "start_%d" % b))
+        e = evaluation.read_estimates(est)
+        start_stamps[b], start_xy[b] = e["stamp"], np.column_stack([e["x"], e["y"]])
+        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        sel = (idx >= 0) & np.isfinite(rows["range"]) & is_nominal(rows)
+        parts["bag"].append(np.full(sel.sum(), b))
+        parts["stamp"].append(rows["stamp"][sel])
+        parts["anchor"].append(idx[sel])
+        parts["range"].append(rows["range"][sel])
+    data = {k: np.concatenate(v) for k, v in parts.items()}
+    problem = self_calibration.Problem(data["bag"], data["stamp"], data["anchor"], data["range"], anchor_positions,
+                                       tag_height, start_stamps, start_xy)
+    model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log)
+    # The solved residuals, per anchor and bag, with the share the path absorbed put back.
+    sigma, inflation = [], []
+    for a in range(len(anchor_positions)):
+        sel = data["anchor"] == a
+        if not sel.any():
+            raise ValueError("no nominal range of anchor %d in the training bags" % a)
+        r = model["residuals"][sel] * np.sqrt(model["dof_factor"])
+        sigma.append(robust_sigma(r))
+        parts_ = [(correlation_inflation(data["stamp"][sel & (data["bag"] == b)],
+                                         model["residuals"][sel & (data["bag"] == b)]), np.sum(sel & (data["bag"] == b)))
+                  for b in np.unique(data["bag"]) if np.sum(sel & (data["bag"] == b)) > 0]
+        inflation.append(float(np.average([p[0] for p in parts_], weights=[p[1] for p in parts_])))
+    return model, np.array(sigma), np.array(inflation)
 
 
 def _residual_statistics(rows_by_bag, residual_key, anchor_ids, nominal):
@@ -128,12 +164,39 @@ def fit_novelty_slope(scores, residuals, spans, log):
     return float(m)
 
 
+def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
+    """The nominal ranges of every bag as arrays for range_error_model: anchor index,
+    distance, residual, fold."""
+    parts = {"anchor": [], "distance": [], "residual": [], "bag": [], "stamp": []}
+    for b, rows in enumerate(rows_by_bag):
+        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        sel = (idx >= 0) & np.isfinite(rows[residual_key]) & np.isfinite(rows[distance_key]) & nominal(rows)
+        parts["anchor"].append(idx[sel])
+        parts["distance"].append(rows[distance_key][sel])
+        parts["residual"].append(rows[residual_key][sel])
+        parts["bag"].append(np.full(sel.sum(), b))
+        parts["stamp"].append(rows["stamp"][sel])
+    a = {k: np.concatenate(v) for k, v in parts.items()}
+    return a["anchor"], a["distance"], a["residual"], range_error_model.folds_of(a["bag"], a["stamp"])
+
+
+def _apply_model(rows_by_bag, residual_key, distance_key, index, offsets, scales, out_key):
+    """rows[out_key] = residual minus the model's prediction (NaN for unknown anchors)."""
+    for rows in rows_by_bag:
+        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        k = np.maximum(idx, 0)
+        rows[out_key] = np.where(idx >= 0, rows[residual_key] - range_error_model.predict(
+            offsets, scales, k, rows[distance_key]), np.nan)
+
+
 def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
-    """Raw range minus the distance from the ground truth's tag position, per row."""
+    """Raw range minus the distance from the ground truth's tag position, per row (and the
+    anchor index; rows["distance"] gets the distance)."""
     xy = bag_io.interpolate_ground_truth(gt, rows["stamp"])
     idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
     tag = np.column_stack([xy, np.full(len(xy), tag_height)])
     dist = np.linalg.norm(tag - anchor_positions[np.maximum(idx, 0)], axis=1)
+    rows["distance"] = np.where(idx >= 0, dist, np.nan)
     return np.where(idx >= 0, rows["range"] - dist, np.nan), idx
 
 
@@ -148,6 +211,10 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
     defaults = {k: float(evaluation.core_parameters()[k]["default"]) for k in ODOMETRY_NOISE_KEYS}
     base = {"motion_model": "odometry", "static_variance": "%.8g" % range_calibration["static_variance"],
             "anchor_bias": _yaml_list(range_calibration["anchor_bias"])}
+    if "anchor_scale" in range_calibration:
+        base["anchor_scale"] = _yaml_list(range_calibration["anchor_scale"])
+    if "accel_noise_density" in range_calibration:
+        base["accel_noise_density"] = "%.8g" % range_calibration["accel_noise_density"]
     table = []
     for scale in ODOMETRY_SCALES:
         overrides = dict(base, **{k: "%.8g" % (scale * v) for k, v in defaults.items()})
@@ -220,41 +287,20 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         source = "ground_truth"
         for rows, gt in zip(scored, gts):
             rows["residual"], _ = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
-        bias, sigma, inflation = _residual_statistics(scored, "residual", anchor_ids, is_nominal)
+        _, _, inflation = _residual_statistics(scored, "residual", anchor_ids, is_nominal)
+        model = range_error_model.select(*_model_inputs(scored, "residual", "distance", index, is_nominal),
+                                         len(anchor_ids), inflation=float(np.median(inflation)), log=log)
+        bias, scale = model["offsets"], model["scales"]
+        _apply_model(scored, "residual", "distance", index, bias, scale, "model_residual")
+        _, sigma, inflation = _residual_statistics(scored, "model_residual", anchor_ids, is_nominal)
     else:
-        source = "innovations"
-        log("residuals: %s; calibrating from the innovations of a static EKF over the training bags"
+        source = "self_calibration"
+        log("residuals: %s; calibrating by self-calibration (the path and the range error model solved together "
+            "from the ranges alone)"
             % ("ground truth not used (--no-ground-truth)" if not use_ground_truth else "no ground truth in every bag"))
-        bias, variance = np.zeros(len(anchor_ids)), 0.01
-        for _ in range(INNOVATION_ITERATIONS):
-            rows_by_bag = []
-            for b, sc in zip(bags, scored):
-                # The configuration's own robust defaults (the sidecar has no calibration yet).
-                rows = replay(b, cfg_path, "static",
-                              {"static_variance": "%.8f" % variance, "anchor_bias": _yaml_list(bias)}, work)
-                rows["score"] = sc["score"]  # the same bag: one row per range in both
-                rows_by_bag.append(rows)
-            step, sig, inflation = _residual_statistics(rows_by_bag, "innovation", anchor_ids, is_nominal)
-            # Half steps: the position absorbs part of a bias change (fully so with one
-            # anchor per message), and full steps then alternate around the fixed point.
-            previous_bias, previous_variance = bias, variance
-            bias = bias + 0.5 * step
-            # innovation variance = H P H^T + R; S = innovation^2 / NIS recovers H P H^T.
-            hph = np.concatenate([np.where((r["nis"] > 1e-12) & (r["down_weighted"] == 0),
-                                           r["innovation"] ** 2 / np.maximum(r["nis"], 1e-12) - r["variance"], np.nan)
-                                  for r in rows_by_bag])
-            # The innovation variance minus the filter's own H P H^T estimates R only for a
-            # consistent P, which a wrong R does not give: the plain fixed point oscillates.
-            # Damped: the geometric mean of the old value and the estimate, within x10.
-            estimate = float(np.median(sig ** 2)) - max(float(np.nanmedian(hph)), 0.0)
-            estimate = float(np.clip(estimate, variance / 10.0, variance * 10.0))
-            variance = max(float(np.sqrt(variance * estimate)), 1e-6)
-            log("innovations: bias step [%s], innovation sigma %.4f, H P H^T %.5f -> variance %.6f"
-                % (", ".join("%.3f" % v for v in step), float(np.median(sig)), float(np.nanmedian(hph)), variance))
-        # The mean of the last two iterates: what is left of an alternation averages out.
-        bias = 0.5 * (bias + previous_bias)
-        variance = float(np.sqrt(variance * previous_variance))
-        sigma = np.full(len(anchor_ids), np.sqrt(variance))
+        model, sigma, inflation = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
+                                                  is_nominal, work, log)
+        bias, scale = model["offsets"], model["scales"]
     slope = None
     if slope_bags:
         scores_nlos, residuals_nlos = [], []
@@ -264,9 +310,10 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
                 log("bias slope: %s has no ground truth, skipped" % b)
                 continue
             rows = replay(b, cfg_path, "novelty_full", {"paper_defaults": "true"}, work)
-            res, idx = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
+            rows["residual"], _ = ground_truth_residuals(rows, gt, index, anchor_positions, tag_height)
+            _apply_model([rows], "residual", "distance", index, bias, scale, "model_residual")
             scores_nlos.append(rows["score"])
-            residuals_nlos.append(np.where(idx >= 0, res - bias[np.maximum(idx, 0)], np.nan))
+            residuals_nlos.append(rows["model_residual"])
         if scores_nlos:
             slope = fit_novelty_slope(np.concatenate(scores_nlos), np.concatenate(residuals_nlos), spans, log)
     else:
@@ -292,18 +339,23 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         "bias_offset": 0.0,
         "anchor_bias": [float(v) for v in anchor_bias],
         "report": {
+            "range_error_model": {"choice": model["choice"], "held_out_rms_per_candidate": {
+                c: v["held_out_rms"] for c, v in model["candidates"].items()}},
             "range_sigma_per_anchor": [float(v) for v in sigma],
             "correlation_inflation_per_anchor": [float(v) for v in inflation],
             "correlation_inflation": inflation_all,
             "held_out_nominal_ranges": int(len(single)),
         },
     }
+    if np.any(scale != 0.0):
+        calibration["anchor_scale"] = [float(v) for v in scale]
     if use_ground_truth:
         calibration.update(calibrate_odometry_noise(bags, gts, cfg_path, calibration, work, log))
     else:
         log("odometry noise: not calibrated (--no-ground-truth): the core's defaults")
-    log("calibrated from %s: anchor_bias [%s] m; range sigma [%s] m, correlation inflation x%.1f -> "
+    log("calibrated from %s: range error model %s, anchor_bias [%s] m, anchor_scale [%s]; range sigma [%s] m, correlation inflation x%.1f -> "
         "variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
-        % (source.replace("_", " "), ", ".join("%.3f" % v for v in anchor_bias), ", ".join("%.3f" % v for v in sigma),
+        % (source.replace("_", " "), model["choice"], ", ".join("%.3f" % v for v in anchor_bias),
+           ", ".join("%.4f" % v for v in scale), ", ".join("%.3f" % v for v in sigma),
            inflation_all, variance_min, VARIANCE_RANGE * variance_min))
     return calibration

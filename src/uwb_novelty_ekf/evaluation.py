@@ -121,6 +121,36 @@ def read_estimates(path):
     return np.atleast_1d(d)
 
 
+def odometry_engagement(est_csv, after=60.0):
+    """Share of the estimates made by the odometry model, of those more than `after`
+    seconds after the first estimate (replay_bag's motion column); None without estimates."""
+    stamps, motion = [], []
+    with open(est_csv) as f:
+        for r in csv.DictReader(f):
+            if r["x"] not in ("nan", "") and r.get("motion"):
+                stamps.append(float(r["stamp"]))
+                motion.append(r["motion"])
+    if not stamps:
+        return None
+    late = np.array(stamps) > stamps[0] + after
+    return float(np.mean(np.array(motion)[late] == "odometry")) if late.any() else None
+
+
+def oracle_method(site, anchor_ids):
+    """The static EKF given the simulator's true range error model (a site file's anchors:
+    bias, scale, and the white noise los_sigma): the reference a calibration is measured
+    against. The floor and wall reflections' bias is not in it (the simulator has no
+    closed form of it)."""
+    anchors = {a["id"]: a for a in site["anchors"]}
+    missing = [a for a in anchor_ids if a not in anchors]
+    if missing:
+        raise ValueError("oracle: anchors %s are not in the site file" % missing)
+    fmt = lambda key: "[" + ",".join("%.6f" % anchors[a].get(key, 0.0) for a in anchor_ids) + "]"
+    overrides = {"anchor_bias": fmt("bias"), "anchor_scale": fmt("scale"),
+                 "static_variance": "%.8g" % site["range_model"]["los_sigma"] ** 2}
+    METHODS["static_oracle"] = ("static", overrides, "static EKF, true range error model (oracle)")
+
+
 def read_novelty(path):
     rows = []
     with open(path) as f:
@@ -235,7 +265,8 @@ def evaluate_bag(job):
             out["metrics"]["max_jump"] = 100.0 * largest_jump(estimates)
             heading, share, source = heading_errors(estimates, gt, bag_io.read_ground_truth_yaw(bag))
             out["metrics"].update({"heading_known": share, "heading_reference": source, "heading_rmse_deg":
-                                   float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None})
+                                   float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None,
+                                   "odometry_engaged": odometry_engagement(est_csv)})
     if nov_csv:
         out["novelty_summary"] = novelty_summary(read_novelty(nov_csv))
     return out

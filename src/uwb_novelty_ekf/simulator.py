@@ -202,6 +202,11 @@ def trajectory(traj, area, robot, rate):
         v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * a * ds))
     v = np.maximum(v, 1e-3)  # a stop lasts a moment, not forever
     t_path = np.concatenate([[0], np.cumsum(2 * ds / (v[:-1] + v[1:]))])
+    pause = float(traj.get("start_pause", 0.0))  # s standing still at the start (a robot waiting)
+    if pause > 0.0:
+        t_path = np.concatenate([[0.0], t_path + pause])
+        path = np.vstack([path[:1], path])
+        heading = np.concatenate([heading[:1], heading])
     t = np.arange(0.0, min(duration, t_path[-1]), 1.0 / rate)
     x, y = np.interp(t, t_path, path[:, 0]), np.interp(t, t_path, path[:, 1])
     yaw = np.interp(t, t_path[:-1], heading)
@@ -260,8 +265,10 @@ class RangeModel:
             best = min(best, np.linalg.norm(top - tag) + np.linalg.norm(anchor - top))
         return max(best - d, 0.0)
 
-    def measure(self, tag, anchor_pos, anchor_bias, t):
-        """One range (m), or None for a missing one."""
+    def measure(self, tag, anchor_pos, anchor_bias, t, anchor_scale=0.0):
+        """One range (m), or None for a missing one. `anchor_scale`: the anchor's range
+        scale error (range = (1 + scale) x distance + ...): what a wrong speed of light in a
+        firmware, a clock that runs fast or a long antenna cable does; 0 in the lab."""
         rng, m = self.rng, self.m
         d = float(np.linalg.norm(tag - anchor_pos))
         sigma, excess, p_missing, tail = m["los_sigma"], 0.0, 0.0, None
@@ -285,7 +292,7 @@ class RangeModel:
         noise, u_outlier, outlier = rng.normal(0.0, 1.0), rng.random(), rng.uniform(*m["outlier_range"])
         if u_missing < p_missing:
             return None
-        r = d + anchor_bias + self.multipath(tag, anchor_pos) + excess + sigma * noise
+        r = (1.0 + anchor_scale) * d + anchor_bias + self.multipath(tag, anchor_pos) + excess + sigma * noise
         if tail is not None and u_tail < tail["tail_prob"]:
             r += tail["tail_mean"] * tail_draw
         if u_outlier < m["outlier_rate"]:
@@ -316,7 +323,7 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
         # Every anchor is drawn even when left out of this layout, so that the 4-, 5- and
         # 6-anchor bags of a scenario share the same noise on the anchors they share.
         for a in all_anchors:
-            r = model.measure(tag, np.array(a["position"], float), a.get("bias", 0.0), t)
+            r = model.measure(tag, np.array(a["position"], float), a.get("bias", 0.0), t, a.get("scale", 0.0))
             if r is not None and a in anchors:
                 ranges.append((a["id"], r))
         epochs.append((float(t), ranges))

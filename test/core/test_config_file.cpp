@@ -464,6 +464,51 @@ TEST(ConfigFile, SidecarFormat2CarriesTheCalibrationAndFormat1StillLoads)
   }
 }
 
+// The range error model's scale: from the file, an override or the sidecar (which a key
+// the configuration sets wins over), bounded, and dropped by paper_defaults.
+TEST(ConfigFile, AnchorScaleComesFromTheFileOrTheSidecarAndIsBounded)
+{
+  const Config file = parseConfig(kAnchors + "anchor_scale: [0.05, -0.02, 0]\n", "cfg.yaml", "/base");
+  EXPECT_EQ(file.params.anchor_scale, (std::vector<double>{0.05, -0.02, 0.0}));
+  EXPECT_THROW(parseConfig(kAnchors + "anchor_scale: [0.2, 0, 0]\n", "cfg.yaml", "/base"), ConfigError);
+  // (one value per anchor: checked where the anchors are known, AnchorScaleNeedsOneBoundedValuePerAnchor)
+  Config o = parseConfig(kAnchors, "cfg.yaml", "/base");
+  applyConfigOverride(o, "anchor_scale", "[0.01, 0.02, 0.03]");
+  EXPECT_EQ(o.params.anchor_scale, (std::vector<double>{0.01, 0.02, 0.03}));
+
+  const std::string base = "%YAML 1.0\n---\nanchor_ids: [A0, A1, A2]\nnormalization:\n"
+                           "  range_min: [0, 0, 0]\n  range_max: [8, 8, 8]\nformat_version: 2\n";
+  const AutoencoderMetadata m = Autoencoder::readMetadata(writeTemp(
+      "scale.yaml", base + "calibration:\n  anchor_bias: [0.1, 0.2, 0.3]\n  anchor_scale: [0.04, 0.05, 0.06]\n"));
+  ASSERT_TRUE(m.calibration.has_value());
+  EXPECT_EQ(m.calibration->anchor_scale, (std::vector<double>{0.04, 0.05, 0.06}));
+  Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  const std::vector<std::string> applied = applyModelCalibration(c, m);
+  EXPECT_NE(std::find(applied.begin(), applied.end(), "anchor_scale"), applied.end());
+  EXPECT_EQ(c.params.anchor_scale, (std::vector<double>{0.04, 0.05, 0.06}));
+  Config own = parseConfig(kAnchors + "anchor_scale: [0, 0, 0]\n", "cfg.yaml", "/base");
+  applyModelCalibration(own, m);
+  EXPECT_EQ(own.params.anchor_scale, (std::vector<double>{0.0, 0.0, 0.0}));
+  Config paper = parseConfig(kAnchors + "paper_defaults: true\n", "cfg.yaml", "/base");
+  EXPECT_TRUE(applyModelCalibration(paper, m).empty());
+  EXPECT_TRUE(paper.params.anchor_scale.empty());
+  // A sidecar scale out of bounds is refused naming the calibration.
+  const AutoencoderMetadata bad = Autoencoder::readMetadata(
+      writeTemp("scale_bad.yaml", base + "calibration:\n  anchor_scale: [0.3, 0, 0]\n"));
+  Config d = parseConfig(kAnchors, "cfg.yaml", "/base");
+  try
+  {
+    applyModelCalibration(d, bad);
+    FAIL() << "no error";
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("anchor_scale"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(Autoencoder::readMetadata(writeTemp("scale_n.yaml", base + "calibration:\n  anchor_scale: [0.1]\n")),
+               ModelError);
+}
+
 // assemblePipeline: the one way the drivers build a pipeline, and its model-error policy.
 TEST(AssemblePipeline, AMissingNetworkRefusesOrRunsStaticWithTheSidecarsCalibration)
 {

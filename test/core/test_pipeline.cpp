@@ -434,6 +434,71 @@ TEST(Pipeline, AnchorBiasNeedsOneValuePerAnchor)
   EXPECT_THROW(makePipeline(cfg), ConfigError);
 }
 
+// range = (1 + scale) x distance + offset: with anchor_scale and anchor_bias the filter
+// measures the distance again, in every mode (innovations in the range's own units).
+TEST(Pipeline, AnchorScaleRemovesEachAnchorsScaleErrorInEveryMode)
+{
+  const std::vector<double> scales = {0.06, -0.04, 0.08, 0.03, 0.05, -0.07};
+  const std::vector<double> offsets = {0.1, 0.0, -0.05, 0.2, 0.0, 0.05};
+  for (FilterMode mode : {FilterMode::kStatic, FilterMode::kNoveltyCov, FilterMode::kNoveltyFull})
+  {
+    double rmse[2], worst_innovation = 0.0;
+    for (int with = 0; with < 2; ++with)
+    {
+      Config cfg = test::testConfig();
+      cfg.params.mode = mode;
+      cfg.params.mapping.bias_offset = 0.0;
+      cfg.params.mapping.bias_slope = 0.0;
+      cfg.params.anchor_bias = offsets;
+      if (with)
+        cfg.params.anchor_scale = scales;
+      NoveltyPipeline p = makePipeline(cfg);
+      std::mt19937 rng(3);
+      double sum = 0.0;
+      int n = 0;
+      for (double t = 0.0; t < 20.0; t += 0.1)
+      {
+        const Eigen::Vector2d truth = test::figureEight(t);
+        auto ranges = test::rangesAt(cfg, truth, rng, 0.0);
+        for (std::size_t i = 0; i < ranges.size(); ++i)
+          ranges[i].range = (1.0 + scales[i]) * ranges[i].range + offsets[i];
+        const auto& out = p.process(t, ranges);
+        if (t > 3.0)
+        {
+          sum += (out.state.head<2>() - truth).squaredNorm();
+          ++n;
+          if (with)
+            for (const RangeOutcome& r : out.ranges)
+              worst_innovation = std::max(worst_innovation, std::abs(r.innovation));
+        }
+      }
+      rmse[with] = std::sqrt(sum / n);
+    }
+    EXPECT_LT(rmse[1], 0.01) << toString(mode);
+    EXPECT_GT(rmse[0], 5.0 * rmse[1]) << toString(mode);
+    EXPECT_LT(worst_innovation, 0.02) << toString(mode);  // noise-free ranges: the model predicts them
+  }
+}
+
+TEST(Pipeline, AnchorScaleNeedsOneBoundedValuePerAnchor)
+{
+  Config cfg = test::testConfig();
+  cfg.params.anchor_scale = {0.01, 0.02};
+  EXPECT_THROW(makePipeline(cfg), ConfigError);
+  cfg.params.anchor_scale = {0.0, 0.0, 0.0, 0.0, 0.0, kMaxAnchorScale + 0.01};
+  try
+  {
+    makePipeline(cfg);
+    FAIL() << "no error";
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("anchor_scale[5]"), std::string::npos) << e.what();
+  }
+  cfg.params.anchor_scale = {0.0, 0.0, 0.0, 0.0, 0.0, -kMaxAnchorScale};
+  EXPECT_NO_THROW(makePipeline(cfg));
+}
+
 // The recovery rule: a filter confidently 3 m off (a wrong reset pose, a jump the gate
 // cannot follow) gates every range. Without the rule it stays locked out; with it, it
 // re-initialises by trilateration after recovery_timeout, counts it and reports it once.

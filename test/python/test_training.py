@@ -109,9 +109,10 @@ def test_calibration_is_derived_from_the_sites_own_data(tiny_model):
     assert cal["bias_slope"] == 0.0 and cal["bias_offset"] == 0.0
 
 
-def test_calibration_without_ground_truth_uses_the_filters_innovations(tmp_path):
-    """Without ground truth the biases and the noise come from a static EKF's innovations
-    over the training bag: close to the ground-truth calibration of the same data."""
+def test_calibration_without_ground_truth_solves_the_path_and_the_model_together(tmp_path):
+    """Without ground truth the biases and the noise come from the self-calibration of the
+    training bag (path and range error model solved together): close to the ground-truth
+    calibration of the same data."""
     bag, s, _ = simulated_bag(tmp_path, "train_random_2.yaml", 30.0, "nominal.bag")
     ids = [a["id"] for a in s["lab"]["anchors"]]
     pos = np.array([a["position"] for a in s["lab"]["anchors"]], float)
@@ -120,10 +121,12 @@ def test_calibration_without_ground_truth_uses_the_filters_innovations(tmp_path)
         r = training.train([bag], ids, pos, s["lab"]["tag_height"], str(tmp_path / ("m%d.onnx" % use_gt)), epochs=2,
                            use_ground_truth=use_gt, log=lambda *_: None)
         cal[use_gt] = r["calibration"]
-    assert cal[False]["source"] == "innovations"
+    assert cal[False]["source"] == "self_calibration"
+    # The lab has no scale error: both choose offsets (the held-out errors say a scale does not pay).
+    for use_gt in (True, False):
+        assert cal[use_gt]["report"]["range_error_model"]["choice"] in ("per_anchor_offset", "common_offset")
+        assert "anchor_scale" not in cal[use_gt]
     gt_bias, inn_bias = np.array(cal[True]["anchor_bias"]), np.array(cal[False]["anchor_bias"])
-    # A common offset of all anchors is partly absorbed by the position; differences between
-    # anchors and the mean level are recovered.
     assert np.max(np.abs(inn_bias - gt_bias)) < 0.05
     assert 0.3 < cal[False]["variance_min"] / cal[True]["variance_min"] < 3.0
 

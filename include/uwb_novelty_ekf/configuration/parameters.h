@@ -76,6 +76,14 @@ struct PipelineParams
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.
   std::vector<double> anchor_bias;
+  /// per anchor in the anchors' order (empty: none): each anchor's range scale error, the
+  /// range error model being range = (1 + anchor_scale) * distance + anchor_bias (+ the
+  /// mode's bias). A scale error is what a wrong antenna delay does not do but a wrong
+  /// speed of light in the firmware, a clock drift or a long cable does: an error that
+  /// grows with the distance, which one constant offset cannot follow across a large site.
+  /// |anchor_scale| <= kMaxAnchorScale. Calibrated by the trainer (when its cross-validation
+  /// says the data support it).
+  std::vector<double> anchor_scale;
   /// constant_velocity (default) or odometry. With odometry the filter starts as the
   /// constant-velocity one, switches to OdometryEkf once the ranges have fixed the heading
   /// (BaseFrameEstimator's fit of the odom frame, with its variance), and falls back to the
@@ -87,11 +95,19 @@ struct PipelineParams
   /// Throws ConfigError naming the first invalid parameter: outside its bounds
   /// (scalarParameters()), or score_saturation <= score_nominal, variance_max < variance_min.
   void validate() const;
-  /// validate(), and anchor_bias empty or one value per anchor.
+  /// validate(), and anchor_bias and anchor_scale each empty or one value per anchor.
   void validateFor(std::size_t anchor_count) const;
   /// anchor_bias[a], 0 when anchor_bias is empty.
   double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
+  /// 1 + anchor_scale[a]: what a range, its offsets taken off, is divided by to be a distance.
+  double rangeScale(std::size_t a) const { return anchor_scale.empty() ? 1.0 : 1.0 + anchor_scale[a]; }
+  /// A range corrected by the anchor's error model: (range - bias) / (1 + anchor_scale).
+  double correctedRange(std::size_t a, double range, double bias) const { return (range - bias) / rangeScale(a); }
 };
+
+/// The largest |anchor_scale|: 15 %, far beyond a real ranging system's scale error (a few
+/// percent), so that a fit that wants more is a sign of a bad fit, not of the radio.
+constexpr double kMaxAnchorScale = 0.15;
 
 /// dynamic_reconfigure level bits of cfg/NoveltyEkf.cfg: which part of the filter a change
 /// touches (all of them apply from the next range message). kNotReconfigurable: the key is

@@ -33,14 +33,19 @@ struct BaseFrameParams
   Eigen::Vector2d tag_offset = Eigen::Vector2d::Zero();
   /// m of the tag's path on which the odom frame's heading is fitted (odometry drifts
   /// with distance: older samples are dropped; a robot standing still keeps its fit).
+  /// Configuration key alignment_path_length.
   double alignment_path_length = 30.0;
-  /// m, how far (rms, from the path's centre) the tag must have moved within the window
-  /// before the fitted heading is used.
+  /// m, how far (rms, from the path's centre, each sample weighted as in the fit) the tag
+  /// must have moved within the window before the fitted heading is used: a fit over a
+  /// shorter path has too few independent samples for its own variance to be believed.
+  /// Configuration key alignment_min_spread.
   double alignment_min_spread = 1.0;
-  /// rad, the fit's standard deviation above which the heading stays unknown.
+  /// rad, the fit's standard deviation above which the heading stays unknown (0.05 rad,
+  /// 3 degrees: a heading good enough to publish). Configuration key alignment_max_stddev.
   double alignment_max_stddev = 0.05;
-  /// m^2, filter position variance (trace) above which a sample is not used for the fit.
-  double alignment_max_variance = 0.1;
+  // No cut on the samples' position variance: each sample is weighted by its inverse
+  // variance (the filter's), so an uncertain sample counts little and the fit's own
+  // standard deviation decides, at any range noise.
 
   /// Throws ConfigError naming the first invalid parameter.
   void validate() const;
@@ -98,17 +103,19 @@ private:
   {
     double path;  // m of odom path before this sample
     Eigen::Vector2d world, odom;  // the tag: filter estimate, and odometry plus lever arm
+    double weight;  // 1/m^2: the inverse of the estimate's per-axis position variance
   };
-  /// Running sums over samples_ for the fit (O(1) per sample instead of a pass over the
-  /// window: the fit runs every 0.1 m of path), relative to an origin near the path so that
-  /// the centred sums keep their precision; rebuilt from the samples now and then so that
-  /// the additions and removals of a long run cannot accumulate rounding.
+  /// Weighted running sums over samples_ for the fit (O(1) per sample instead of a pass
+  /// over the window: the fit runs every 0.1 m of path), relative to an origin near the
+  /// path so that the centred sums keep their precision; rebuilt from the samples now and
+  /// then so that the additions and removals of a long run cannot accumulate rounding.
   struct PathSums
   {
     Eigen::Vector2d world_origin = Eigen::Vector2d::Zero(), odom_origin = Eigen::Vector2d::Zero();
-    double world_sq = 0.0, odom_sq = 0.0;  // sum |w|^2, sum |o|^2
-    Eigen::Vector2d world = Eigen::Vector2d::Zero(), odom = Eigen::Vector2d::Zero();
-    Eigen::Matrix2d odom_world = Eigen::Matrix2d::Zero();  // sum o w^T
+    double weight = 0.0;                   // sum k
+    double world_sq = 0.0, odom_sq = 0.0;  // sum k |w|^2, sum k |o|^2
+    Eigen::Vector2d world = Eigen::Vector2d::Zero(), odom = Eigen::Vector2d::Zero();  // sum k w, sum k o
+    Eigen::Matrix2d odom_world = Eigen::Matrix2d::Zero();  // sum k o w^T
     int changes = 0;
     void add(const Sample& s, double sign);
     void rebuild(const std::deque<Sample>& samples);

@@ -21,6 +21,7 @@ struct ModelCalibration
   std::string source;                                   ///< "ground_truth" or "innovations"
   std::vector<std::pair<std::string, double>> values;   ///< configuration key -> value
   std::vector<double> anchor_bias;                      ///< m, per input (may be empty)
+  std::vector<double> anchor_scale;                     ///< per input (may be empty)
 };
 
 struct AutoencoderMetadata
@@ -32,7 +33,7 @@ struct AutoencoderMetadata
   std::optional<ModelCalibration> calibration;  ///< absent in format 1 sidecars
 };
 
-/// The configuration keys a sidecar's `calibration` may set (besides anchor_bias).
+/// The configuration keys a sidecar's `calibration` may set (besides anchor_bias and anchor_scale).
 const std::vector<std::string>& calibratedKeys();
 
 /// Not thread-safe (cv::dnn::Net is not): one instance per filter, used under its lock.

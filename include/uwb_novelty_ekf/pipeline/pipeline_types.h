@@ -61,7 +61,7 @@ struct RangeOutcome
   double variance = 0.0;       ///< m^2 used in the update
   double bias = 0.0;           ///< m subtracted from the range
   double nis = 0.0;            ///< normalised innovation squared of the update (NaN if none)
-  double innovation = 0.0;     ///< m, corrected range minus predicted range (NaN if none)
+  double innovation = 0.0;     ///< m, range minus the range predicted by the anchor's error model, (1 + anchor_scale) x distance + bias (NaN if none)
   bool down_weighted = false;  ///< the robust weighting inflated `variance` for this update
   bool used = false;           ///< applied in an update or in the initialisation
   RangeRejection rejection = RangeRejection::kNone;

@@ -30,6 +30,12 @@ Setter nodeFlag(bool NodeOptions::*field)
   };
 }
 
+// A number of the heading fit (BaseFrameParams::validate() bounds it).
+Setter baseNumber(double BaseFrameParams::*field)
+{
+  return [field](Config& c, const YAML::Node& n, const std::string& w) { c.base.*field = readNumber(n, w); };
+}
+
 Setter text(std::string Config::*field)
 {
   return [field](Config& c, const YAML::Node& n, const std::string& w) { c.*field = readString(n, w); };
@@ -83,8 +89,14 @@ std::vector<std::pair<std::string, Setter>> schema()
            throw ConfigError(w + ": expected [x, y] or [x, y, z] (m, the tag in the base frame)");
          c.base.tag_offset = Eigen::Vector2d(v[0], v[1]);
        }},
+      {"alignment_path_length", baseNumber(&BaseFrameParams::alignment_path_length)},
+      {"alignment_min_spread", baseNumber(&BaseFrameParams::alignment_min_spread)},
+      {"alignment_max_stddev", baseNumber(&BaseFrameParams::alignment_max_stddev)},
       {"anchor_bias", [](Config& c, const YAML::Node& n, const std::string& w) {
          c.params.anchor_bias = detail::readNumbers(n, w);
+       }},
+      {"anchor_scale", [](Config& c, const YAML::Node& n, const std::string& w) {
+         c.params.anchor_scale = detail::readNumbers(n, w);
        }},
       {"motion_model", [](Config& c, const YAML::Node& n, const std::string& w) {
          const std::string v = readString(n, w);
@@ -147,6 +159,8 @@ void applyPaperConstants(Config& config)
       p.field(config.params) = p.paper;
   if (!config.explicit_keys.count("anchor_bias"))
     config.params.anchor_bias.clear();
+  if (!config.explicit_keys.count("anchor_scale"))
+    config.params.anchor_scale.clear();
 }
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
@@ -294,6 +308,11 @@ std::vector<std::string> applyModelCalibration(Config& config, const Autoencoder
   {
     updated.params.anchor_bias = model.calibration->anchor_bias;
     applied.push_back("anchor_bias");
+  }
+  if (!model.calibration->anchor_scale.empty() && !updated.explicit_keys.count("anchor_scale"))
+  {
+    updated.params.anchor_scale = model.calibration->anchor_scale;
+    applied.push_back("anchor_scale");
   }
   try
   {

@@ -147,6 +147,8 @@ void PipelineParams::validate() const
                       "), got " + numberForMessage(mapping.variance_max));
   for (std::size_t i = 0; i < anchor_bias.size(); ++i)
     requireInRange("anchor_bias[" + std::to_string(i) + "]", anchor_bias[i], -100.0, 100.0);
+  for (std::size_t i = 0; i < anchor_scale.size(); ++i)
+    requireInRange("anchor_scale[" + std::to_string(i) + "]", anchor_scale[i], -kMaxAnchorScale, kMaxAnchorScale);
 }
 
 void PipelineParams::validateFor(std::size_t anchor_count) const
@@ -155,5 +157,8 @@ void PipelineParams::validateFor(std::size_t anchor_count) const
   if (!anchor_bias.empty() && anchor_bias.size() != anchor_count)
     throw ConfigError("anchor_bias: one value per anchor (" + std::to_string(anchor_count) + "), got " +
                       std::to_string(anchor_bias.size()));
+  if (!anchor_scale.empty() && anchor_scale.size() != anchor_count)
+    throw ConfigError("anchor_scale: one value per anchor (" + std::to_string(anchor_count) + "), got " +
+                      std::to_string(anchor_scale.size()));
 }
 }  // namespace uwb_novelty_ekf

@@ -111,8 +111,6 @@ void BaseFrameParams::validate() const
     throw ConfigError("alignment_min_spread: must be > 0 m");
   if (!std::isfinite(alignment_max_stddev) || !(alignment_max_stddev > 0.0))
     throw ConfigError("alignment_max_stddev: must be > 0 rad");
-  if (!std::isfinite(alignment_max_variance) || !(alignment_max_variance > 0.0))
-    throw ConfigError("alignment_max_variance: must be > 0 m^2");
 }
 
 BaseFrameEstimator::BaseFrameEstimator(const BaseFrameParams& params) : params_(params)
@@ -230,7 +228,7 @@ void BaseFrameEstimator::recordOdometry(const Pose2D& odom_base, double odom_sta
 
 void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Vector2d& odom, double position_variance)
 {
-  if (!(position_variance <= params_.alignment_max_variance) || !world.allFinite() || !odom.allFinite())
+  if (!(position_variance > 0.0) || !std::isfinite(position_variance) || !world.allFinite() || !odom.allFinite())
     return;
   const double step = samples_.empty() ? 0.0 : (odom - samples_.back().odom).norm();
   if (!samples_.empty() && step < kSampleSpacing)
@@ -238,7 +236,7 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
   const double path = samples_.empty() ? 0.0 : samples_.back().path + step;
   if (samples_.empty())
     sums_ = PathSums{world, odom};  // the origin of the sums: the window's first sample
-  samples_.push_back({path, world, odom});
+  samples_.push_back({path, world, odom, 2.0 / position_variance});
   sums_.add(samples_.back(), 1.0);
   while (path - samples_.front().path > params_.alignment_path_length)
   {
@@ -253,11 +251,13 @@ void BaseFrameEstimator::addSample(const Eigen::Vector2d& world, const Eigen::Ve
 void BaseFrameEstimator::PathSums::add(const Sample& s, double sign)
 {
   const Eigen::Vector2d w = s.world - world_origin, o = s.odom - odom_origin;
-  world += sign * w;
-  odom += sign * o;
-  world_sq += sign * w.squaredNorm();
-  odom_sq += sign * o.squaredNorm();
-  odom_world += sign * o * w.transpose();
+  const double k = sign * s.weight;
+  weight += k;
+  world += k * w;
+  odom += k * o;
+  world_sq += k * w.squaredNorm();
+  odom_sq += k * o.squaredNorm();
+  odom_world += k * o * w.transpose();
   ++changes;
 }
 
@@ -278,31 +278,33 @@ void BaseFrameEstimator::fit()
     fit_trusted_ = fit_spread_ = false;
     return;
   }
-  // 2D Procrustes (Umeyama's rotation without scaling) from the running sums: about the
-  // centroids, the rotation maximising sum w_c^T R o_c has tan(yaw) = b / a below, and
-  // what it leaves unexplained is |w_c|^2 + |o_c|^2 - 2 hypot(a, b).
+  // Weighted 2D Procrustes (Umeyama's rotation without scaling) from the running sums,
+  // each sample k weighted by its inverse variance: about the weighted centroids, the
+  // rotation maximising sum k w_c^T R o_c has tan(yaw) = b / a below, and what it leaves
+  // unexplained is sum k (|w_c|^2 + |o_c|^2) - 2 hypot(a, b), a chi-square.
   const double n = static_cast<double>(samples_.size());
-  const Eigen::Vector2d world_mean = sums_.world / n, odom_mean = sums_.odom / n;
-  const Eigen::Matrix2d cross = sums_.odom_world - n * odom_mean * world_mean.transpose();  // sum o_c w_c^T
+  const double total = sums_.weight;
+  const Eigen::Vector2d world_mean = sums_.world / total, odom_mean = sums_.odom / total;
+  const Eigen::Matrix2d cross = sums_.odom_world - total * odom_mean * world_mean.transpose();  // sum k o_c w_c^T
   const double a = cross(0, 0) + cross(1, 1), b = cross(0, 1) - cross(1, 0);
   const double yaw = std::atan2(b, a);
-  const double spread2 = sums_.odom_sq - n * odom_mean.squaredNorm();
-  if (!(spread2 > 0.0) || !std::isfinite(yaw))
+  const double information = sums_.odom_sq - total * odom_mean.squaredNorm();  // sum k |o_c|^2, 1/rad^2
+  if (!(information > 0.0) || !(total > 0.0) || !std::isfinite(yaw))
   {
     fit_trusted_ = fit_spread_ = false;
     return;
   }
-  const double world2 = sums_.world_sq - n * world_mean.squaredNorm();
-  const double residual2 = std::max(world2 + spread2 - 2.0 * std::hypot(a, b), 0.0);
-  // Per-axis residual variance over the path's moment of inertia, inflated for the
-  // samples' correlation; floored at the filter's own noise (a perfect fit of three
-  // samples is not a certain heading).
-  const double axis_variance = std::max(residual2 / (2.0 * (n - 1.0)), 1e-4);
+  const double world2 = sums_.world_sq - total * world_mean.squaredNorm();
+  const double chi2 = std::max(world2 + information - 2.0 * std::hypot(a, b), 0.0);
+  // The heading's variance is the inverse of its information (the samples' variances say
+  // how well each is known), inflated for the samples' correlation and by the fit's own
+  // chi-square per degree of freedom when the residuals are larger than the variances
+  // say (odometry drift, a filter that is off), never deflated below it.
   fit_yaw_ = yaw;
-  fit_variance_ = kCorrelatedSamples * axis_variance / spread2;
+  fit_variance_ = kCorrelatedSamples * std::max(chi2 / (2.0 * (n - 1.0)), 1.0) / information;
   has_fit_ = true;
   const double slack = fit_trusted_ ? kTrustHysteresis : 1.0;
-  const double spread = std::sqrt(spread2 / n);
+  const double spread = std::sqrt(information / total);
   fit_spread_ = spread >= params_.alignment_min_spread;
   fit_trusted_ = spread * slack >= params_.alignment_min_spread &&
                  std::sqrt(fit_variance_) <= params_.alignment_max_stddev * slack;

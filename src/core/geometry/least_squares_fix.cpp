@@ -34,8 +34,9 @@ const TrilaterationResult& LeastSquaresFix::process(double stamp, const std::vec
       continue;
     const double bias = params_.static_bias + params_.anchorBias(a);
     positions.push_back(anchors_[a].position);
-    corrected.push_back(std::max(l.range - bias, 0.0));
-    variances.push_back(params_.static_variance);
+    const double k = params_.rangeScale(a);
+    corrected.push_back(std::max(params_.correctedRange(a, l.range, bias), 0.0));
+    variances.push_back(params_.static_variance / (k * k));
   }
   if (positions.size() < 3)
     return fix_;

@@ -33,12 +33,13 @@ ModelCalibration readCalibration(const YAML::Node& node, const std::string& path
     const std::string where = path + ": calibration." + key;
     if (key == "source")
       c.source = detail::readScalar<std::string>(entry.second, where, "a string");
-    else if (key == "anchor_bias")
+    else if (key == "anchor_bias" || key == "anchor_scale")
     {
-      c.anchor_bias = detail::readNumbers(entry.second, where);
-      if (c.anchor_bias.size() != n)
+      std::vector<double>& values = key == "anchor_bias" ? c.anchor_bias : c.anchor_scale;
+      values = detail::readNumbers(entry.second, where);
+      if (values.size() != n)
         throw ConfigError(where + ": one value per anchor (" + std::to_string(n) + "), got " +
-                          std::to_string(c.anchor_bias.size()));
+                          std::to_string(values.size()));
     }
     else if (std::find(calibratedKeys().begin(), calibratedKeys().end(), key) != calibratedKeys().end())
     {

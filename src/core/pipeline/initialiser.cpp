@@ -45,8 +45,9 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
     if (!buffer_[a].valid)
       continue;
     positions.push_back(anchors[a].position);
-    ranges.push_back(std::max(buffer_[a].range - nominal_bias - params.anchorBias(a), 0.0));
-    variances.push_back(params.static_variance);
+    const double k = params.rangeScale(a);
+    ranges.push_back(std::max(params.correctedRange(a, buffer_[a].range, nominal_bias + params.anchorBias(a)), 0.0));
+    variances.push_back(params.static_variance / (k * k));
   }
   if (positions.size() < 3)
     return std::nullopt;

@@ -282,11 +282,15 @@ void NoveltyPipeline::updateFilter()
     const std::size_t a = anchor_of_range[i];
     double weight = 1.0;
     double* memory = nominal > 0.0 ? weighting_.memory(a, out_.stamp, params_.agreement_memory, weight) : nullptr;
-    const RangeUpdate u = motion_.update(anchors_[a].position, r.range - r.bias, r.variance, nominal, memory, weight);
+    // The filter measures distances: the range through the anchor's error model, its
+    // variances with it; innovation and variance are reported in the range's own units.
+    const double k = params_.rangeScale(a);
+    const RangeUpdate u = motion_.update(anchors_[a].position, params_.correctedRange(a, r.range, r.bias),
+                                         r.variance / (k * k), nominal / (k * k), memory, weight);
     any = true;
     r.nis = u.nis;
-    r.innovation = u.innovation;
-    r.variance = u.variance;
+    r.innovation = u.innovation * k;
+    r.variance = u.variance * (k * k);
     r.down_weighted = u.down_weighted;
     r.used = u.applied;
     if (!u.applied)

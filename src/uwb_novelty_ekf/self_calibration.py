@@ -1,0 +1,187 @@
+"""The range error model without ground truth: a batch self-calibration of the nominal
+runs. Unknowns: the tag's path (positions at knots, linear in between) and the anchors'
+range error model (range_error_model's candidates); data: every nominal range. With
+more anchors ranging than the two coordinates of the tag, each instant says something
+about the error model, and over a path that crosses the site the scales and offsets are
+separated from the position (the path is what the filter would have had to follow for the
+model to be right). Solved as one sparse robust least-squares problem (scipy's
+least_squares, soft-L1 loss); the filter's own estimates are the starting path.
+
+Why not the filter's innovations: an EKF's estimate follows the mis-modelled ranges, so
+its innovations show only part of the model error, and a fixed-point iteration on them
+(the previous calibration without ground truth) converged to a self-consistent but wrong
+model on a 60 m site (common scale of the wrong sign, offsets of 5 m, 4.5 m RMSE). The batch
+problem has no such freedom: the path is free, but it is one path for all anchors.
+
+The knots are KNOTS_PER_CYCLE per anchor cycle (the time in which every anchor has ranged
+once: the slowest anchor's median interval), so that each knot interval holds about as
+many ranges as there are anchors, at most MAX_KNOTS per bag (a cost bound: the solve is
+sparse but not free). The model is chosen by blocked cross-validation over time as with
+ground truth: the candidate is fitted with its path on the other folds; on the held-out
+fold its parameters are kept and only the path is solved, so that a model is judged by how
+well it explains ranges it was not fitted on.
+
+The residual spread of the solved problem underestimates the range noise by the share of
+the data the path absorbs: the variance is scaled by m / (m - p) (m ranges, p unknowns).
+"""
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import least_squares
+
+from . import range_error_model
+
+KNOTS_PER_CYCLE = 1.0
+MAX_KNOTS = 4000
+MAD_TO_SIGMA = 1.4826
+
+
+def _robust_sigma(x):
+    x = x[np.isfinite(x)]
+    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
+
+
+class Problem:
+    """The nominal ranges of the runs, their knots and the starting path."""
+
+    def __init__(self, bag, stamp, anchor, rng, anchor_positions, tag_height, start_stamps, start_xy):
+        self.anchor_positions = np.asarray(anchor_positions, float)
+        self.tag_height = float(tag_height)
+        self.n = len(self.anchor_positions)
+        self.anchor, self.range, self.bag, self.stamp = anchor, rng, bag, stamp
+        knots, knot_bag = [], []
+        for b in np.unique(bag):
+            t = stamp[bag == b]
+            intervals = [np.median(np.diff(np.sort(t[anchor[bag == b] == a])))
+                         for a in range(self.n) if np.sum(anchor[bag == b] == a) > 2]
+            cycle = max(intervals) if intervals else (t.max() - t.min())
+            step = max(cycle / KNOTS_PER_CYCLE, (t.max() - t.min()) / MAX_KNOTS, 1e-6)
+            k = np.arange(t.min(), t.max() + step, step)
+            knots.append(k)
+            knot_bag.append(np.full(len(k), b))
+        self.knot_stamp = np.concatenate(knots)
+        self.knot_bag = np.concatenate(knot_bag)
+        # Each range between two knots of its bag: index of the left knot and the weight of the right one.
+        self.left = np.zeros(len(stamp), int)
+        self.frac = np.zeros(len(stamp))
+        offset = 0
+        for b, k in zip(np.unique(bag), knots):
+            sel = bag == b
+            i = np.clip(np.searchsorted(k, stamp[sel], side="right") - 1, 0, len(k) - 2)
+            self.left[sel] = offset + i
+            self.frac[sel] = np.clip((stamp[sel] - k[i]) / (k[i + 1] - k[i]), 0.0, 1.0)
+            offset += len(k)
+        # The starting path: the filter's estimates at the knots (NaN before it initialised: the
+        # nearest estimate of the bag).
+        self.start = np.zeros((len(self.knot_stamp), 2))
+        for b in np.unique(bag):
+            sel = self.knot_bag == b
+            ts, xy = start_stamps[b], start_xy[b]
+            ok = np.isfinite(xy).all(axis=1)
+            for c in (0, 1):
+                self.start[sel, c] = np.interp(self.knot_stamp[sel], ts[ok], xy[ok, c])
+
+    def positions(self, path, rows):
+        p = path.reshape(-1, 2)
+        f = self.frac[rows][:, None]
+        return (1.0 - f) * p[self.left[rows]] + f * p[self.left[rows] + 1]
+
+    def distances(self, path, rows):
+        xy = self.positions(path, rows)
+        tag = np.column_stack([xy, np.full(len(xy), self.tag_height)])
+        return np.linalg.norm(tag - self.anchor_positions[self.anchor[rows]], axis=1)
+
+
+def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
+    """Solves the path (and, without `model`, the candidate's parameters) on `rows`, from
+    the path `start` (default: the problem's). Returns (path, offsets, scales, residuals,
+    unknowns)."""
+    n, K = problem.n, len(problem.knot_stamp)
+    used_knots = np.unique(np.concatenate([problem.left[rows], problem.left[rows] + 1]))
+    knot_index = -np.ones(K, int)
+    knot_index[used_knots] = np.arange(len(used_knots))
+    anchor = problem.anchor[rows]
+    columns = None if model is not None else range_error_model.design_columns(name, n)
+    P = 0 if model is not None else columns.shape[1]
+
+    initial = problem.start if start is None else start
+
+    def unpack(x):
+        path = initial.copy()
+        path[used_knots] = x[:2 * len(used_knots)].reshape(-1, 2)
+        if model is not None:
+            return path.ravel(), model[0], model[1]
+        offsets, scales = range_error_model.unpack_columns(name, columns @ x[2 * len(used_knots):], n)
+        return path.ravel(), offsets, scales
+
+    def residual(x):
+        path, offsets, scales = unpack(x)
+        d = problem.distances(path, rows)
+        return (1.0 + scales[anchor]) * d + offsets[anchor] - problem.range[rows]
+
+    m = len(rows)
+    l, r = knot_index[problem.left[rows]], knot_index[problem.left[rows] + 1]
+    row_ids = [np.arange(m)] * 4
+    col_ids = [2 * l, 2 * l + 1, 2 * r, 2 * r + 1]
+    if P:
+        for j, dependent in enumerate(range_error_model.column_anchors(name, n)):
+            sel = np.nonzero(np.isin(anchor, dependent))[0]
+            row_ids.append(sel)
+            col_ids.append(np.full(len(sel), 2 * len(used_knots) + j))
+    rows_all, cols_all = np.concatenate(row_ids), np.concatenate(col_ids)
+    J = (sp.coo_matrix((np.ones(len(rows_all)), (rows_all, cols_all)), shape=(m, 2 * len(used_knots) + P)).tocsr() > 0).astype(float)
+    x0 = np.concatenate([initial[used_knots].ravel(), np.zeros(P)])
+    sol = least_squares(residual, x0, jac_sparsity=J, loss="soft_l1", f_scale=f_scale, x_scale="jac",
+                        method="trf", max_nfev=100)
+    path, offsets, scales = unpack(sol.x)
+    return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P
+
+
+def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print):
+    """Chooses and fits the range error model (module docstring). Returns a dict: choice,
+    offsets, scales, residuals (per range, of the chosen model's solve on all data),
+    dof_factor m / (m - p), path (knots x 2) and the candidates' held-out RMS."""
+    everything = np.arange(len(problem.range))
+    # The scale of the robust loss: the spread of the simplest model's residuals.
+    first_path, _, _, first, _ = _solve(problem, "per_anchor_offset", everything, f_scale=1.0)
+    f_scale = max(_robust_sigma(first), 1e-6)
+    clip = range_error_model.CLIP_SIGMAS * f_scale
+    # A scale the anchor's distances cannot separate from its offset is not fitted (as with ground truth).
+    support = range_error_model.scale_support(problem.anchor, problem.distances(first_path, everything), first,
+                                              problem.n)
+    table = {}
+    for name in candidates:
+        scores = []
+        if name == "per_anchor_affine" and np.any(support > range_error_model.MAX_SCALE_STDERR):
+            worst = int(np.argmax(support))
+            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused":
+                           "anchor %d's distances span too little (scale standard error %.3f > %.2f)"
+                           % (worst, support[worst], range_error_model.MAX_SCALE_STDERR)}
+            continue
+        # The candidate on all data first: its path starts the folds' solves (a path is a
+        # nuisance the held-out solve re-optimises; the parameters are the training folds').
+        path, o, s, e, p = _solve(problem, name, everything, f_scale=f_scale)
+        start = path.reshape(-1, 2)
+        for f in np.unique(fold):
+            train, test = np.nonzero(fold != f)[0], np.nonzero(fold == f)[0]
+            if len(train) < 20 or len(test) < 20:
+                continue
+            _, fo, fs, _, _ = _solve(problem, name, train, f_scale=f_scale, start=start)
+            _, _, _, fe, _ = _solve(problem, name, test, model=(fo, fs), f_scale=f_scale, start=start)
+            scores.append(float(np.sqrt(np.mean(np.minimum(np.abs(fe), clip) ** 2))))
+        refused = None
+        if np.any(np.abs(s) > range_error_model.MAX_SCALE):
+            refused = "a fitted scale of %.3f exceeds +-%.2f" % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)
+        table[name] = {"held_out_rms": None if refused or not scores else float(np.mean(scores)), "scores": scores,
+                       "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
+                       "refused": refused, "fit": (o, s, e, p, path)}
+    choice = range_error_model.one_standard_error_choice(table, candidates)
+    log("range error model (no ground truth: self-calibration of the path and the model, held-out RMS over %d "
+        "contiguous folds): %s -> %s" % (len(np.unique(fold)), ", ".join(
+            "%s %s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
+                       if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"])
+            for c in candidates), choice))
+    o, s, e, p, path = table[choice]["fit"]
+    m = len(problem.range)
+    return {"choice": choice, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),
+            "path": path.reshape(-1, 2),
+            "candidates": {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores")} for c in candidates}}

@@ -1,0 +1,78 @@
+"""The range error model's candidates and their choice by blocked cross-validation, with
+ground truth (range_error_model) and without (self_calibration: the path solved with the
+model), on synthetic ranges whose true model is known."""
+import numpy as np
+import pytest
+
+from uwb_novelty_ekf import range_error_model, self_calibration
+
+ANCHORS = np.array([[-4.0, -4.0, 2.5], [64.0, -4.0, 3.2], [64.0, 64.0, 2.0], [-4.0, 64.0, 2.8]])
+TAG_HEIGHT = 1.2
+
+
+def _site(scales, offsets, sigma=0.3, seconds=240.0, rate=5.0, seed=1, extent=60.0):
+    """A tag wandering over the site (two sine paths), every anchor ranging each epoch."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    xy = np.column_stack([extent * (0.5 + 0.45 * np.sin(0.031 * t)), extent * (0.5 + 0.45 * np.sin(0.047 * t + 1.0))])
+    stamp, anchor, distance = np.repeat(t, 4), np.tile(np.arange(4), len(t)), []
+    tag = np.column_stack([np.repeat(xy, 4, axis=0), np.full(len(stamp), TAG_HEIGHT)])
+    distance = np.linalg.norm(tag - ANCHORS[anchor], axis=1)
+    rng_ = (1.0 + np.asarray(scales)[anchor]) * distance + np.asarray(offsets)[anchor] + rng.normal(0, sigma, len(stamp))
+    return t, xy, stamp, anchor, distance, rng_
+
+
+def test_with_ground_truth_a_scale_error_is_found_and_chosen():
+    scales, offsets = [0.07, 0.03, 0.08, 0.05], [0.3, -0.2, 0.5, 0.1]
+    _, _, stamp, anchor, distance, rng = _site(scales, offsets)
+    fold = range_error_model.folds_of(np.zeros(len(stamp), int), stamp)
+    out = range_error_model.select(anchor, distance, rng - distance, fold, 4, log=lambda *_: None)
+    assert out["choice"] == "per_anchor_affine"
+    assert np.allclose(out["scales"], scales, atol=0.005)
+    assert np.allclose(out["offsets"], offsets, atol=0.2)
+    held = {c: v["held_out_rms"] for c, v in out["candidates"].items()}
+    assert held["per_anchor_affine"] < 0.5 * held["per_anchor_offset"]
+
+
+def test_without_a_scale_error_the_offsets_are_chosen_and_equal_the_medians():
+    offsets = [0.3, -0.2, 0.5, 0.1]
+    _, _, stamp, anchor, distance, rng = _site([0.0] * 4, offsets, seed=2)
+    fold = range_error_model.folds_of(np.zeros(len(stamp), int), stamp)
+    out = range_error_model.select(anchor, distance, rng - distance, fold, 4, log=lambda *_: None)
+    assert out["choice"] == "per_anchor_offset"
+    assert np.all(out["scales"] == 0.0)
+    for a in range(4):
+        assert out["offsets"][a] == np.median((rng - distance)[anchor == a])
+
+
+def test_a_scale_the_distances_cannot_support_is_refused():
+    # The tag stays within a metre: distances barely vary, a scale cannot be told from an offset.
+    t = np.arange(0.0, 60.0, 0.2)
+    xy = np.column_stack([30.0 + 0.5 * np.sin(t), 30.0 + 0.5 * np.cos(t)])
+    stamp, anchor = np.repeat(t, 4), np.tile(np.arange(4), len(t))
+    tag = np.column_stack([np.repeat(xy, 4, axis=0), np.full(len(stamp), TAG_HEIGHT)])
+    distance = np.linalg.norm(tag - ANCHORS[anchor], axis=1)
+    residual = 0.05 * distance + np.random.default_rng(3).normal(0, 0.3, len(stamp))
+    fold = range_error_model.folds_of(np.zeros(len(stamp), int), stamp)
+    out = range_error_model.select(anchor, distance, residual, fold, 4, log=lambda *_: None)
+    assert "span too little" in out["candidates"]["per_anchor_affine"]["refused"]
+    assert out["choice"] != "per_anchor_affine"
+
+
+def test_without_ground_truth_the_self_calibration_recovers_the_scales():
+    scales, offsets = [0.07, 0.03, 0.08, 0.05], [0.3, -0.2, 0.5, 0.1]
+    t, xy, stamp, anchor, _, rng = _site(scales, offsets, seconds=180.0)
+    # The starting path: the truth 3 m off in a random direction per epoch (a filter's
+    # estimate through mis-modelled ranges is metres off on this site).
+    start = xy + np.random.default_rng(4).normal(0.0, 3.0, xy.shape)
+    problem = self_calibration.Problem(np.zeros(len(stamp), int), stamp, anchor, rng, ANCHORS, TAG_HEIGHT,
+                                       {0: t}, {0: start})
+    out = self_calibration.calibrate(problem, range_error_model.folds_of(np.zeros(len(stamp), int), stamp),
+                                     log=lambda *_: None)
+    assert out["choice"] == "per_anchor_affine"
+    assert np.allclose(out["scales"], scales, atol=0.006)   # the common scale too (5.75 %)
+    assert np.allclose(out["offsets"], offsets, atol=0.3)
+    # The path absorbs two of four ranges per epoch: the noise comes back with the dof factor.
+    sigma = self_calibration._robust_sigma(out["residuals"]) * np.sqrt(out["dof_factor"])
+    assert sigma == pytest.approx(0.3, rel=0.2)
+    assert np.sqrt(np.mean(np.sum((out["path"][:len(xy)] - xy) ** 2, axis=1))) < 0.5
