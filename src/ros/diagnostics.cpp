@@ -24,6 +24,7 @@ void addCounters(diagnostic_updater::DiagnosticStatusWrapper& stat, const Pipeli
   stat.add("divergence resets", c.divergence_resets);
   stat.add("recovery resets (re-initialised: every range disagreed for recovery_timeout)", c.recovery_resets);
   stat.add("gap resets (re-initialised: the prediction too uncertain for one update)", c.gap_resets);
+  stat.add("initial fixes held back (a mirror fix explains the ranges as well)", c.ambiguous_fixes);
   stat.add("internal errors", c.internal_errors);
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), c.rejected[i]);
@@ -111,8 +112,12 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   const PipelineCounters& c = pipeline_.counters();
   const double silence = secondsSinceLastMessage();
   stat.summary(DiagnosticStatus::OK, pipeline_.initialised() ? "tracking" : "not initialised");
-  if (!pipeline_.initialised() && any_message_)
+  if (!pipeline_.initialised() && c.ambiguous_fixes > ambiguous_reported_)
+    stat.mergeSummary(DiagnosticStatus::WARN, "initial fix ambiguous (a mirror fix explains the ranges as well): "
+                                              "waiting for motion or more anchors");
+  else if (!pipeline_.initialised() && any_message_)
     stat.mergeSummary(DiagnosticStatus::WARN, "waiting for ranges from 3 anchors");
+  ambiguous_reported_ = c.ambiguous_fixes;
   if (silence > config_.node.input_error_timeout)
     stat.mergeSummary(DiagnosticStatus::ERROR, "no range message");
   else if (silence > config_.node.input_timeout)

@@ -208,11 +208,13 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
   const PipelineCounters& c = pipeline.counters();
   std::fprintf(stderr,
                "replay_bag: %zu messages, %.1f s of bag in %.3f s (%.0fx real time, %.2f us per message); "
-               "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence) %llu (recovery) %llu (gap)\n",
+               "mode %s; initialisations %llu, resets %llu (time jump) %llu (divergence) %llu (recovery) %llu (gap), "
+               "%llu ambiguous initial fixes held back\n",
                messages, span, wall, wall > 0 ? span / wall : 0.0, 1e6 * wall / std::max<std::size_t>(messages, 1),
                toString(pipeline.params().mode), static_cast<unsigned long long>(c.initialisations),
                static_cast<unsigned long long>(c.time_jump_resets), static_cast<unsigned long long>(c.divergence_resets),
-               static_cast<unsigned long long>(c.recovery_resets), static_cast<unsigned long long>(c.gap_resets));
+               static_cast<unsigned long long>(c.recovery_resets), static_cast<unsigned long long>(c.gap_resets),
+               static_cast<unsigned long long>(c.ambiguous_fixes));
   std::string rejected;
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     if (c.rejected[i])

@@ -7,11 +7,11 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
   scores the filter computes on the site's own nominal ranges;
 - each anchor's range error model, range = (1 + anchor_scale) x distance + anchor_bias,
   chosen among a common offset, per-anchor offsets, a common affine model and per-anchor
-  affine models by blocked cross-validation over time (range_error_model.py), and the nominal range variance
-  (variance_min, = static_variance; variance_max = VARIANCE_RANGE x variance_min, the
-  paper's ratio 0.1 / 0.001) from range residuals: against the ground truth when every
-  bag has it, otherwise from the innovations of a static EKF run over the bags
-  (iterated: biases and variance re-estimated from the filter they configure);
+  affine models by blocked cross-validation over time (range_error_model.py), and the
+  nominal range variance (variance_min, = static_variance; variance_max = VARIANCE_RANGE
+  x variance_min, the paper's ratio 0.1 / 0.001) from the residuals the model leaves:
+  against the ground truth when every bag has it, otherwise by self-calibration, the
+  robot's path and the model solved together from the ranges (self_calibration.py);
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
@@ -105,7 +105,8 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
     data = {k: np.concatenate(v) for k, v in parts.items()}
     problem = self_calibration.Problem(data["bag"], data["stamp"], data["anchor"], data["range"], anchor_positions,
                                        tag_height, start_stamps, start_xy)
-    model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log)
+    model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
+                                       inflation_of=correlation_inflation)
     # The solved residuals, per anchor and bag, with the share the path absorbed put back.
     sigma, inflation = [], []
     for a in range(len(anchor_positions)):
@@ -281,7 +282,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         r["score"] = r["effective_score"]
     is_nominal = lambda rows: np.isfinite(rows["score"]) & (rows["score"] <= score_saturation)
 
-    # 2. Range residuals: against the ground truth, or the filter's own innovations.
+    # 2. The range error model and the noise: against the ground truth, or self-calibrated.
     gts = [bag_io.read_ground_truth(b) for b in bags]
     if use_ground_truth and all(len(g) >= 2 for g in gts):
         source = "ground_truth"

@@ -183,6 +183,43 @@ def consistency(err):
             else float("nan")}
 
 
+CHI2_2DOF_99 = 9.210340371976184  # 99 % quantile of chi-square with 2 degrees of freedom
+
+
+def _nees(err):
+    ex, ey, sxx, sxy, syy = err[:, 1], err[:, 2], err[:, 3], err[:, 4], err[:, 5]
+    det = sxx * syy - sxy ** 2
+    ok = np.isfinite(det) & (det > 0)
+    nees = np.full(len(ex), np.inf)
+    nees[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
+    return nees
+
+
+def initialisation_metrics(err, gt, moving_speed=0.1):
+    """How the filter started: the longest stretch (s) of published estimates whose error
+    lies outside their own 99 % ellipse (a confident wrong fix), and the time (s) from the
+    robot's first motion (ground-truth speed above `moving_speed` m/s, a standing robot's
+    noise level) to the first estimate inside its 99 % ellipse (0 when the fix before the
+    motion already was); the first estimate's time from the bag's start."""
+    if not len(err):
+        return {}
+    outside = _nees(err) > CHI2_2DOF_99
+    longest, start = 0.0, None
+    for t, o in zip(err[:, 0], outside):
+        if o and start is None:
+            start = t
+        if not o and start is not None:
+            longest, start = max(longest, t - start), None
+    if start is not None:
+        longest = max(longest, err[-1, 0] - start)
+    speed = np.hypot(np.gradient(gt[:, 1], gt[:, 0]), np.gradient(gt[:, 2], gt[:, 0]))
+    moving = gt[np.argmax(speed > moving_speed), 0] if np.any(speed > moving_speed) else gt[0, 0]
+    good = err[~outside, 0]
+    first_good = good[0] if len(good) else float("nan")
+    return {"longest_outside_99_s": float(longest), "first_estimate_s": float(err[0, 0] - gt[0, 0]),
+            "correct_fix_after_motion_s": float(max(first_good - moving, 0.0))}
+
+
 def largest_jump(estimates):
     """Largest position change (m) between consecutive estimates of one message each,
     where the filter reported no reset in between (the `resets` column)."""
@@ -263,6 +300,7 @@ def evaluate_bag(job):
         if out["metrics"]:
             out["metrics"].update(consistency(err))
             out["metrics"]["max_jump"] = 100.0 * largest_jump(estimates)
+            out["metrics"].update(initialisation_metrics(err, gt))
             heading, share, source = heading_errors(estimates, gt, bag_io.read_ground_truth_yaw(bag))
             out["metrics"].update({"heading_known": share, "heading_reference": source, "heading_rmse_deg":
                                    float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None,

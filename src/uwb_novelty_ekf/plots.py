@@ -9,8 +9,18 @@ from .evaluation import METHODS, errors, read_estimates, read_novelty
 COLOURS = {"ground_truth": "tab:red", "static": "tab:blue", "static_gated": "tab:purple",
            "static_calibrated": "tab:gray", "static_calibrated_gated": "tab:brown", "static_robust": "tab:cyan",
            "least_squares": "tab:pink", "novelty_cov": "tab:orange", "novelty_full_paper": "tab:olive",
-           "novelty_full": "tab:green", "static_robust_odometry": "navy", "novelty_full_odometry": "darkgreen"}
-NAMES = {k: v[2] for k, v in METHODS.items()}
+           "novelty_full": "tab:green", "static_robust_odometry": "navy", "novelty_full_odometry": "darkgreen",
+           "static_oracle": "black"}
+
+
+class _Names(dict):
+    """Each method's label, read from METHODS when asked (evaluate --oracle-site adds one)."""
+
+    def __missing__(self, method):
+        return METHODS[method][2]
+
+
+NAMES = _Names()
 
 
 def _plt():

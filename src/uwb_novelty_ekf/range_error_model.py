@@ -15,7 +15,12 @@ the path together with the model.
 
 The choice is the simplest candidate whose held-out error is within one standard error
 (of the per-fold difference) of the best one (Breiman's one-standard-error rule: a more flexible
-model must earn its parameters on data it has not seen). Fits are least absolute
+model must earn its parameters on data it has not seen), or within MIN_IMPROVEMENT of it:
+the folds are stretches of the same runs, and a scale that explains a few percent of the
+error there (LIAS: 2 %) did not hold on another run of the same site (RMSE 5.8 -> 8.8 cm);
+a scale grows with the distance, so the further the robot goes from where it was fitted,
+the more a spurious one costs. The scale errors this model is for cut the held-out error
+by a fifth and more (the 60 m site: 19 %). Fits are least absolute
 deviations (the offsets alone: medians), so that the few gross outliers of nominal data
 do not set them. A scale is refused when the data cannot support it: |scale| above
 MAX_SCALE (the core's kMaxAnchorScale), or a standard error above MAX_SCALE_STDERR (the
@@ -26,6 +31,7 @@ import numpy as np
 CANDIDATES = ("common_offset", "per_anchor_offset", "common_affine", "per_anchor_affine")
 MAX_SCALE = 0.15         # = kMaxAnchorScale (parameters.h): beyond any real ranging system's scale error
 MAX_SCALE_STDERR = 0.01  # a scale known to worse than 1 % is not told apart from an offset by the data
+MIN_IMPROVEMENT = 0.05   # a freer model must cut the simpler one's held-out error by 5 % (module docstring)
 FOLDS = 5                # contiguous stretches of each bag, held out in turn
 CLIP_SIGMAS = 5.0        # held-out errors beyond this many robust sigmas count as this (gross outliers)
 MAD_TO_SIGMA = 1.4826
@@ -89,7 +95,8 @@ def column_anchors(name, n):
 def one_standard_error_choice(table, candidates):
     """The simplest candidate (in the order given) whose held-out RMS exceeds the best's by
     at most one standard error of their difference over the folds (paired: the folds are
-    the same for every candidate, and a fold that is hard for one is hard for all);
+    the same for every candidate, and a fold that is hard for one is hard for all), or by at
+    most MIN_IMPROVEMENT of its own;
     table[c]["held_out_rms"] None for a refused one, table[c]["scores"] per fold."""
     scored = [c for c in candidates if table[c]["held_out_rms"] is not None]
     if not scored:
@@ -98,7 +105,7 @@ def one_standard_error_choice(table, candidates):
     for c in scored:
         d = np.array(table[c]["scores"]) - np.array(table[best]["scores"])
         se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
-        if float(np.mean(d)) <= se:
+        if float(np.mean(d)) <= max(se, MIN_IMPROVEMENT * table[c]["held_out_rms"]):
             return c
     return best
 

@@ -136,18 +136,26 @@ def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
     return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P
 
 
-def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print):
+def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print, inflation_of=None):
     """Chooses and fits the range error model (module docstring). Returns a dict: choice,
     offsets, scales, residuals (per range, of the chosen model's solve on all data),
-    dof_factor m / (m - p), path (knots x 2) and the candidates' held-out RMS."""
+    dof_factor m / (m - p), path (knots x 2) and the candidates' held-out RMS.
+    `inflation_of(stamps, residuals)`: ranges per independent one, for the scales' support."""
     everything = np.arange(len(problem.range))
     # The scale of the robust loss: the spread of the simplest model's residuals.
     first_path, _, _, first, _ = _solve(problem, "per_anchor_offset", everything, f_scale=1.0)
     f_scale = max(_robust_sigma(first), 1e-6)
     clip = range_error_model.CLIP_SIGMAS * f_scale
     # A scale the anchor's distances cannot separate from its offset is not fitted (as with ground truth).
+    # Ranges per independent one (inflation_of(stamps, residuals), the calibration's
+    # correlation inflation, on the simplest fit's residuals of each bag and anchor).
+    inflation = 1.0
+    if inflation_of is not None:
+        inflation = float(np.median([inflation_of(problem.stamp[s], first[s]) for s in (
+            (problem.bag == b) & (problem.anchor == a) for b in np.unique(problem.bag) for a in range(problem.n))
+            if s.sum() > 0]))
     support = range_error_model.scale_support(problem.anchor, problem.distances(first_path, everything), first,
-                                              problem.n)
+                                              problem.n, inflation)
     table = {}
     for name in candidates:
         scores = []

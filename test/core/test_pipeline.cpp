@@ -736,3 +736,30 @@ TEST(Pipeline, AgreementMemoryAndScoreSharingChangeOnlyTheNoveltyModes)
       EXPECT_GT(largest_difference, 1e-4);
   }
 }
+
+// Poles in a pipeline: the first fix is held back (counted) instead of published
+// as certain on the wrong side; anchors around the robot initialise at once.
+TEST(Pipeline, AnAmbiguousFirstFixIsHeldBackAndCounted)
+{
+  Config cfg = test::testConfig();
+  cfg.params.mode = FilterMode::kStatic;
+  // Nearly collinear in plan (exactly collinear anchors are refused at start-up).
+  cfg.anchors = {{"P0", {0, 0, 0.5}}, {"P1", {0, 0.2, 2.0}}, {"P2", {2, 0, 0.5}}, {"P3", {2, 0.2, 2.0}}};
+  cfg.model.clear();  // static mode: the test model is for other anchors
+  NoveltyPipeline p = makePipeline(cfg);
+  const Eigen::Vector3d tag(6.0, 5.0, cfg.params.ekf.tag_height);
+  std::vector<RangeInput> ranges;
+  for (const Anchor& a : cfg.anchors)
+    ranges.push_back({a.id, (tag - a.position).norm()});
+  for (int k = 0; k < 5; ++k)
+  {
+    const PipelineOutput& out = p.process(0.1 * k, ranges);
+    EXPECT_EQ(out.outcome, MessageOutcome::kAwaitingInitialisation) << k;
+    EXPECT_FALSE(out.initialised);
+  }
+  EXPECT_EQ(p.counters().ambiguous_fixes, 5u);
+  EXPECT_EQ(p.counters().initialisations, 0u);
+  Tracking around(FilterMode::kStatic, 1.0);
+  EXPECT_EQ(around.pipeline.counters().ambiguous_fixes, 0u);
+  EXPECT_EQ(around.pipeline.counters().initialisations, 1u);
+}

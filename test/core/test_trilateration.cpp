@@ -99,3 +99,40 @@ TEST(LeastSquaresFix, SolvesFromEachAnchorsLatestRangeWithItsBiasRemoved)
   params.anchor_bias = {0.1};
   EXPECT_THROW(LeastSquaresFix(AnchorSet(anchors), params), ConfigError);
 }
+
+namespace
+{
+std::vector<double> rangesTo(const std::vector<Eigen::Vector3d>& anchors, const Eigen::Vector3d& tag)
+{
+  std::vector<double> r;
+  for (const Eigen::Vector3d& a : anchors)
+    r.push_back((tag - a).norm());
+  return r;
+}
+}  // namespace
+
+// Two poles 2 m apart, an anchor at 0.5 m and one at 2 m on each: collinear in plan, so the
+// tag's mirror image across the poles' line has exactly its ranges. The check finds it from
+// any guess; anchors around the robot have no such twin.
+TEST(Trilateration, TheCheckFindsTheMirrorOfAnchorsCollinearInPlan)
+{
+  const std::vector<Eigen::Vector3d> poles = {{0, 0, 0.5}, {0, 0, 2.0}, {2, 0, 0.5}, {2, 0, 2.0}};
+  const Eigen::Vector3d tag(6.0, 5.0, 0.3);
+  const std::vector<double> variances(4, 0.01);
+  for (const Eigen::Vector2d& guess : {Eigen::Vector2d(1.0, 0.0), Eigen::Vector2d(6.0, -5.0), Eigen::Vector2d(6.0, 5.0)})
+  {
+    const CheckedFix c = trilaterateChecked(poles, rangesTo(poles, tag), variances, 0.3, guess);
+    ASSERT_TRUE(c.best.ok);
+    ASSERT_TRUE(c.alternative.has_value());
+    EXPECT_LT(std::abs(std::abs(c.best.position.y()) - 5.0), 1e-3);
+    EXPECT_NEAR(c.alternative->position.y(), -c.best.position.y(), 1e-3);
+    EXPECT_NEAR(c.alternative->chi2, c.best.chi2, 1e-6);
+  }
+  const std::vector<Eigen::Vector3d> around = {{0, 0, 2}, {8, 0, 2.5}, {8, 6, 1.5}, {0, 6, 2}};
+  const CheckedFix c = trilaterateChecked(around, rangesTo(around, Eigen::Vector3d(3, 2, 0.3)), variances, 0.3,
+                                          Eigen::Vector2d(4, 3));
+  ASSERT_TRUE(c.best.ok);
+  EXPECT_LT((c.best.position - Eigen::Vector2d(3, 2)).norm(), 1e-6);
+  if (c.alternative)  // another local minimum, if any, explains the ranges far worse
+    EXPECT_GT(c.alternative->chi2 - c.best.chi2, 100.0);
+}

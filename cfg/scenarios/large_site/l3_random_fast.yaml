@@ -5,5 +5,5 @@ lab: site.yaml
 nlos_level: medium
 trajectory: {type: random, duration: 150.0, speed: 4.0, waypoint_seed: 961}
 obstacles:
-  - {name: building, material: concrete, shape: box, center: [61.5, 61.5], size: [3.0, 3.0], height: 6.0}
+  - {name: building, material: concrete, shape: box, center: [61.0, 61.0], size: [2.0, 2.0], height: 6.0}
 seed: 303

@@ -1,11 +1,10 @@
-# Large site 4: random waypoints at 1 m/s; the building by B2, a shed by B0 (both outside
-# the driving area), and a container in front of B3 from 30 s to 100 s.
+# Large site 4: random waypoints at 1 m/s; the building by B2 (outside the driving area)
+# and a container in front of B3 from 30 s to 100 s.
 name: large_4
 lab: site.yaml
 nlos_level: high
 trajectory: {type: random, duration: 150.0, speed: 1.0, waypoint_seed: 962}
 obstacles:
-  - {name: building, material: concrete, shape: box, center: [61.5, 61.5], size: [3.0, 3.0], height: 6.0}
-  - {name: shed, material: concrete, shape: box, center: [-1.5, -1.5], size: [2.0, 2.0], height: 4.0}
+  - {name: building, material: concrete, shape: box, center: [61.0, 61.0], size: [2.0, 2.0], height: 6.0}
   - {name: container, material: metal, shape: plate, in_front_of: B3, distance: 3.0, width: 6.0, height: 2.6, active: [30.0, 100.0]}
 seed: 304

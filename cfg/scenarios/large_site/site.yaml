@@ -31,8 +31,10 @@ materials:
   metal:    {excess: metal, eps_r: 1.0, sigma: 1.0, tail_mean: 2.0, tail_prob: 0.50, missing: 0.10}
   concrete: {excess: dielectric, eps_r: 6.0, sigma: 0.8, tail_mean: 1.0, tail_prob: 0.30, missing: 0.05}
 # A vehicle's wheel odometry: larger systematic errors than a lab robot's (tyres, not
-# calibrated wheels), values per the same model as lab.yaml's.
+# calibrated wheels), values per the same model as lab.yaml's. vehicle_seed: the
+# systematic errors are this vehicle's, the same in every run (only noise and slip vary).
 odometry:
+  vehicle_seed: 77
   rate: 50.0
   wheelbase: 1.20
   wheel_radius_sigma: 0.01

@@ -18,7 +18,7 @@ namespace uwb_novelty_ekf
 /// unless the configuration sets them itself.
 struct ModelCalibration
 {
-  std::string source;                                   ///< "ground_truth" or "innovations"
+  std::string source;                                   ///< "ground_truth" or "self_calibration" (before: "innovations")
   std::vector<std::pair<std::string, double>> values;   ///< configuration key -> value
   std::vector<double> anchor_bias;                      ///< m, per input (may be empty)
   std::vector<double> anchor_scale;                     ///< per input (may be empty)

@@ -35,8 +35,15 @@ public:
   /// The weighted trilateration of the buffered ranges, corrected by the bias the updates
   /// would remove from a nominal range; nullopt with fewer than 3 anchors, no fix or a
   /// covariance beyond divergence_variance. The fix's covariance is widened when its
-  /// residuals say the ranges were worse than static_variance (NLoS at start-up).
-  std::optional<InitialFix> fix(const AnchorSet& anchors, const PipelineParams& params) const;
+  /// residuals say the ranges were worse than static_variance (NLoS at start-up). Also
+  /// nullopt, with `*ambiguous` set, while a distinct fix explains the ranges as well (its
+  /// chi2 within the 99 % quantile of chi-square with 2 degrees of freedom of the best's,
+  /// in the fix's own noise): a mirror image across anchors nearly collinear in plan, or
+  /// seen from outside their hull. Nothing is published as certain then; motion or more
+  /// anchors decide (a geometry whose mirror explains every range for ever, anchors
+  /// exactly collinear in plan, stays undecided: said in diagnostics).
+  std::optional<InitialFix> fix(const AnchorSet& anchors, const PipelineParams& params,
+                                bool* ambiguous = nullptr) const;
 
 private:
   struct BufferedRange

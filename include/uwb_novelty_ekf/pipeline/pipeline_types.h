@@ -126,6 +126,7 @@ struct PipelineCounters
   std::uint64_t divergence_resets = 0;
   std::uint64_t recovery_resets = 0;  ///< re-initialisations by the recovery rule
   std::uint64_t gap_resets = 0;       ///< re-initialisations after a prediction too uncertain to update
+  std::uint64_t ambiguous_fixes = 0;  ///< initial fixes held back: a mirror fix explained the ranges as well
   std::uint64_t internal_errors = 0;  ///< exceptions caught inside process() (should stay 0)
   /// motion_model odometry: epochs predicted by the odometry, switches to the odometry
   /// model (heading fixed), epochs that had no odometry (predicted with constant

@@ -75,6 +75,7 @@ private:
   std::uint64_t nis_count_ = 0;
   double covariance_scale_ = 1.0;  // of the last message
   std::uint64_t divergences_reported_ = 0;
+  std::uint64_t ambiguous_reported_ = 0;  // held-back initial fixes seen by the last status
   std::uint64_t stream_refused_reported_ = 0, odometry_refused_reported_ = 0;  // WARN while they grow
   std::uint64_t ranges_outside_limits_ = 0;
   // Durations since the last report (us): the whole range callback, and the pipeline in it

@@ -29,8 +29,11 @@ void Initialiser::clear()
     b.valid = false;
 }
 
-std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const PipelineParams& params) const
+std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const PipelineParams& params,
+                                           bool* ambiguous) const
 {
+  if (ambiguous)
+    *ambiguous = false;
   // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
   // bias at score 0 (walls and furniture bias even line-of-sight ranges).
   const double nominal_bias = params.mode == FilterMode::kNoveltyFull ? biasFromScore(params.mapping, 0.0)
@@ -51,10 +54,18 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
   }
   if (positions.size() < 3)
     return std::nullopt;
-  const TrilaterationResult fix = trilaterate(positions, ranges, variances, params.ekf.tag_height, centroid);
+  const CheckedFix checked = trilaterateChecked(positions, ranges, variances, params.ekf.tag_height, centroid);
+  const TrilaterationResult& fix = checked.best;
   if (!fix.ok || !(fix.covariance.trace() <= params.divergence_variance))
     return std::nullopt;
   const double scale = std::max(1.0, fix.rms_residual * fix.rms_residual / params.static_variance);
+  constexpr double kNinetyNinePercent2Dof = 9.21;  // chi-square quantile, 2 degrees of freedom
+  if (checked.alternative && (checked.alternative->chi2 - fix.chi2) / scale <= kNinetyNinePercent2Dof)
+  {
+    if (ambiguous)
+      *ambiguous = true;
+    return std::nullopt;
+  }
   InitialFix out;
   out.state = Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0);
   out.covariance = Eigen::Matrix4d::Zero();

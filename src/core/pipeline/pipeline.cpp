@@ -249,7 +249,10 @@ void NoveltyPipeline::startOutput(double stamp)
 
 bool NoveltyPipeline::initialise()
 {
-  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_);
+  bool ambiguous = false;
+  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_, &ambiguous);
+  if (ambiguous)
+    ++statistics_.counters().ambiguous_fixes;
   if (!fix)
     return false;
   motion_.reset(fix->state, fix->covariance);  // no heading: the odometry model engages once it is known
