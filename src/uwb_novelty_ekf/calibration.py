@@ -86,18 +86,25 @@ def correlation_inflation(stamps, residuals, window=CORRELATION_WINDOW):
     return float(np.clip(n * robust_sigma(means) ** 2 / var, 1.0, MAX_INFLATION)) if var > 0 else 1.0
 
 
+def _anchor_index(rows, index):
+    """Each row's anchor index in the configuration's order, -1 for an unknown anchor."""
+    return np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+
+
 def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log):
-    """The range error model and the range noise without ground truth (self_calibration.py):
-    returns (the model, per-anchor robust sigma, per-anchor correlation inflation). The
+    """The range error model without ground truth (self_calibration.py); its residuals, with
+    the share the path absorbed put back (m / (m - p)), go into each row as
+    rows["self_residual"] (NaN for the ranges it did not use) for _residual_statistics. The
     starting path is the static filter's, uncalibrated (the configuration's defaults)."""
     parts = {"bag": [], "stamp": [], "anchor": [], "range": []}
-    start_stamps, start_xy = {}, {}
+    start_stamps, start_xy, used = {}, {}, []
     for b, (bag, rows) in enumerate(zip(bags, scored)):
         est, _, _ = evaluation.run_replay_bag(bag, cfg_path, "static", {}, os.path.join(work, "start_%d" % b))
         e = evaluation.read_estimates(est)
         start_stamps[b], start_xy[b] = e["stamp"], np.column_stack([e["x"], e["y"]])
-        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        idx = _anchor_index(rows, index)
         sel = (idx >= 0) & np.isfinite(rows["range"]) & is_nominal(rows)
+        used.append(sel)
         parts["bag"].append(np.full(sel.sum(), b))
         parts["stamp"].append(rows["stamp"][sel])
         parts["anchor"].append(idx[sel])
@@ -107,19 +114,11 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
                                        tag_height, start_stamps, start_xy)
     model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
                                        inflation_of=correlation_inflation)
-    # The solved residuals, per anchor and bag, with the share the path absorbed put back.
-    sigma, inflation = [], []
-    for a in range(len(anchor_positions)):
-        sel = data["anchor"] == a
-        if not sel.any():
-            raise ValueError("no nominal range of anchor %d in the training bags" % a)
-        r = model["residuals"][sel] * np.sqrt(model["dof_factor"])
-        sigma.append(robust_sigma(r))
-        parts_ = [(correlation_inflation(data["stamp"][sel & (data["bag"] == b)],
-                                         model["residuals"][sel & (data["bag"] == b)]), np.sum(sel & (data["bag"] == b)))
-                  for b in np.unique(data["bag"]) if np.sum(sel & (data["bag"] == b)) > 0]
-        inflation.append(float(np.average([p[0] for p in parts_], weights=[p[1] for p in parts_])))
-    return model, np.array(sigma), np.array(inflation)
+    residuals = model["residuals"] * np.sqrt(model["dof_factor"])
+    for b, (rows, sel) in enumerate(zip(scored, used)):
+        rows["self_residual"] = np.full(len(sel), np.nan)
+        rows["self_residual"][sel] = residuals[data["bag"] == b]
+    return model
 
 
 def _residual_statistics(rows_by_bag, residual_key, anchor_ids, nominal):
@@ -170,7 +169,7 @@ def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
     distance, residual, fold."""
     parts = {"anchor": [], "distance": [], "residual": [], "bag": [], "stamp": []}
     for b, rows in enumerate(rows_by_bag):
-        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        idx = _anchor_index(rows, index)
         sel = (idx >= 0) & np.isfinite(rows[residual_key]) & np.isfinite(rows[distance_key]) & nominal(rows)
         parts["anchor"].append(idx[sel])
         parts["distance"].append(rows[distance_key][sel])
@@ -184,7 +183,7 @@ def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
 def _apply_model(rows_by_bag, residual_key, distance_key, index, offsets, scales, out_key):
     """rows[out_key] = residual minus the model's prediction (NaN for unknown anchors)."""
     for rows in rows_by_bag:
-        idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+        idx = _anchor_index(rows, index)
         k = np.maximum(idx, 0)
         rows[out_key] = np.where(idx >= 0, rows[residual_key] - range_error_model.predict(
             offsets, scales, k, rows[distance_key]), np.nan)
@@ -194,7 +193,7 @@ def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
     """Raw range minus the distance from the ground truth's tag position, per row (and the
     anchor index; rows["distance"] gets the distance)."""
     xy = bag_io.interpolate_ground_truth(gt, rows["stamp"])
-    idx = np.array([index.get(str(a), -1) for a in rows["anchor_id"]], dtype=int)
+    idx = _anchor_index(rows, index)
     tag = np.column_stack([xy, np.full(len(xy), tag_height)])
     dist = np.linalg.norm(tag - anchor_positions[np.maximum(idx, 0)], axis=1)
     rows["distance"] = np.where(idx >= 0, dist, np.nan)
@@ -214,8 +213,6 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
             "anchor_bias": _yaml_list(range_calibration["anchor_bias"])}
     if "anchor_scale" in range_calibration:
         base["anchor_scale"] = _yaml_list(range_calibration["anchor_scale"])
-    if "accel_noise_density" in range_calibration:
-        base["accel_noise_density"] = "%.8g" % range_calibration["accel_noise_density"]
     table = []
     for scale in ODOMETRY_SCALES:
         overrides = dict(base, **{k: "%.8g" % (scale * v) for k, v in defaults.items()})
@@ -299,9 +296,9 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         log("residuals: %s; calibrating by self-calibration (the path and the range error model solved together "
             "from the ranges alone)"
             % ("ground truth not used (--no-ground-truth)" if not use_ground_truth else "no ground truth in every bag"))
-        model, sigma, inflation = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
-                                                  is_nominal, work, log)
+        model = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log)
         bias, scale = model["offsets"], model["scales"]
+        _, sigma, inflation = _residual_statistics(scored, "self_residual", anchor_ids, is_nominal)
     slope = None
     if slope_bags:
         scores_nlos, residuals_nlos = [], []
@@ -354,8 +351,8 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         calibration.update(calibrate_odometry_noise(bags, gts, cfg_path, calibration, work, log))
     else:
         log("odometry noise: not calibrated (--no-ground-truth): the core's defaults")
-    log("calibrated from %s: range error model %s, anchor_bias [%s] m, anchor_scale [%s]; range sigma [%s] m, correlation inflation x%.1f -> "
-        "variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
+    log("calibrated from %s: range error model %s, anchor_bias [%s] m, anchor_scale [%s]; range sigma [%s] m, "
+        "correlation inflation x%.1f -> variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
         % (source.replace("_", " "), model["choice"], ", ".join("%.3f" % v for v in anchor_bias),
            ", ".join("%.4f" % v for v in scale), ", ".join("%.3f" % v for v in sigma),
            inflation_all, variance_min, VARIANCE_RANGE * variance_min))

@@ -171,28 +171,26 @@ def errors(estimates, gt):
                             estimates["cov_xy"][ok][inside], estimates["var_y"][ok][inside]])
 
 
-def consistency(err):
-    """Whether the reported covariance contains the error: the share of estimates whose
-    error lies inside their own 95 % ellipse (ideal 0.95) and the mean NEES (ideal 2)."""
-    ex, ey, sxx, sxy, syy = err[:, 1], err[:, 2], err[:, 3], err[:, 4], err[:, 5]
-    det = sxx * syy - sxy ** 2
-    ok = np.isfinite(det) & (det > 0)
-    nees = np.full(len(ex), np.inf)
-    nees[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
-    return {"inside_95": float(np.mean(nees <= CHI2_2DOF_95)), "mean_nees": float(np.mean(nees[ok])) if ok.any()
-            else float("nan")}
-
-
 CHI2_2DOF_99 = 9.210340371976184  # 99 % quantile of chi-square with 2 degrees of freedom
 
 
 def _nees(err):
+    """Each estimate's normalised estimation error squared (inf where its covariance is singular)."""
     ex, ey, sxx, sxy, syy = err[:, 1], err[:, 2], err[:, 3], err[:, 4], err[:, 5]
     det = sxx * syy - sxy ** 2
     ok = np.isfinite(det) & (det > 0)
     nees = np.full(len(ex), np.inf)
     nees[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
     return nees
+
+
+def consistency(err):
+    """Whether the reported covariance contains the error: the share of estimates whose
+    error lies inside their own 95 % ellipse (ideal 0.95) and the mean NEES (ideal 2)."""
+    nees = _nees(err)
+    ok = np.isfinite(nees)
+    return {"inside_95": float(np.mean(nees <= CHI2_2DOF_95)), "mean_nees": float(np.mean(nees[ok])) if ok.any()
+            else float("nan")}
 
 
 def initialisation_metrics(err, gt, moving_speed=0.1):

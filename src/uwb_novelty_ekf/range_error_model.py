@@ -17,10 +17,10 @@ The choice is the simplest candidate whose held-out error is within one standard
 (of the per-fold difference) of the best one (Breiman's one-standard-error rule: a more flexible
 model must earn its parameters on data it has not seen), or within MIN_IMPROVEMENT of it:
 the folds are stretches of the same runs, and a scale that explains a few percent of the
-error there (LIAS: 2 %) did not hold on another run of the same site (RMSE 5.8 -> 8.8 cm);
+error there (LIAS: 2 %) did not hold on another run of the same site (tried: worse there);
 a scale grows with the distance, so the further the robot goes from where it was fitted,
 the more a spurious one costs. The scale errors this model is for cut the held-out error
-by a fifth and more (the 60 m site: 19 %). Fits are least absolute
+by a fifth and more (the 60 m site: 53 % with ground truth, 19 % without). Fits are least absolute
 deviations (the offsets alone: medians), so that the few gross outliers of nominal data
 do not set them. A scale is refused when the data cannot support it: |scale| above
 MAX_SCALE (the core's kMaxAnchorScale), or a standard error above MAX_SCALE_STDERR (the
@@ -43,34 +43,10 @@ def _robust_sigma(x):
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
 
-def _design(name, anchor, distance, n):
-    """Columns of the candidate's linear model residual = X p."""
-    rows = len(anchor)
-    onehot = np.zeros((rows, n))
-    onehot[np.arange(rows), anchor] = 1.0
-    if name == "common_offset":
-        return np.ones((rows, 1))
-    if name == "per_anchor_offset":
-        return onehot
-    if name == "common_affine":
-        return np.column_stack([np.ones(rows), distance])
-    return np.column_stack([onehot, onehot * distance[:, None]])
-
-
-def _unpack(name, p, n):
-    """(offsets[n], scales[n]) from the candidate's parameters."""
-    if name == "common_offset":
-        return np.full(n, p[0]), np.zeros(n)
-    if name == "per_anchor_offset":
-        return np.array(p[:n]), np.zeros(n)
-    if name == "common_affine":
-        return np.full(n, p[0]), np.full(n, p[1])
-    return np.array(p[:n]), np.array(p[n:])
-
-
 def design_columns(name, n):
-    """The candidate's parameters -> [offsets (n), scales (n)]: a 2n x P matrix (for a
-    solver that carries the parameters among other unknowns, self_calibration)."""
+    """The candidate's parameters -> [offsets (n), scales (n)]: a 2n x P matrix, the one
+    description of a candidate that both fitters use (fit below, and self_calibration,
+    which carries the parameters among the path's unknowns)."""
     eye, zero = np.eye(n), np.zeros((n, n))
     if name == "common_offset":
         return np.vstack([np.ones((n, 1)), np.zeros((n, 1))])
@@ -81,7 +57,7 @@ def design_columns(name, n):
     return np.eye(2 * n)
 
 
-def unpack_columns(name, full, n):
+def split_parameters(full, n):
     """(offsets, scales) from design_columns(name, n) @ parameters."""
     return np.array(full[:n]), np.array(full[n:])
 
@@ -119,8 +95,11 @@ def fit(name, anchor, distance, residual, n):
     if name == "per_anchor_offset":
         return np.array([float(np.median(residual[anchor == a])) if np.any(anchor == a) else 0.0
                          for a in range(n)]), np.zeros(n)
-    X = _design(name, anchor, distance, n)
-    keep = np.any(X != 0.0, axis=0)
+    C = design_columns(name, n)
+    onehot = np.zeros((len(anchor), n))
+    onehot[np.arange(len(anchor)), anchor] = 1.0
+    X = np.column_stack([onehot, onehot * distance[:, None]]) @ C
+    keep = np.any(X != 0.0, axis=0)  # parameters of anchors without data stay 0
     X = X[:, keep]
     # Iteratively reweighted least squares for the L1 fit, the weights floored at a small
     # share of the residuals' own spread (the L1 weight 1/|r| diverges at a data point).
@@ -133,7 +112,7 @@ def fit(name, anchor, distance, residual, n):
         w = 1.0 / np.maximum(np.abs(residual - X @ p), floor)
     full = np.zeros(len(keep))
     full[keep] = p
-    return _unpack(name, full, n)
+    return split_parameters(C @ full, n)
 
 
 def predict(offsets, scales, anchor, distance):
@@ -156,6 +135,26 @@ def scale_support(anchor, distance, residual, n, inflation=1.0):
     return out
 
 
+def scale_refusal(name, support):
+    """Why the data cannot support the candidate's scales (support: scale_support()), or
+    None: a per-anchor scale needs every anchor's distances to span enough, a common one
+    at least one anchor's."""
+    if name == "per_anchor_affine" and np.any(support > MAX_SCALE_STDERR):
+        worst = int(np.argmax(support))
+        return ("anchor %d's distances span too little (scale standard error %.3f > %.2f)"
+                % (worst, support[worst], MAX_SCALE_STDERR))
+    if name == "common_affine" and np.all(support > MAX_SCALE_STDERR):
+        return "no anchor's distances span enough for a scale"
+    return None
+
+
+def describe(table, candidates):
+    """Every candidate's held-out RMS and standard error, or why it was refused: the log line."""
+    return ", ".join("%s %s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
+                                if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"])
+                     for c in candidates)
+
+
 def folds_of(bag, stamps, folds=FOLDS):
     """Each range's fold: the contiguous stretch (1/folds of its bag's duration) it lies in."""
     fold = np.zeros(len(stamps), int)
@@ -166,7 +165,7 @@ def folds_of(bag, stamps, folds=FOLDS):
     return fold
 
 
-def select(anchor, distance, residual, fold, n, inflation=1.0, log=print, label="", candidates=CANDIDATES):
+def select(anchor, distance, residual, fold, n, inflation=1.0, log=print):
     """Fits every candidate, scores it on held-out folds and chooses (module docstring).
     Returns a dict: choice, offsets, scales (of the choice fitted on all data), and the
     table of every candidate's held-out RMS (m), its standard error and why one was refused."""
@@ -175,14 +174,8 @@ def select(anchor, distance, residual, fold, n, inflation=1.0, log=print, label=
     clip = CLIP_SIGMAS * _robust_sigma(residual - fit("per_anchor_offset", anchor, distance, residual, n)[0][anchor])
     support = scale_support(anchor, distance, residual, n, inflation)
     table = {}
-    for name in candidates:
-        refused = None
-        if name == "per_anchor_affine" and np.any(support > MAX_SCALE_STDERR):
-            worst = int(np.argmax(support))
-            refused = ("anchor %d's distances span too little (scale standard error %.3f > %.2f)"
-                       % (worst, support[worst], MAX_SCALE_STDERR))
-        elif name == "common_affine" and np.all(support > MAX_SCALE_STDERR):
-            refused = "no anchor's distances span enough for a scale"
+    for name in CANDIDATES:
+        refused = scale_refusal(name, support)
         scores = []
         if refused is None:
             for f in np.unique(fold):
@@ -201,13 +194,9 @@ def select(anchor, distance, residual, fold, n, inflation=1.0, log=print, label=
         table[name] = {"held_out_rms": float(np.mean(scores)), "scores": scores,
                        "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
                        "refused": None, "offsets": offsets, "scales": scales}
-    scored = [c for c in candidates if table[c]["held_out_rms"] is not None]
-    choice = one_standard_error_choice(table, candidates)
-    log("range error model%s (held-out RMS over %d contiguous folds, errors clipped at %.2f m): %s -> %s"
-        % (label, len(np.unique(fold)), clip, ", ".join(
-            "%s %s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
-                       if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"])
-            for c in candidates), choice))
+    choice = one_standard_error_choice(table, CANDIDATES)
+    log("range error model (held-out RMS over %d contiguous folds, errors clipped at %.2f m): %s -> %s"
+        % (len(np.unique(fold)), clip, describe(table, CANDIDATES), choice))
     return {"choice": choice, "offsets": table[choice]["offsets"], "scales": table[choice]["scales"],
             "candidates": {c: {k: v for k, v in table[c].items() if k not in ("offsets", "scales", "scores")}
-                           for c in candidates}}
+                           for c in CANDIDATES}}

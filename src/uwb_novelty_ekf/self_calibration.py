@@ -110,7 +110,7 @@ def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
         path[used_knots] = x[:2 * len(used_knots)].reshape(-1, 2)
         if model is not None:
             return path.ravel(), model[0], model[1]
-        offsets, scales = range_error_model.unpack_columns(name, columns @ x[2 * len(used_knots):], n)
+        offsets, scales = range_error_model.split_parameters(columns @ x[2 * len(used_knots):], n)
         return path.ravel(), offsets, scales
 
     def residual(x):
@@ -136,7 +136,7 @@ def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
     return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P
 
 
-def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print, inflation_of=None):
+def calibrate(problem, fold, log=print, inflation_of=None):
     """Chooses and fits the range error model (module docstring). Returns a dict: choice,
     offsets, scales, residuals (per range, of the chosen model's solve on all data),
     dof_factor m / (m - p), path (knots x 2) and the candidates' held-out RMS.
@@ -156,18 +156,22 @@ def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print,
             if s.sum() > 0]))
     support = range_error_model.scale_support(problem.anchor, problem.distances(first_path, everything), first,
                                               problem.n, inflation)
+    candidates = range_error_model.CANDIDATES
     table = {}
     for name in candidates:
         scores = []
-        if name == "per_anchor_affine" and np.any(support > range_error_model.MAX_SCALE_STDERR):
-            worst = int(np.argmax(support))
-            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused":
-                           "anchor %d's distances span too little (scale standard error %.3f > %.2f)"
-                           % (worst, support[worst], range_error_model.MAX_SCALE_STDERR)}
+        refused = range_error_model.scale_refusal(name, support)
+        if refused:
+            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused": refused}
             continue
         # The candidate on all data first: its path starts the folds' solves (a path is a
         # nuisance the held-out solve re-optimises; the parameters are the training folds').
         path, o, s, e, p = _solve(problem, name, everything, f_scale=f_scale)
+        if np.any(np.abs(s) > range_error_model.MAX_SCALE):
+            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused":
+                           "a fitted scale of %.3f exceeds +-%.2f" % (float(np.max(np.abs(s))),
+                                                                     range_error_model.MAX_SCALE)}
+            continue
         start = path.reshape(-1, 2)
         for f in np.unique(fold):
             train, test = np.nonzero(fold != f)[0], np.nonzero(fold == f)[0]
@@ -176,18 +180,12 @@ def calibrate(problem, fold, candidates=range_error_model.CANDIDATES, log=print,
             _, fo, fs, _, _ = _solve(problem, name, train, f_scale=f_scale, start=start)
             _, _, _, fe, _ = _solve(problem, name, test, model=(fo, fs), f_scale=f_scale, start=start)
             scores.append(float(np.sqrt(np.mean(np.minimum(np.abs(fe), clip) ** 2))))
-        refused = None
-        if np.any(np.abs(s) > range_error_model.MAX_SCALE):
-            refused = "a fitted scale of %.3f exceeds +-%.2f" % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)
-        table[name] = {"held_out_rms": None if refused or not scores else float(np.mean(scores)), "scores": scores,
+        table[name] = {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
                        "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
-                       "refused": refused, "fit": (o, s, e, p, path)}
+                       "refused": None if scores else "too few folds", "fit": (o, s, e, p, path)}
     choice = range_error_model.one_standard_error_choice(table, candidates)
     log("range error model (no ground truth: self-calibration of the path and the model, held-out RMS over %d "
-        "contiguous folds): %s -> %s" % (len(np.unique(fold)), ", ".join(
-            "%s %s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
-                       if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"])
-            for c in candidates), choice))
+        "contiguous folds): %s -> %s" % (len(np.unique(fold)), range_error_model.describe(table, candidates), choice))
     o, s, e, p, path = table[choice]["fit"]
     m = len(problem.range)
     return {"choice": choice, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),

@@ -103,6 +103,12 @@ struct PipelineParams
   double rangeScale(std::size_t a) const { return anchor_scale.empty() ? 1.0 : 1.0 + anchor_scale[a]; }
   /// A range corrected by the anchor's error model: (range - bias) / (1 + anchor_scale).
   double correctedRange(std::size_t a, double range, double bias) const { return (range - bias) / rangeScale(a); }
+  /// A range's variance (m^2) as the variance of its corrected range: / (1 + anchor_scale)^2.
+  double correctedVariance(std::size_t a, double variance) const
+  {
+    const double k = rangeScale(a);
+    return variance / (k * k);
+  }
 };
 
 /// The largest |anchor_scale|: 15 %, far beyond a real ranging system's scale error (a few

@@ -34,9 +34,8 @@ const TrilaterationResult& LeastSquaresFix::process(double stamp, const std::vec
       continue;
     const double bias = params_.static_bias + params_.anchorBias(a);
     positions.push_back(anchors_[a].position);
-    const double k = params_.rangeScale(a);
     corrected.push_back(std::max(params_.correctedRange(a, l.range, bias), 0.0));
-    variances.push_back(params_.static_variance / (k * k));
+    variances.push_back(params_.correctedVariance(a, params_.static_variance));
   }
   if (positions.size() < 3)
     return fix_;

@@ -48,9 +48,8 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
     if (!buffer_[a].valid)
       continue;
     positions.push_back(anchors[a].position);
-    const double k = params.rangeScale(a);
     ranges.push_back(std::max(params.correctedRange(a, buffer_[a].range, nominal_bias + params.anchorBias(a)), 0.0));
-    variances.push_back(params.static_variance / (k * k));
+    variances.push_back(params.correctedVariance(a, params.static_variance));
   }
   if (positions.size() < 3)
     return std::nullopt;

@@ -289,7 +289,8 @@ void NoveltyPipeline::updateFilter()
     // variances with it; innovation and variance are reported in the range's own units.
     const double k = params_.rangeScale(a);
     const RangeUpdate u = motion_.update(anchors_[a].position, params_.correctedRange(a, r.range, r.bias),
-                                         r.variance / (k * k), nominal / (k * k), memory, weight);
+                                         params_.correctedVariance(a, r.variance),
+                                         params_.correctedVariance(a, nominal), memory, weight);
     any = true;
     r.nis = u.nis;
     r.innovation = u.innovation * k;
