@@ -190,6 +190,7 @@ void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::Diagn
   stat.add("last score", s.last_score);
   stat.add("received", s.received);
   stat.add("used", s.used);
+  stat.add("variance raised by the consistency check (innovations larger than the variances say)", s.inconsistent);
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
   before = s;

@@ -221,6 +221,12 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
       rejected += std::string(" ") + toString(static_cast<RangeRejection>(i)) + "=" + std::to_string(c.rejected[i]);
   if (!rejected.empty())
     std::fprintf(stderr, "replay_bag: rejected ranges:%s\n", rejected.c_str());
+  std::string inconsistent;
+  for (std::size_t a = 0; a < pipeline.anchorStatistics().size(); ++a)
+    if (const std::uint64_t n = pipeline.anchorStatistics()[a].inconsistent)
+      inconsistent += " " + pipeline.anchors()[a].id + "=" + std::to_string(n);
+  if (!inconsistent.empty())
+    std::fprintf(stderr, "replay_bag: variances raised by the consistency check:%s\n", inconsistent.c_str());
 }
 // One message through the filter (or the least-squares baseline), its rows written.
 void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, const std::vector<RangeInput>& ranges,

@@ -18,8 +18,15 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
 - the odometry model's noise (only when every bag has /odom and ground truth):
   the core's four defaults scaled together, by the smallest factor of ODOMETRY_SCALES at
   which the odometry-driven static filter's estimates on the training runs lie inside their
-  own 95 % ellipse at least ODOMETRY_CONSISTENCY of the time (the robot's wheels, not our
-  lab's, set how much the odometry is trusted; without ground truth the defaults stay);
+  own 95 % ellipse at least ODOMETRY_CONSISTENCY of the time overall and at least
+  ODOMETRY_WORST_STRETCH in every one of the runs' contiguous stretches
+  (range_error_model.folds_of): the worst stretch too, because a filter that is honest on
+  average can be far off for a minute where the ranges stay biased (measured on the 60 m
+  site: 96 % overall but 71 % in one stretch at the scale the average chose, and 57 %
+  inside on a test run). The stretch's bar is a choice, measured on two sites: 95 % in
+  every stretch made the Labyrinth's odometry 15 % worse (x32 of the defaults, 9.0 cm
+  against 7.7), 85 % left the 60 m site's slow run at 85 % inside. The robot's wheels, not
+  our lab's, set how much the odometry is trusted; without ground truth the defaults stay;
 - the novelty bias slope, only when the data support it: a fit on bags with NLoS ranges
   and ground truth (--slope-bag), with a positive and plausible slope; otherwise zero
   (no novelty bias: the paper's 0.885 m per unit was fitted in its lab for its
@@ -48,6 +55,7 @@ MAD_TO_SIGMA = 1.4826
 ODOMETRY_NOISE_KEYS = ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift")
 ODOMETRY_SCALES = tuple(10.0 ** (k / 4.0) for k in range(-4, 8))  # 0.1 .. 56, four per decade
 ODOMETRY_CONSISTENCY = 0.95    # share inside the 95 % ellipse the odometry noise must give on the training runs
+ODOMETRY_WORST_STRETCH = 0.90  # ... and in each of their contiguous stretches (folds_of)
 
 
 def robust_sigma(x):
@@ -200,6 +208,18 @@ def ground_truth_residuals(rows, gt, index, anchor_positions, tag_height):
     return np.where(idx >= 0, rows["range"] - dist, np.nan), idx
 
 
+def choose_odometry_scale(table):
+    """From rows (scale, share inside overall, share inside in the worst stretch, rms):
+    the smallest scale with >= ODOMETRY_CONSISTENCY overall and >= ODOMETRY_WORST_STRETCH
+    in every stretch, and True; else the smallest within 1 % of the best worst stretch,
+    and False."""
+    good = [t for t in table if t[1] >= ODOMETRY_CONSISTENCY and t[2] >= ODOMETRY_WORST_STRETCH]
+    if good:
+        return min(good)[0], True
+    best_worst = max(t[2] for t in table)
+    return min(t for t in table if t[2] >= best_worst - 0.01)[0], False
+
+
 def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
     """The odometry noise keys (module docstring), {} when the bags cannot say."""
     if not all(bag_io.has_topic(b, "/odom") for b in bags):
@@ -216,21 +236,29 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
     table = []
     for scale in ODOMETRY_SCALES:
         overrides = dict(base, **{k: "%.8g" % (scale * v) for k, v in defaults.items()})
-        inside = squared = count = 0.0
+        inside_by_fold, inside_all, squared, count = [], 0.0, 0.0, 0
         for i, (b, gt) in enumerate(zip(bags, gts)):
             est, _, _ = evaluation.run_replay_bag(b, cfg_path, "static", overrides,
                                                   os.path.join(work, "odometry_%d_%g" % (i, scale)))
             err = evaluation.errors(evaluation.read_estimates(est), gt)
             if len(err):
-                inside += evaluation.consistency(err)["inside_95"] * len(err)
+                inside = evaluation.nees(err) <= evaluation.CHI2_2DOF_95
+                folds = range_error_model.folds_of(np.zeros(len(err), int), err[:, 0])
+                inside_by_fold += [float(np.mean(inside[folds == f])) for f in np.unique(folds)]
+                inside_all += float(np.sum(inside))
                 squared += float(np.sum(err[:, 1] ** 2 + err[:, 2] ** 2))
                 count += len(err)
-        table.append((scale, inside / max(count, 1.0), np.sqrt(squared / max(count, 1.0))))
-    good = [t for t in table if t[1] >= ODOMETRY_CONSISTENCY]
-    scale = min(good)[0] if good else table[-1][0]
-    log("odometry noise (static filter with the odometry model on the training runs): "
-        + ", ".join("x%.2g: %.0f %% inside, %.1f cm" % (s_, 100 * i_, 100 * r_) for s_, i_, r_ in table)
-        + " -> x%.2g of the defaults (the smallest with >= %.0f %% inside)" % (scale, 100 * ODOMETRY_CONSISTENCY))
+        worst = min(inside_by_fold) if inside_by_fold else 0.0
+        table.append((scale, inside_all / max(count, 1), worst, np.sqrt(squared / max(count, 1))))
+    scale, good = choose_odometry_scale(table)
+    log("odometry noise (static filter with the odometry model on the training runs: inside overall / in the worst "
+        "of %d stretches): " % len(inside_by_fold)
+        + ", ".join("x%.2g: %.0f / %.0f %%, %.1f cm" % (s_, 100 * a_, 100 * w_, 100 * r_) for s_, a_, w_, r_ in table)
+        + " -> x%.2g of the defaults (%s)" % (scale, "the smallest with >= %.0f %% inside overall and >= %.0f %% in "
+                                               "every stretch" % (100 * ODOMETRY_CONSISTENCY,
+                                                                  100 * ODOMETRY_WORST_STRETCH) if good else
+                                               "none reaches that: the smallest within 1 % of the best worst "
+                                               "stretch"))
     return {k: scale * v for k, v in defaults.items()}
 
 

@@ -16,7 +16,8 @@ from . import bag_io
 # applies it in static mode too), so that a baseline is as well calibrated as the Nov-EKF
 # and the comparison isolates what novelty adds.
 PAPER = {"paper_defaults": "true"}
-PLAIN = {"robust_threshold": "0", "recovery_timeout": "0", "covariance_scaling": "0"}  # calibrated, nothing robust
+PLAIN = {"robust_threshold": "0", "recovery_timeout": "0", "covariance_scaling": "0",
+         "consistency_threshold": "0"}  # calibrated, nothing robust
 METHODS = {
     "static": ("static", PAPER, "static EKF (paper)"),
     "static_gated": ("static", dict(PAPER, gate_threshold="9", recovery_timeout="2"), "static EKF + gate (9)"),
@@ -174,22 +175,22 @@ def errors(estimates, gt):
 CHI2_2DOF_99 = 9.210340371976184  # 99 % quantile of chi-square with 2 degrees of freedom
 
 
-def _nees(err):
+def nees(err):
     """Each estimate's normalised estimation error squared (inf where its covariance is singular)."""
     ex, ey, sxx, sxy, syy = err[:, 1], err[:, 2], err[:, 3], err[:, 4], err[:, 5]
     det = sxx * syy - sxy ** 2
     ok = np.isfinite(det) & (det > 0)
-    nees = np.full(len(ex), np.inf)
-    nees[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
-    return nees
+    n = np.full(len(ex), np.inf)
+    n[ok] = (syy[ok] * ex[ok] ** 2 - 2 * sxy[ok] * ex[ok] * ey[ok] + sxx[ok] * ey[ok] ** 2) / det[ok]
+    return n
 
 
 def consistency(err):
     """Whether the reported covariance contains the error: the share of estimates whose
     error lies inside their own 95 % ellipse (ideal 0.95) and the mean NEES (ideal 2)."""
-    nees = _nees(err)
-    ok = np.isfinite(nees)
-    return {"inside_95": float(np.mean(nees <= CHI2_2DOF_95)), "mean_nees": float(np.mean(nees[ok])) if ok.any()
+    n = nees(err)
+    ok = np.isfinite(n)
+    return {"inside_95": float(np.mean(n <= CHI2_2DOF_95)), "mean_nees": float(np.mean(n[ok])) if ok.any()
             else float("nan")}
 
 
@@ -201,7 +202,7 @@ def initialisation_metrics(err, gt, moving_speed=0.1):
     motion already was); the first estimate's time from the bag's start."""
     if not len(err):
         return {}
-    outside = _nees(err) > CHI2_2DOF_99
+    outside = nees(err) > CHI2_2DOF_99
     longest, start = 0.0, None
     for t, o in zip(err[:, 0], outside):
         if o and start is None:

@@ -763,3 +763,63 @@ TEST(Pipeline, AnAmbiguousFirstFixIsHeldBackAndCounted)
   EXPECT_EQ(around.pipeline.counters().ambiguous_fixes, 0u);
   EXPECT_EQ(around.pipeline.counters().initialisations, 1u);
 }
+
+// The consistency check (consistency_threshold, consistency_window): one anchor's ranges
+// biased by 5 sigma for 30 s (an NLoS path no score sees, static mode) pull the estimate
+// far less than without the check, the check raises that anchor's variance for most of
+// the episode and hardly ever another's, lets the anchor back once its ranges are right
+// again, and a single 10-sigma outlier on a consistent anchor raises next to nothing.
+TEST(Pipeline, ConsistencyCheckDeweightsAnAnchorWhoseRangesStayBiased)
+{
+  struct Run
+  {
+    double rms_during = 0.0;
+    std::uint64_t inconsistent_during = 0, inconsistent_after = 0, inconsistent_outlier = 0;
+    std::vector<AnchorStatistics> anchors;
+  };
+  auto run = [](double threshold) {
+    Config cfg = defaultsConfig(FilterMode::kStatic);
+    cfg.params.static_variance = 0.01;  // the ranges' true noise: 0.1 m
+    cfg.params.ekf.consistency_threshold = threshold;
+    cfg.params.consistency_window = 20.0;
+    NoveltyPipeline p = makePipeline(cfg);
+    std::mt19937 rng(11);
+    Run r;
+    double sum = 0.0;
+    int n = 0;
+    for (double t = 0.0; t < 60.0; t += 0.1)
+    {
+      auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.1);
+      const bool biased = t > 10.0 && t < 40.0;
+      if (biased)
+        ranges[2].range += 0.5;
+      const bool outlier = std::abs(t - 55.0) < 0.05;
+      if (outlier)
+        ranges[4].range += 1.0;
+      const PipelineOutput& out = p.process(t, ranges);
+      if (t > 15.0 && t < 40.0)
+      {
+        sum += (out.state.head<2>() - test::figureEight(t)).squaredNorm();
+        ++n;
+        r.inconsistent_during += out.ranges[2].inconsistent;
+      }
+      if (t > 47.0 && t < 54.0)
+        r.inconsistent_after += out.ranges[2].inconsistent;
+      if (t > 55.0)
+        r.inconsistent_outlier += out.ranges[4].inconsistent;
+    }
+    r.rms_during = std::sqrt(sum / n);
+    r.anchors = p.anchorStatistics();
+    return r;
+  };
+  const Run on = run(3.0), off = run(0.0);
+  EXPECT_LT(on.rms_during, 0.6 * off.rms_during) << on.rms_during << " vs " << off.rms_during;  // 7 vs 13 cm
+  EXPECT_GT(on.inconsistent_during, 200u);  // of 250 ranges
+  EXPECT_EQ(off.anchors[2].inconsistent, 0u);
+  for (std::size_t a : {0u, 1u, 3u, 4u, 5u})
+    EXPECT_LT(on.anchors[a].inconsistent, 30u) << "anchor " << a;  // of 600 ranges
+  EXPECT_EQ(on.inconsistent_after, 0u);
+  // One 10-sigma outlier (clipped at 25) lifts a consistent anchor's mean from 1 to
+  // 1 + 24 x 2 / 21 = 3.29: just over the threshold for two ranges, a raise of 0.3 S.
+  EXPECT_LE(on.inconsistent_outlier, 2u);
+}

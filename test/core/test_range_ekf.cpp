@@ -361,7 +361,7 @@ TEST(RangeEkf, InnovationAgreementWithAMemoryReadsTheAnchorsRecentInnovations)
   {
     RangeEkf ekf = converged();
     double memory = 0.0;
-    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.5, raised, nominal, &memory, weight);
+    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.5, raised, nominal, {&memory, weight});
     EXPECT_NEAR(u.variance, nominal + memory, 1e-12);
     EXPECT_GT(memory, weight * (0.25 - 0.01));  // S_nominal < 0.01 m^2 on this converged filter
     EXPECT_LT(memory, weight * 0.25);
@@ -371,14 +371,67 @@ TEST(RangeEkf, InnovationAgreementWithAMemoryReadsTheAnchorsRecentInnovations)
   {
     RangeEkf ekf = converged();
     double memory = 0.2;
-    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.5, raised, nominal, &memory, weight).variance, raised, 1e-12);
+    EXPECT_NEAR(ekf.update(kAnchors[2], r + 0.5, raised, nominal, {&memory, weight}).variance, raised, 1e-12);
     EXPECT_GT(memory, 0.2);
     EXPECT_LT(memory, 0.25);
   }
   {
     RangeEkf ekf = converged();
     double memory = 0.05;
-    ekf.update(kAnchors[2], std::numeric_limits<double>::quiet_NaN(), raised, nominal, &memory, weight);
+    ekf.update(kAnchors[2], std::numeric_limits<double>::quiet_NaN(), raised, nominal, {&memory, weight});
     EXPECT_EQ(memory, 0.05);
+  }
+}
+
+// The consistency check reads the anchor's NIS at its nominal variance where it has one
+// (the novelty modes) and raises the variance to nominal + (mean NIS - threshold) x S
+// unless the novelty's variance is larger already, and reports the range's NIS at its
+// variance before the raise; below the threshold it does nothing; a NaN innovation leaves
+// the memory as it was.
+TEST(RangeEkf, ConsistencyCheckRaisesTheVarianceToWhatTheAnchorsInnovationsCallFor)
+{
+  const Eigen::Vector2d truth(2.0, 1.0);
+  auto converged = [&] {
+    EkfParams p = params();
+    p.consistency_threshold = 3.0;
+    p.innovation_agreement = 0.0;  // the novelty's variance as given
+    RangeEkf ekf(p);
+    ekf.reset(Eigen::Vector4d(truth.x(), truth.y(), 0, 0), Eigen::Matrix4d::Identity() * 1e-6);
+    ekf.beginEpoch(0.0);
+    return ekf;
+  };
+  const double nominal = 0.01, r = trueRange(truth, kAnchors[2]);
+  {
+    RangeEkf ekf = converged();
+    double nis = 10.0;
+    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.3, nominal, nominal, {nullptr, 1.0, &nis, 0.5});
+    // this range's NIS is 0.09 / (0.01 + H P H^T) ~ 9: the memory moves half way to it
+    EXPECT_NEAR(nis, 0.5 * (10.0 + 9.0), 0.1);
+    EXPECT_TRUE(u.inconsistent);
+    EXPECT_NEAR(u.variance, nominal + (nis - 3.0) * (nominal + 1e-6 * 2), 1e-4);
+    // the reported NIS (read by the covariance scaling) is the one before the raise
+    EXPECT_GT(u.nis, 8.5);
+  }
+  {
+    RangeEkf ekf = converged();
+    double nis = 10.0;
+    const double raised = 1.0;  // the novelty's variance is larger than what the check calls for
+    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.3, raised, nominal, {nullptr, 1.0, &nis, 0.5});
+    EXPECT_FALSE(u.inconsistent);
+    EXPECT_NEAR(u.variance, raised, 1e-12);
+  }
+  {
+    RangeEkf ekf = converged();
+    double nis = 1.0;
+    const RangeUpdate u = ekf.update(kAnchors[2], r + 0.05, nominal, nominal, {nullptr, 1.0, &nis, 0.1});
+    EXPECT_FALSE(u.inconsistent);
+    EXPECT_NEAR(u.variance, nominal, 1e-12);
+    EXPECT_LT(nis, 1.2);
+  }
+  {
+    RangeEkf ekf = converged();
+    double nis = 5.0;
+    ekf.update(kAnchors[2], std::numeric_limits<double>::quiet_NaN(), nominal, nominal, {nullptr, 1.0, &nis, 0.5});
+    EXPECT_EQ(nis, 5.0);
   }
 }

@@ -166,21 +166,42 @@ TEST(RangeWeighting, VarianceAndBiasPerModeWithTheAnchorOffsetOnTop)
   EXPECT_DOUBLE_EQ(RangeWeighting::nominalVariance(p), p.mapping.variance_min);
 }
 
-TEST(RangeWeighting, TheAgreementMemoryStartsAtAgreesAndRestarts)
+TEST(RangeWeighting, TheMemoriesStartAtAgreesAndRestart)
 {
   RangeWeighting w(3);
-  double weight = 1.0;
-  EXPECT_EQ(w.memory(0, 0.0, 0.0, weight), nullptr);  // agreement_memory 0: no memory
-  double* m = w.memory(0, 0.0, 1.0, weight);
-  ASSERT_NE(m, nullptr);
-  EXPECT_DOUBLE_EQ(*m, 0.0);
-  EXPECT_DOUBLE_EQ(weight, 0.0);  // a fresh memory
-  *m = 0.5;
-  EXPECT_NEAR(*w.memory(0, 0.5, 1.0, weight), 0.5, 0.0);
-  EXPECT_NEAR(weight, 1.0 - std::exp(-0.5), 1e-15);
-  EXPECT_DOUBLE_EQ(*w.memory(0, 20.0, 1.0, weight), 0.0);  // a silence of more than 10 tau
-  *m = 0.5;
+  PipelineParams p;
+  p.agreement_memory = 0.0;
+  p.consistency_window = 0.0;
+  InnovationMemory none = w.memories(0, 0.0, p, 0.001);
+  EXPECT_EQ(none.excess, nullptr);  // agreement_memory 0: no memory
+  EXPECT_EQ(none.nis, nullptr);     // consistency_window 0: no check
+  p.agreement_memory = 1.0;
+  p.consistency_window = 20.0;
+  EXPECT_EQ(w.memories(0, 0.0, p, 0.0).excess, nullptr);  // no nominal variance (static): no agreement
+  InnovationMemory m = w.memories(1, 0.0, p, 0.001);
+  ASSERT_NE(m.excess, nullptr);
+  ASSERT_NE(m.nis, nullptr);
+  EXPECT_DOUBLE_EQ(*m.excess, 0.0);
+  EXPECT_DOUBLE_EQ(*m.nis, 1.0);  // "consistent"
+  EXPECT_DOUBLE_EQ(m.excess_weight, 0.0);  // fresh memories
+  EXPECT_DOUBLE_EQ(m.nis_weight, 0.0);
+  *m.excess = 0.5;
+  *m.nis = 4.0;
+  m = w.memories(1, 0.5, p, 0.001);
+  EXPECT_DOUBLE_EQ(*m.excess, 0.5);
+  EXPECT_DOUBLE_EQ(*m.nis, 4.0);
+  EXPECT_NEAR(m.excess_weight, 1.0 - std::exp(-0.5), 1e-15);
+  EXPECT_NEAR(m.nis_weight, 2.0 / 21.0, 1e-15);  // a count: the same at any rate
+  m = w.memories(1, 30.0, p, 0.001);  // a silence of more than 10 tau restarts the agreement's
+  EXPECT_DOUBLE_EQ(*m.excess, 0.0);
+  EXPECT_DOUBLE_EQ(*m.nis, 4.0);  // the NIS memory holds its ranges, however far apart
+  m = w.memories(1, 29.0, p, 0.001);  // a clock jump restarts both
+  EXPECT_DOUBLE_EQ(*m.nis, 1.0);
+  *m.excess = 0.5;
+  *m.nis = 4.0;
   w.restart();
-  EXPECT_DOUBLE_EQ(*w.memory(0, 20.1, 1.0, weight), 0.0);
-  EXPECT_DOUBLE_EQ(weight, 0.0);
+  m = w.memories(1, 29.1, p, 0.001);
+  EXPECT_DOUBLE_EQ(*m.excess, 0.0);
+  EXPECT_DOUBLE_EQ(*m.nis, 1.0);
+  EXPECT_DOUBLE_EQ(m.nis_weight, 0.0);
 }

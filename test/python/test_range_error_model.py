@@ -76,3 +76,15 @@ def test_without_ground_truth_the_self_calibration_recovers_the_scales():
     sigma = self_calibration._robust_sigma(out["residuals"]) * np.sqrt(out["dof_factor"])
     assert sigma == pytest.approx(0.3, rel=0.2)
     assert np.sqrt(np.mean(np.sum((out["path"][:len(xy)] - xy) ** 2, axis=1))) < 0.5
+
+
+def test_the_odometry_noise_scale_must_be_honest_overall_and_in_the_worst_stretch():
+    from uwb_novelty_ekf import calibration
+    # (scale, inside overall, inside in the worst stretch, rms): the 60 m site's pattern,
+    # where the overall share alone would choose 0.18
+    table = [(0.1, 0.91, 0.45, 0.16), (0.18, 0.96, 0.71, 0.15), (0.32, 0.98, 0.86, 0.15),
+             (0.56, 0.99, 0.93, 0.16), (1.0, 0.99, 0.95, 0.16)]
+    assert calibration.choose_odometry_scale(table) == (0.56, True)
+    # no scale honest everywhere: the smallest within 1 % of the best worst stretch
+    table = [(0.1, 0.80, 0.50, 0.1), (1.0, 0.90, 0.795, 0.1), (10.0, 0.93, 0.80, 0.2), (56.0, 0.94, 0.80, 0.3)]
+    assert calibration.choose_odometry_scale(table) == (1.0, False)

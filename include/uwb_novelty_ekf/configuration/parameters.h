@@ -72,6 +72,16 @@ struct PipelineParams
   /// anchor that was right. Restarted at every (re)initialisation. 0: the single
   /// innovation (as before; the paper has no agreement at all).
   double agreement_memory = 1.0;
+  /// ranges: how many of an anchor's latest ranges its running mean NIS, which the
+  /// consistency check (EkfParams::consistency_threshold) reads, averages (an exponential
+  /// mean, weight 2 / (window + 1) per range). A count, not a time: the threshold's false
+  /// alarms depend on how many NIS values the mean holds, and an anchor ranges at 2 Hz on
+  /// one robot and 10 Hz on another (measured: a 2 s time constant held about 4 ranges on
+  /// the Labyrinth's one-range-per-message stream, raised nominal anchors and cost 2 %).
+  /// 20: the mean of 20 consistent NIS values exceeds 3 with a probability of 1e-5; short
+  /// against an NLoS episode of tens of seconds. Restarted at every (re)initialisation and
+  /// clock jump; below 1 disables the check.
+  double consistency_window = 20.0;
   /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.

@@ -74,7 +74,7 @@ public:
   void predictOnly();
   /// One range, as RangeEkf::update().
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                     double nominal_variance = 0.0, double* excess_memory = nullptr, double memory_weight = 1.0);
+                     double nominal_variance = 0.0, const InnovationMemory& memory = {});
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector3 state() const;

@@ -34,12 +34,11 @@ public:
   /// One range update: `corrected_range` = raw range - bias, with its variance (m^2).
   /// `nominal_variance` > 0: the range's variance without novelty, for
   /// EkfParams::innovation_agreement (0: no such limit).
-  /// `excess_memory` (optional): the anchor's running mean of its innovations' excess
-  /// innovation^2 - (H P H^T + nominal_variance), m^2, kept by the caller. It is moved
-  /// towards this range's excess by `memory_weight` (0..1) and is then what the innovation
-  /// agreement compares the raised variance with, instead of this innovation alone.
+  /// `memory`: the anchor's memories of its recent innovations (InnovationMemory): the
+  /// innovation agreement compares the raised variance with the excess memory instead of
+  /// this innovation alone; the consistency check reads the NIS memory.
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                     double nominal_variance = 0.0, double* excess_memory = nullptr, double memory_weight = 1.0);
+                     double nominal_variance = 0.0, const InnovationMemory& memory = {});
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector4 state() const;

@@ -87,7 +87,39 @@ struct EkfParams
   /// of the best baseline in every scenario with 6 and 5 anchors, and with its memory and
   /// score sharing with 4 (doc/results.md).
   double innovation_agreement = 1.0;
+  /// Mean NIS above which an anchor's ranges get a larger variance (0 disables it, the
+  /// paper). Each anchor's recent NIS (InnovationMemory::nis, each clipped at
+  /// kConsistencyNisClip) is 1 on average while its ranges are as accurate as their
+  /// variances say; an anchor whose ranges stay biased (a persistent NLoS path that the
+  /// autoencoder does not see, an antenna moved) keeps it high. Above the threshold the
+  /// range's variance grows by (mean NIS - threshold) x its innovation variance: covariance
+  /// matching (the variance that would make the anchor's innovations consistent), so the
+  /// biased anchor stops pulling the estimate and the others decide. Continuous at the
+  /// threshold. The default 3 is far above what consistent ranges reach: the running mean
+  /// of about 20 NIS values (PipelineParams::consistency_window) exceeds 3 with a
+  /// probability of 1e-5.
+  double consistency_threshold = 3.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
+};
+
+/// Each NIS enters an anchor's consistency memory clipped at 5 sigma: one gross outlier
+/// then moves the mean by at most 24 x its weight (to 3.3 with the default window of 20:
+/// a raise of 0.3 S for two ranges); a run of them raises the anchor's variance.
+constexpr double kConsistencyNisClip = 25.0;
+
+/// An anchor's memories of its recent innovations, kept by the caller (RangeWeighting):
+/// each is moved towards this range's value by its weight (0..1) and then read. nullptr:
+/// no memory (this range alone for the agreement; no consistency check).
+struct InnovationMemory
+{
+  /// m^2: the running mean of the excess innovation^2 - (H P H^T + nominal_variance) that
+  /// the innovation agreement compares a raised variance with.
+  double* excess = nullptr;
+  double excess_weight = 1.0;
+  /// The running mean of the NIS at the range's own variance (before the consistency
+  /// inflation and the Huber weighting): EkfParams::consistency_threshold reads it.
+  double* nis = nullptr;
+  double nis_weight = 1.0;
 };
 
 /// What happened to one range in update().
@@ -98,14 +130,14 @@ struct RangeUpdate
   double innovation = 0.0;     ///< m, corrected range minus predicted range
   double nis = 0.0;            ///< innovation^2 / S, with S from the range's own variance
   double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
+  bool inconsistent = false;   ///< the anchor's mean NIS was above consistency_threshold: variance raised
 };
 
 /// The gate, the innovation agreement and the robust (Huber) weighting of one range, from
 /// its innovation (m), H P_pred H^T (m^2), its variance and nominal variance (m^2) and the
-/// anchor's optional excess memory (ScalarRangeFilter::weighAndRun): what the update
-/// applies.
+/// anchor's memories (ScalarRangeFilter::weighAndRun): what the update applies.
 RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
-                       double nominal_variance, double* excess_memory, double memory_weight);
+                       double nominal_variance, const InnovationMemory& memory);
 
 /// The observation side of a scalar range filter on MRPT (VEH states, ACT action
 /// components): the derived filter sets the range's linearisation (h0_, H0_ at
@@ -136,11 +168,10 @@ protected:
   /// `predicted` (the epoch's state so far), weighed (weighRange) with H P_pred H^T =
   /// `hph`, then one MRPT iteration, with the range or, gated, the pending prediction only.
   RangeUpdate weighAndRun(const EkfParams& params, const StateVector& predicted, double hph, double corrected_range,
-                          double variance, double nominal_variance, double* excess_memory, double memory_weight)
+                          double variance, double nominal_variance, const InnovationMemory& memory)
   {
     const double innovation = corrected_range - (h0_ + H0_.dot(offsetFromLinearisation(predicted)));
-    const RangeUpdate u =
-        weighRange(params, innovation, hph, variance, nominal_variance, excess_memory, memory_weight);
+    const RangeUpdate u = weighRange(params, innovation, hph, variance, nominal_variance, memory);
     obs_range_ = corrected_range;
     obs_variance_ = u.variance;
     has_observation_ = u.applied;

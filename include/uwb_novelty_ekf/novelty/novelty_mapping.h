@@ -40,8 +40,11 @@ struct NoveltyMappingParams
   /// around the area (c <= 0.5) a score shares at most a quarter. The innovation agreement
   /// with its memory (PipelineParams::agreement_memory) then keeps the raised variance only
   /// on the anchor whose recent innovations support it. 0: each anchor's own score, as in
-  /// the paper.
-  double score_sharing = 1.0;
+  /// the paper, and the default since the consistency check (EkfParams::
+  /// consistency_threshold) reads each anchor's innovation history itself: with it,
+  /// sharing only de-weighted the good anchor confounded with a blocked one (4 anchors,
+  /// scenario 9 of the lab: 9.4 cm shared, 8.7 cm not; doc/results.md).
+  double score_sharing = 0.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 

@@ -54,7 +54,7 @@ public:
                         PipelineCounters& counters);
   /// One range through the model that predicts the epoch (ScalarRangeFilter::weighAndRun).
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance, double nominal_variance,
-                     double* excess_memory, double memory_weight);
+                     const InnovationMemory& memory);
   /// Applies the epoch's pending prediction without a range.
   void predictOnly();
   /// The state predicted `dt` after the last epoch (or, with the odometry model, by the

@@ -63,6 +63,7 @@ struct RangeOutcome
   double nis = 0.0;            ///< normalised innovation squared of the update (NaN if none)
   double innovation = 0.0;     ///< m, range minus the range predicted by the anchor's error model, (1 + anchor_scale) x distance + bias (NaN if none)
   bool down_weighted = false;  ///< the robust weighting inflated `variance` for this update
+  bool inconsistent = false;   ///< the anchor's recent mean NIS was above consistency_threshold: `variance` raised
   bool used = false;           ///< applied in an update or in the initialisation
   RangeRejection rejection = RangeRejection::kNone;
 };
@@ -107,6 +108,9 @@ struct AnchorStatistics
 {
   std::uint64_t received = 0;  ///< ranges naming this anchor, valid or not
   std::uint64_t used = 0;
+  /// updates whose variance the consistency check raised (the anchor's recent innovations
+  /// larger than its variances said: a persistent NLoS path, a moved anchor)
+  std::uint64_t inconsistent = 0;
   std::array<std::uint64_t, kNumRangeRejections> rejected{};
   double last_stamp = 0.0;     ///< stamp of the last valid range
   bool has_range = false;

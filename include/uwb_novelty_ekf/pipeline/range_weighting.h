@@ -1,11 +1,13 @@
 // The weighting stage: each valid range's variance and bias (static_variance, or the
 // novelty maps of its effective score, plus the anchor's calibrated offset), and each
-// anchor's memory of its recent innovations that the innovation agreement reads
-// (agreement_memory). The gate, the agreement and the Huber weighting themselves are the
-// filters' (weighRange), applied in the update.
+// anchor's memories of its recent innovations that the innovation agreement
+// (agreement_memory) and the consistency check (consistency_window) read. The gate, the
+// agreement and the Huber weighting themselves are the filters' (weighRange), applied in
+// the update.
 #pragma once
 
 #include "uwb_novelty_ekf/configuration/parameters.h"
+#include "uwb_novelty_ekf/filters/scalar_range_filter.h"
 #include "uwb_novelty_ekf/pipeline/pipeline_types.h"
 #include "uwb_novelty_ekf/pipeline/running_mean.h"
 
@@ -27,16 +29,19 @@ public:
   /// raised one with: variance_min in the novelty modes; 0 in static mode (no agreement).
   static double nominalVariance(const PipelineParams& params);
 
-  /// The anchor's innovation memory moved to `stamp`: its address and the weight this
-  /// range gets in it; nullptr without a memory (agreement_memory 0). A fresh memory (first
-  /// range, restart, clock jump, long silence) starts at "agrees": an anchor is not
-  /// de-weighted before its innovations have said so.
-  double* memory(std::size_t anchor, double stamp, double agreement_memory, double& weight);
+  /// The anchor's memories of its innovations moved to `stamp`, with the weight this range
+  /// gets in each: the agreement's excess (agreement_memory, and only where the agreement
+  /// applies: `nominal_variance` > 0) and the consistency check's NIS (consistency_window,
+  /// every mode); nullptr where there is none. A fresh memory (first range, restart, clock
+  /// jump; for the agreement also a long silence) starts at "agrees" (excess 0, NIS 1): an
+  /// anchor is not de-weighted before its innovations have said so.
+  InnovationMemory memories(std::size_t anchor, double stamp, const PipelineParams& params, double nominal_variance);
   /// Forgets the memories: innovations before a (re)initialisation were measured against
   /// another estimate.
   void restart();
 
 private:
   std::vector<RunningMean> excess_;  // per anchor, m^2
+  std::vector<RunningMean> nis_;     // per anchor
 };
 }  // namespace uwb_novelty_ekf

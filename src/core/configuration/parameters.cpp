@@ -14,7 +14,8 @@ constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
 constexpr bool kCal = true, kFixed = false;
 // The table itself: constant-initialised (no static initialisation order to mind). 0
 // disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout,
-// covariance_scaling, agreement_memory, score_smoothing, score_sharing.
+// covariance_scaling, agreement_memory, consistency_threshold, consistency_window,
+// score_smoothing, score_sharing.
 constexpr ScalarParameter kScalarParameters[] = {
     {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
      "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -59,6 +60,12 @@ constexpr ScalarParameter kScalarParameters[] = {
      kLevelGate, 0.0, kFixed},
     {"agreement_memory", 0.0, 1e4, UWB_FIELD(agreement_memory), "s",
      "time constant of each anchor's recent innovations the innovation agreement reads, 0 = this range's only",
+     kLevelGate, 0.0, kFixed},
+    {"consistency_threshold", 0.0, 1e6, UWB_FIELD(ekf.consistency_threshold), "",
+     "an anchor whose mean NIS is above this gets its variance raised to match its innovations, 0 = off (paper)",
+     kLevelGate, 0.0, kFixed},
+    {"consistency_window", 0.0, 1e6, UWB_FIELD(consistency_window), "ranges",
+     "how many of an anchor's latest ranges the mean NIS read by consistency_threshold averages, < 1 = off",
      kLevelGate, 0.0, kFixed},
     {"odometry_noise_along", 0.0, 1e3, UWB_FIELD(odometry_noise.along), "m^2/m",
      "odometry model: variance of the travel along the motion, per metre driven", kLevelProcess, kNotPaper,

@@ -70,14 +70,13 @@ void OdometryEkf::predictOnly()
 }
 
 RangeUpdate OdometryEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                                double nominal_variance, double* excess_memory, double memory_weight)
+                                double nominal_variance, const InnovationMemory& memory)
 {
   h0_ = rangeAndJacobian(linearisation_point_, anchor, H0_);
   const Vector3 x = state();
   const Vector3 ht = H0_.transpose();
   const double hph = ht.dot(covariance() * ht);
-  const RangeUpdate u =
-      weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
+  const RangeUpdate u = weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, memory);
   has_pending_ = false;
   return u;
 }

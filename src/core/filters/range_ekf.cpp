@@ -64,7 +64,7 @@ void RangeEkf::predictOnly()
 }
 
 RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                             double nominal_variance, double* excess_memory, double memory_weight)
+                             double nominal_variance, const InnovationMemory& memory)
 {
   linearise(anchor);
   // The innovation and its variance at the predicted state, before MRPT runs: the gate
@@ -81,8 +81,7 @@ RangeUpdate RangeEkf::update(const Eigen::Vector3d& anchor, double corrected_ran
     const Vector4 fth = transition(pending_dt_).transpose() * ht;
     hph = fth.dot(P * fth) + ht.dot(processNoise(params_.accel_noise_density, pending_dt_) * ht);
   }
-  const RangeUpdate u =
-      weighAndRun(params_, x, hph, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
+  const RangeUpdate u = weighAndRun(params_, x, hph, corrected_range, variance, nominal_variance, memory);
   pending_dt_ = 0.0;
   return u;
 }

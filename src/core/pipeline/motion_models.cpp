@@ -83,11 +83,10 @@ EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>
 }
 
 RangeUpdate MotionModels::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                                 double nominal_variance, double* excess_memory, double memory_weight)
+                                 double nominal_variance, const InnovationMemory& memory)
 {
-  return odometry_active_
-             ? odometry_ekf_.update(anchor, corrected_range, variance, nominal_variance, excess_memory, memory_weight)
-             : ekf_.update(anchor, corrected_range, variance, nominal_variance, excess_memory, memory_weight);
+  return odometry_active_ ? odometry_ekf_.update(anchor, corrected_range, variance, nominal_variance, memory)
+                          : ekf_.update(anchor, corrected_range, variance, nominal_variance, memory);
 }
 
 void MotionModels::predictOnly()

@@ -283,19 +283,19 @@ void NoveltyPipeline::updateFilter()
     if (r.rejection != RangeRejection::kNone)
       continue;
     const std::size_t a = anchor_of_range[i];
-    double weight = 1.0;
-    double* memory = nominal > 0.0 ? weighting_.memory(a, out_.stamp, params_.agreement_memory, weight) : nullptr;
+    const InnovationMemory memory = weighting_.memories(a, out_.stamp, params_, nominal);
     // The filter measures distances: the range through the anchor's error model, its
     // variances with it; innovation and variance are reported in the range's own units.
     const double k = params_.rangeScale(a);
     const RangeUpdate u = motion_.update(anchors_[a].position, params_.correctedRange(a, r.range, r.bias),
                                          params_.correctedVariance(a, r.variance),
-                                         params_.correctedVariance(a, nominal), memory, weight);
+                                         params_.correctedVariance(a, nominal), memory);
     any = true;
     r.nis = u.nis;
     r.innovation = u.innovation * k;
     r.variance = u.variance * (k * k);
     r.down_weighted = u.down_weighted;
+    r.inconsistent = u.inconsistent;
     r.used = u.applied;
     if (!u.applied)
       r.rejection = RangeRejection::kGated;

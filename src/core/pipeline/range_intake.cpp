@@ -16,7 +16,7 @@ void setUnprocessed(RangeOutcome& r, const RangeInput& in, RangeRejection cause)
   r.anchor_id = in.anchor_id;
   r.range = in.range;
   r.reconstructed = r.score = r.effective_score = r.variance = r.bias = r.nis = r.innovation = kNaN;
-  r.down_weighted = r.used = false;
+  r.down_weighted = r.inconsistent = r.used = false;
   r.rejection = cause;
 }
 }  // namespace

@@ -4,7 +4,7 @@
 
 namespace uwb_novelty_ekf
 {
-RangeWeighting::RangeWeighting(std::size_t anchor_count) : excess_(anchor_count)
+RangeWeighting::RangeWeighting(std::size_t anchor_count) : excess_(anchor_count), nis_(anchor_count)
 {
 }
 
@@ -40,18 +40,30 @@ double RangeWeighting::nominalVariance(const PipelineParams& params)
   return params.mode == FilterMode::kStatic ? 0.0 : params.mapping.variance_min;
 }
 
-double* RangeWeighting::memory(std::size_t anchor, double stamp, double agreement_memory, double& weight)
+InnovationMemory RangeWeighting::memories(std::size_t anchor, double stamp, const PipelineParams& params,
+                                          double nominal_variance)
 {
-  if (!(agreement_memory > 0.0))
-    return nullptr;
-  RunningMean& m = excess_[anchor];
-  weight = m.advance(stamp, agreement_memory, 0.0);
-  return &m.value;
+  InnovationMemory memory;
+  if (nominal_variance > 0.0 && params.agreement_memory > 0.0)
+  {
+    RunningMean& m = excess_[anchor];
+    memory.excess_weight = m.advance(stamp, params.agreement_memory, 0.0);
+    memory.excess = &m.value;
+  }
+  if (params.consistency_window >= 1.0 && params.ekf.consistency_threshold > 0.0)
+  {
+    RunningMean& m = nis_[anchor];
+    memory.nis_weight = m.advanceByCount(stamp, params.consistency_window, 1.0);
+    memory.nis = &m.value;
+  }
+  return memory;
 }
 
 void RangeWeighting::restart()
 {
   for (RunningMean& m : excess_)
+    m.valid = false;
+  for (RunningMean& m : nis_)
     m.valid = false;
 }
 }  // namespace uwb_novelty_ekf

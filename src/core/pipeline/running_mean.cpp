@@ -15,4 +15,16 @@ double RunningMean::advance(double now, double tau, double restart)
   }
   return 1.0 - std::exp(-dt / tau);
 }
+
+double RunningMean::advanceByCount(double now, double count, double restart)
+{
+  const double dt = now - stamp;
+  stamp = now;
+  if (!valid || !(dt >= 0.0))
+  {
+    *this = RunningMean{true, restart, now};
+    return 0.0;
+  }
+  return 2.0 / (count + 1.0);
+}
 }  // namespace uwb_novelty_ekf

@@ -41,6 +41,8 @@ void PipelineStatistics::record(double stamp, const std::vector<RangeOutcome>& r
       ++s.rejected[cause];
     if (r.used)
       ++s.used;
+    if (r.inconsistent)
+      ++s.inconsistent;
     if (r.rejection == RangeRejection::kNone || r.rejection == RangeRejection::kGated)
     {
       s.has_range = true;
