@@ -178,6 +178,8 @@ def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_mode
     model = str(tmp_path / "odo.onnx")
     r = training.train([bag], ids, pos, s["lab"]["tag_height"], model, epochs=2, log=lambda *_: None)
     cal = r["calibration"]
+    # with ground truth the process noise is chosen too, from the grid, honest on the run
+    assert cal["accel_noise_density"] in calibration.ACCEL_NOISE_DENSITIES
     defaults = evaluation.core_parameters()
     scales = [cal[k] / defaults[k]["default"] for k in calibration.ODOMETRY_NOISE_KEYS]
     assert np.allclose(scales, scales[0]) and min(abs(scales[0] / f - 1) for f in calibration.ODOMETRY_SCALES) < 1e-9

@@ -116,8 +116,9 @@ struct InnovationMemory
   /// the innovation agreement compares a raised variance with.
   double* excess = nullptr;
   double excess_weight = 1.0;
-  /// The running mean of the NIS at the range's own variance (before the consistency
-  /// inflation and the Huber weighting): EkfParams::consistency_threshold reads it.
+  /// The running mean of the NIS at the range's nominal variance in the novelty modes, at
+  /// its own variance in static mode (before the consistency check's raise and the Huber
+  /// weighting either way): EkfParams::consistency_threshold reads it.
   double* nis = nullptr;
   double nis_weight = 1.0;
 };

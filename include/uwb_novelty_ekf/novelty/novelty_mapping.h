@@ -43,7 +43,7 @@ struct NoveltyMappingParams
   /// the paper, and the default since the consistency check (EkfParams::
   /// consistency_threshold) reads each anchor's innovation history itself: with it,
   /// sharing only de-weighted the good anchor confounded with a blocked one (4 anchors,
-  /// scenario 9 of the lab: 9.4 cm shared, 8.7 cm not; doc/results.md).
+  /// scenario 9 of the lab: 10.2 cm shared, 9.3 cm not; doc/results.md).
   double score_sharing = 0.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };

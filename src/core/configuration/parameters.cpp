@@ -42,7 +42,7 @@ constexpr ScalarParameter kScalarParameters[] = {
     {"static_bias", -100.0, 100.0, UWB_FIELD(static_bias), "m", "constant bias subtracted in static mode",
      kLevelStatic, 0.0, kCal},
     {"accel_noise_density", 0.0, 1e6, UWB_FIELD(ekf.accel_noise_density), "m^2/s^3",
-     "white-acceleration spectral density per axis (constant-velocity model)", kLevelProcess, kNotPaper, kFixed},
+     "white-acceleration spectral density per axis (constant-velocity model)", kLevelProcess, kNotPaper, kCal},
     {"tag_height", -1e3, 1e3, UWB_FIELD(ekf.tag_height), "m", "z of the tag in the world frame",
      kNotReconfigurable, kNotPaper, kFixed},
     {"gate_threshold", 0.0, 1e6, UWB_FIELD(ekf.gate_threshold), "",
