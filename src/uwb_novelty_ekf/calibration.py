@@ -19,10 +19,12 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
   truth in every bag): among ACCEL_NOISE_DENSITIES, the value whose static filter keeps
   its ellipse honest on the training runs (the odometry noise's rule below) with the
   lowest error, if that beats the default's by range_error_model.MIN_IMPROVEMENT; else the
-  default. A lab robot at 0.3 m/s and a vehicle at 4 m/s do not share one value (measured:
-  the lab x5 wants 0.016, the Labyrinth's robot 0.16, the 60 m site's vehicle 0.5). Not
-  from the innovations: their one-step likelihood preferred a filter that follows the
-  lab's correlated multipath (it chose 50 there);
+  default (also when no value is honest: the compact array). A slow lab robot and a
+  vehicle at 4 m/s do not share one value (measured: the lab x5 chose 0.016, the 60 m
+  site's vehicle keeps 0.5; on the Labyrinth 0.16 would be 9 % better on the training run
+  but no value reaches 95 % inside there (the best fall just short), so the default
+  stays). Not from the innovations: their one-step likelihood preferred a filter that
+  follows the lab's correlated multipath (it chose 50 there);
 - the odometry model's noise (only when every bag has /odom and ground truth):
   the core's four defaults scaled together, by the smallest factor of ODOMETRY_SCALES at
   which the odometry-driven static filter's estimates on the training runs lie inside their
