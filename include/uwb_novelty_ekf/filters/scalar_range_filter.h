@@ -89,7 +89,7 @@ struct EkfParams
   double innovation_agreement = 1.0;
   /// Mean NIS above which an anchor's ranges get a larger variance (0 disables it, the
   /// paper). Each anchor's recent NIS (InnovationMemory::nis, each clipped at
-  /// kConsistencyNisClip) is 1 on average while its ranges are as accurate as their
+  /// kNisClip) is 1 on average while its ranges are as accurate as their
   /// variances say; an anchor whose ranges stay biased (a persistent NLoS path that the
   /// autoencoder does not see, an antenna moved) keeps it high. Above the threshold the
   /// range's variance grows by (mean NIS - threshold) x its innovation variance: covariance
@@ -102,10 +102,12 @@ struct EkfParams
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 };
 
-/// Each NIS enters an anchor's consistency memory clipped at 5 sigma: one gross outlier
-/// then moves the mean by at most 24 x its weight (to 3.3 with the default window of 20:
-/// a raise of 0.3 S for two ranges); a run of them raises the anchor's variance.
-constexpr double kConsistencyNisClip = 25.0;
+/// The largest NIS a running mean of NIS values takes from one range (5 sigma), so that a
+/// gross outlier weighs no more than that: in an anchor's consistency memory it moves the
+/// mean by at most 24 x its weight (to 3.3 with the default window of 20: a raise of
+/// 0.3 S for two ranges; a run of them raises the anchor's variance), and in the covariance
+/// scaling's mean (CovarianceScaler) likewise.
+constexpr double kNisClip = 25.0;
 
 /// An anchor's memories of its recent innovations, kept by the caller (RangeWeighting):
 /// each is moved towards this range's value by its weight (0..1) and then read. nullptr:
@@ -129,7 +131,7 @@ struct RangeUpdate
   bool applied = false;        ///< false: rejected by the NIS gate
   bool down_weighted = false;  ///< the robust (Huber) weighting inflated the variance
   double innovation = 0.0;     ///< m, corrected range minus predicted range
-  double nis = 0.0;            ///< innovation^2 / S, with S from the range's own variance
+  double nis = 0.0;            ///< innovation^2 / S, S from the range's variance before the consistency check's raise
   double variance = 0.0;       ///< m^2, the variance the update used (inflated when down-weighted)
   bool inconsistent = false;   ///< the anchor's mean NIS was above consistency_threshold: variance raised
 };

@@ -36,7 +36,7 @@ RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, d
     const double S = hph + reference;
     const double nis = u.innovation * u.innovation / S;
     if (std::isfinite(nis))
-      *memory.nis += memory.nis_weight * (std::min(nis, kConsistencyNisClip) - *memory.nis);
+      *memory.nis += memory.nis_weight * (std::min(nis, kNisClip) - *memory.nis);
     if (*memory.nis > params.consistency_threshold)
     {
       const double matched = reference + (*memory.nis - params.consistency_threshold) * S;

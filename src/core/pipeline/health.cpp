@@ -1,5 +1,7 @@
 #include "uwb_novelty_ekf/pipeline/health.h"
 
+#include "uwb_novelty_ekf/filters/scalar_range_filter.h"  // kNisClip
+
 #include <algorithm>
 #include <cmath>
 
@@ -41,7 +43,6 @@ void CovarianceScaler::update(double stamp, const std::vector<RangeOutcome>& ran
     scale_ = 1.0;
     return;
   }
-  constexpr double kNisClip = 25.0;  // 5 sigma: a gross outlier weighs no more than that
   const double decay = nis_count_ > 0.0 ? std::exp(-std::max(stamp - stamp_, 0.0) / tau) : 0.0;
   nis_sum_ *= decay;
   nis_count_ *= decay;
