@@ -11,7 +11,7 @@ add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor)
 
 find_package(catkin REQUIRED COMPONENTS
   diagnostic_msgs diagnostic_updater dynamic_reconfigure geometry_msgs message_generation nav_msgs nodelet pluginlib
-  rosbag_storage roscpp roslib sensor_msgs std_msgs tf2 tf2_geometry_msgs tf2_ros visualization_msgs)
+  rosbag_storage roscpp roslib sensor_msgs std_msgs std_srvs tf2 tf2_geometry_msgs tf2_ros visualization_msgs)
 catkin_python_setup()
 find_package(Eigen3 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core dnn)
@@ -31,7 +31,7 @@ catkin_package(
   INCLUDE_DIRS include
   LIBRARIES uwb_novelty_ekf_core uwb_novelty_ekf_ros
   CATKIN_DEPENDS diagnostic_msgs diagnostic_updater dynamic_reconfigure geometry_msgs message_runtime nav_msgs nodelet roscpp
-    roslib sensor_msgs std_msgs tf2 tf2_ros visualization_msgs
+    roslib sensor_msgs std_msgs std_srvs tf2 tf2_ros visualization_msgs
   DEPENDS EIGEN3 OpenCV
 )
 
@@ -107,7 +107,7 @@ add_executable(replay_bag src/tools/replay_bag.cpp)
 target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES} Boost::program_options)
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
-catkin_install_python(PROGRAMS scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/simulate scripts/train_autoencoder
+catkin_install_python(PROGRAMS scripts/driver_adapter scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/simulate scripts/train_autoencoder
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 install(TARGETS uwb_novelty_ekf_core uwb_novelty_ekf_ros uwb_novelty_ekf_nodelet novelty_ekf_node score_ranges replay_bag
@@ -158,7 +158,7 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node fault_suite live_input model_errors odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node driver_adapter fault_suite live_input model_errors model_swap odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
       output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()

@@ -28,6 +28,7 @@
   <depend>nav_msgs</depend>
   <depend>sensor_msgs</depend>          <!-- sensor_msgs/Range input -->
   <depend>std_msgs</depend>
+  <depend>std_srvs</depend>           <!-- ~reload_model (Trigger) -->
   <depend>visualization_msgs</depend>
   <depend>tf2</depend>
   <depend>tf2_ros</depend>
@@ -42,6 +43,7 @@
   <exec_depend>message_runtime</exec_depend>
   <!-- Python tools (simulator, evaluation, dataset import) and the rostests' nodes -->
   <exec_depend>rospy</exec_depend>
+  <exec_depend>genpy</exec_depend>      <!-- driver_adapter: message classes from their definitions -->
   <exec_depend>rosbag</exec_depend>
   <exec_depend>rosbash</exec_depend>    <!-- rosrun -->
   <exec_depend>rviz</exec_depend>       <!-- demo.launch -->

@@ -28,6 +28,7 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   else
     ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
   initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
+  reload_service_ = pnh_.advertiseService("reload_model", &NoveltyEkfRos::onReloadModel, this);
   if (usesOdometryTopic())
     odom_sub_ = nh_.subscribe("odom", 1000, &NoveltyEkfRos::onOdometry, this, ros::TransportHints().tcpNoDelay());
   const std::string odometry_input = usesOdometryTopic() ? " on " + odom_sub_.getTopic() : "";
@@ -44,6 +45,7 @@ NoveltyEkfRos::~NoveltyEkfRos()
   ranges_sub_.shutdown();
   odom_sub_.shutdown();
   initial_pose_sub_.shutdown();
+  reload_service_.shutdown();
   silence_timer_.stop();
   diagnostics_timer_.stop();
   reconfigure_.reset();
@@ -92,6 +94,7 @@ void NoveltyEkfRos::readConfiguration()
 void NoveltyEkfRos::buildPipeline()
 {
   const FilterMode configured_mode = config_.params.mode;
+  user_config_ = config_;
   try
   {
     AssembledPipeline assembled = assemblePipeline(
@@ -135,8 +138,7 @@ void NoveltyEkfRos::startReconfigure()
   reconfigure_->setConfigMax(reconfigureBound(true));
   // The server starts from the parameter server or the .cfg defaults; the values in force
   // (the site calibration included) must be what it reports and what its first callback gets.
-  NoveltyEkfConfig in_force;
-  toReconfigure(pipeline_->params(), in_force);
+  const NoveltyEkfConfig in_force = reconfigureInForce();
   reconfigure_->updateConfig(in_force);
   recordWrittenParameters(in_force);
   reconfigure_->setCallback([this](NoveltyEkfConfig& cfg, uint32_t level) { onReconfigure(cfg, level); });
@@ -279,8 +281,23 @@ void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped
   }
 }
 
-void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
+void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t level)
 {
+  // The server holds reconfigure_mutex_ here, which swapModel needs; mutex_ it takes itself.
+  if ((level & kLevelModel) && cfg.model != config_.model)
+  {
+    std::string why;
+    try
+    {
+      why = swapModel(resolveModelPath(cfg.model, "model"));
+    }
+    catch (const ConfigError& e)
+    {
+      why = e.what();
+    }
+    if (!why.empty())
+      ROS_ERROR("uwb_novelty_ekf: model change refused, still running %s: %s", config_.model.c_str(), why.c_str());
+  }
   std::lock_guard<std::mutex> lock(mutex_);
   try
   {
@@ -293,8 +310,79 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t /*level*/)
     ROS_ERROR("uwb_novelty_ekf: reconfiguration refused, nothing changed: %s", e.what());
   }
   // Report back what is in force (unchanged where the request was refused).
-  toReconfigure(pipeline_->params(), cfg);
+  cfg = reconfigureInForce();
   recordWrittenParameters(cfg);
+}
+
+NoveltyEkfConfig NoveltyEkfRos::reconfigureInForce() const
+{
+  NoveltyEkfConfig cfg;
+  toReconfigure(pipeline_->params(), cfg);
+  cfg.model = config_.model;
+  return cfg;
+}
+
+bool NoveltyEkfRos::onReloadModel(std_srvs::Trigger::Request& /*request*/, std_srvs::Trigger::Response& response)
+{
+  boost::recursive_mutex::scoped_lock reconfiguring(reconfigure_mutex_);  // one change at a time
+  std::string path;
+  try
+  {
+    if (!pnh_.getParam("model", path))
+      throw ConfigError("~model is not set");
+    response.message = swapModel(resolveModelPath(path, "model"));
+  }
+  catch (const ConfigError& e)
+  {
+    response.message = e.what();
+  }
+  response.success = response.message.empty();
+  if (!response.success)
+  {
+    ROS_ERROR("uwb_novelty_ekf: reload_model refused, still running %s: %s", config_.model.c_str(),
+              response.message.c_str());
+    return true;
+  }
+  response.message = "running " + config_.model;
+  NoveltyEkfConfig cfg;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    cfg = reconfigureInForce();
+  }
+  reconfigure_->updateConfig(cfg);  // the server and ~ show the new model and its calibration
+  recordWrittenParameters(cfg);
+  return true;
+}
+
+std::string NoveltyEkfRos::swapModel(const std::string& path)
+{
+  PipelineParams in_force;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    in_force = pipeline_->params();
+  }
+  if (!model_error_.empty())
+    in_force.mode = user_config_.params.mode;  // a start degraded to static: the configured mode again
+  try
+  {
+    const ros::WallTime start = ros::WallTime::now();
+    ModelSwap swap = prepareModelSwap(user_config_, in_force, path);  // the slow part, outside the lock
+    std::lock_guard<std::mutex> lock(mutex_);
+    pipeline_->replaceModel(std::move(swap.model), swap.params);
+    config_.model = path;
+    model_error_.clear();
+    std::string applied;
+    for (const std::string& key : swap.calibrated)
+      applied += (applied.empty() ? "" : ", ") + key;
+    ROS_INFO("uwb_novelty_ekf: model %s in force from the next message (loaded and checked in %.0f ms); mode %s; "
+             "its calibration: %s", path.c_str(), (ros::WallTime::now() - start).toSec() * 1e3,
+             toString(pipeline_->params().mode), applied.empty() ? "(none)" : applied.c_str());
+    return "";
+  }
+  catch (const std::exception& e)  // ModelError, ConfigError, cv::Exception
+  {
+    return e.what();
+  }
 }
 
 void NoveltyEkfRos::recordWrittenParameters(const NoveltyEkfConfig& cfg)

@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <filesystem>
+
 using namespace uwb_novelty_ekf;
 
 namespace
@@ -557,4 +559,84 @@ TEST(AssemblePipeline, AModelForOtherAnchorsGivesNoCalibration)
   EXPECT_EQ(a.pipeline.params().mode, FilterMode::kStatic);
   EXPECT_TRUE(a.calibrated.empty());
   EXPECT_NE(a.model_error.find("A3"), std::string::npos) << a.model_error;
+}
+
+// A live model swap (the nodelet's ~reload_model): the new sidecar's calibration replaces
+// the old one's for every key the user's file does not set, a reconfigured key stays, the
+// filter keeps its state, the new network scores from the next message, and a model for
+// other anchors (or no file) changes nothing.
+TEST(ModelSwap, TheNewModelAndItsCalibrationFromTheNextMessageWithTheFilterKept)
+{
+  const std::string onnx = test::dataPath("test_autoencoder.onnx");
+  const std::string wider = ::testing::TempDir() + "wider.onnx";  // the test network, another sidecar
+  std::filesystem::copy_file(onnx, wider, std::filesystem::copy_options::overwrite_existing);
+  writeTemp("wider.yaml", "%YAML 1.0\n---\nformat_version: 2\nanchor_ids: [A0, A1, A2, A3, A4, A5]\n"
+                          "normalization:\n  range_min: [-1, -1, -1, -1, -1, -1]\n  range_max: [10, 10, 10, 10, 10, 10]\n"
+                          "calibration:\n  variance_min: 0.004\n  anchor_bias: [0.01, 0.02, 0.03, 0.04, 0.05, 0.06]\n");
+  // test_config.yaml's site and network, with the robust defaults (no paper_defaults).
+  const Config user = parseConfig(
+      "anchors:\n  - {id: A0, position: [0.0, 0.0, 1.5]}\n  - {id: A1, position: [3.0, -1.0, 2.0]}\n"
+      "  - {id: A2, position: [6.0, 0.0, 1.6]}\n  - {id: A3, position: [6.0, 3.0, 1.5]}\n"
+      "  - {id: A4, position: [3.0, 4.0, 2.1]}\n  - {id: A5, position: [0.0, 3.0, 1.7]}\n"
+      "tag_height: 0.3\nmode: novelty_full\nscore_nominal: 0.05\nmodel: " + onnx + "\n",
+      "cfg.yaml", "/");
+  NoveltyPipeline pipeline = makePipeline(user);
+  std::mt19937 rng{3};
+  double t = 0.0;
+  for (; t < 3.0; t += 0.1)
+    pipeline.process(t, test::rangesAt(user, test::figureEight(t), rng, 0.02, 0.1));
+  PipelineParams reconfigured = pipeline.params();
+  reconfigured.ekf.gate_threshold = 7.5;
+  pipeline.setParams(reconfigured);
+  const Eigen::Vector4d state = pipeline.state();
+  const Eigen::Matrix4d covariance = pipeline.covariance();
+
+  ModelSwap swap = prepareModelSwap(user, pipeline.params(), wider);
+  EXPECT_EQ(swap.calibrated, (std::vector<std::string>{"variance_min", "anchor_bias"}));
+  EXPECT_DOUBLE_EQ(swap.params.mapping.variance_min, 0.004);
+  EXPECT_DOUBLE_EQ(swap.params.mapping.score_nominal, 0.05);  // the user's file's own value
+  EXPECT_DOUBLE_EQ(swap.params.ekf.gate_threshold, 7.5);      // reconfigured, not calibrated: kept
+  pipeline.replaceModel(std::move(swap.model), swap.params);
+  EXPECT_EQ(pipeline.state(), state);
+  EXPECT_EQ(pipeline.covariance(), covariance);
+  EXPECT_DOUBLE_EQ(pipeline.params().mapping.variance_min, 0.004);
+
+  auto scoresOf = [](const std::string& path, const std::vector<RangeInput>& ranges) {
+    Autoencoder model = Autoencoder::load(path);
+    std::vector<double> in, reconstructed(ranges.size()), scores(ranges.size());
+    for (const RangeInput& r : ranges)
+      in.push_back(r.range);
+    model.run(in.data(), reconstructed.data(), scores.data());
+    return reconstructed;
+  };
+  auto ranges = test::rangesAt(user, test::figureEight(t), rng, 0.02, 0.1);
+  const std::vector<double> expected = scoresOf(wider, ranges), old = scoresOf(onnx, ranges);
+  const PipelineOutput& out = pipeline.process(t, ranges);
+  double differs = 0.0;
+  for (std::size_t i = 0; i < ranges.size(); ++i)
+  {
+    EXPECT_NEAR(out.ranges[i].reconstructed, expected[i], 1e-9);
+    differs = std::max(differs, std::abs(expected[i] - old[i]));
+  }
+  EXPECT_GT(differs, 1e-3) << "the two models must reconstruct differently for the check to mean anything";
+  EXPECT_LT((pipeline.state().head<2>() - test::figureEight(t)).norm(), 0.1);
+
+  // Back to the model without a calibration: nothing of the other's stays.
+  const ModelSwap back = prepareModelSwap(user, pipeline.params(), onnx);
+  EXPECT_TRUE(back.calibrated.empty());
+  EXPECT_DOUBLE_EQ(back.params.mapping.variance_min, user.params.mapping.variance_min);
+  EXPECT_EQ(back.params.anchor_bias, user.params.anchor_bias);
+  // Other anchors, no file: refused, the running model kept.
+  EXPECT_THROW(prepareModelSwap(user, pipeline.params(), std::string(UWB_MODELS_DIR) + "/lab_5_anchors.onnx"),
+               ModelError);
+  EXPECT_THROW(prepareModelSwap(user, pipeline.params(), "/nonexistent/model.onnx"), ModelError);
+  EXPECT_THROW(pipeline.replaceModel(Autoencoder::load(std::string(UWB_MODELS_DIR) + "/lab_5_anchors.onnx"),
+                                     pipeline.params()),
+               ModelError);
+  t += 0.1;
+  ranges = test::rangesAt(user, test::figureEight(t), rng, 0.02, 0.1);
+  const std::vector<double> still = scoresOf(wider, ranges);
+  const PipelineOutput& next = pipeline.process(t, ranges);
+  for (std::size_t i = 0; i < ranges.size(); ++i)
+    EXPECT_NEAR(next.ranges[i].reconstructed, still[i], 1e-9);
 }

@@ -141,6 +141,24 @@ struct AssembledPipeline
 /// `model` is such an error too. Throws ConfigError for an invalid configuration.
 AssembledPipeline assemblePipeline(Config config, ModelErrorPolicy policy);
 
+/// A model to swap into a running pipeline (NoveltyPipeline::replaceModel), loaded and
+/// checked like the one at start-up.
+struct ModelSwap
+{
+  Autoencoder model;
+  PipelineParams params;                ///< the parameters with this model (see prepareModelSwap)
+  std::vector<std::string> calibrated;  ///< the keys its sidecar set
+};
+
+/// Loads `model_path` (its sidecar's format, the OpenCV forward pass, the anchors of
+/// `user_config`) and the parameters that go with it: `in_force` (the running ones, with
+/// what reconfigure changed) except every calibrated key that `user_config` (the user's
+/// configuration, before any sidecar) does not set, which takes the new sidecar's value,
+/// or the user configuration's (default) when that sidecar does not calibrate it: the same
+/// rule as at start-up (applyModelCalibration), so that nothing of the old model's
+/// calibration stays. Throws ModelError or ConfigError naming the file; changes nothing.
+ModelSwap prepareModelSwap(const Config& user_config, const PipelineParams& in_force, const std::string& model_path);
+
 /// assemblePipeline(config, kRefuse).pipeline.
 NoveltyPipeline makePipeline(Config config);
 }  // namespace uwb_novelty_ekf

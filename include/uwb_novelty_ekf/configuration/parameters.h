@@ -136,6 +136,7 @@ enum ReconfigureLevel : int
   kLevelStatic = 4,
   kLevelProcess = 8,
   kLevelGate = 16,
+  kLevelModel = 32,  ///< `model` (the ROS layer's live swap; not a scalar parameter)
 };
 
 /// One scalar (real-valued) parameter of PipelineParams: its configuration key, its

@@ -25,6 +25,9 @@ public:
   NoveltyScorer(std::optional<Autoencoder> model, const AnchorSet& anchors);
 
   bool hasModel() const { return model_.has_value(); }
+  /// A new model from the next score() on; the smoothed scores (the old model's) restart.
+  /// Throws ModelError, keeping the running model, when its anchors differ from `anchors`.
+  void replaceModel(Autoencoder model, const AnchorSet& anchors);
 
   /// Runs the autoencoder and fills reconstructed, score and effective_score of each valid
   /// range (`range_of_anchor` into `outcomes`). An anchor without a valid range in this

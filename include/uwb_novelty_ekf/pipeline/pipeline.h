@@ -44,6 +44,11 @@ public:
   /// on error nothing changes). The filter state is kept.
   void setParams(const PipelineParams& params);
   const PipelineParams& params() const { return params_; }
+  /// Swaps the autoencoder and the parameters that come with it (its sidecar's site
+  /// calibration) from the next message on; the filter's state is kept (a new model
+  /// changes the scores, not where the robot is). Throws ModelError (other anchors) or
+  /// ConfigError (invalid parameters) with nothing changed.
+  void replaceModel(Autoencoder model, const PipelineParams& params);
 
   /// Processes one ranging epoch. `odom`: the robot's odometry for it (nullopt: none, or
   /// none recent enough; non-finite values, coordinates beyond 1e6 m or a stamp more than

@@ -18,6 +18,7 @@
 #include <nav_msgs/Odometry.h>
 #include <ros/ros.h>
 #include <sensor_msgs/Range.h>
+#include <std_srvs/Trigger.h>
 #include <tf2_ros/buffer.h>
 #include <tf2_ros/transform_listener.h>
 
@@ -45,6 +46,12 @@ namespace uwb_novelty_ekf
 /// odom_max_age) for the odometry that covers its stamp and is processed in stamp order
 /// with the odometry interpolated there, as replay_bag does from a bag, so that both give
 /// the same estimates.
+///
+/// A new model is swapped in live by the `~reload_model` service (std_srvs/Trigger; it
+/// reads `~model`) or a reconfigure of `model`: loaded and checked outside the lock (the
+/// ranges keep flowing), then swapped between two messages with its sidecar's calibration
+/// (prepareModelSwap), the filter's state kept; on any failure the running model stays and
+/// the reason is the answer (and an ERROR).
 class NoveltyEkfRos
 {
 public:
@@ -65,6 +72,12 @@ private:
   void onOdometry(const nav_msgs::Odometry::ConstPtr& msg);  // motion_model odometry
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
+  bool onReloadModel(std_srvs::Trigger::Request& request, std_srvs::Trigger::Response& response);
+  /// Loads, checks and swaps in the model at `path` (resolveModelPath's rules); "" when it
+  /// is in force, else why not (the running model kept). Under reconfigure_mutex_.
+  std::string swapModel(const std::string& path);
+  /// The values in force as the reconfigure server shows them (the parameters, the model).
+  NoveltyEkfConfig reconfigureInForce() const;
   void onSilenceTimer();
   /// One message, in stamp order (RangeStream), through the pipeline; its outputs published.
   void processRanges(const std_msgs::Header& header, const std::vector<RangeInput>& ranges);
@@ -76,11 +89,13 @@ private:
 
   ros::NodeHandle nh_, pnh_;
   Config config_;
+  Config user_config_;       // as read, before any model's calibration: a new model's starts from it
   std::string model_error_;  // why the configured model is not in use ("" = fine)
   std::unique_ptr<NoveltyPipeline> pipeline_;
   mutable std::mutex mutex_;  // pipeline, statistics, reconfiguration
 
   ros::Subscriber ranges_sub_, initial_pose_sub_, odom_sub_;
+  ros::ServiceServer reload_service_;
   tf2_ros::Buffer tf_buffer_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
   std::unique_ptr<RobotFrames> robot_frames_;      // odometry and the tag's offset from the robot

@@ -373,6 +373,29 @@ AssembledPipeline assemblePipeline(Config config, ModelErrorPolicy policy)
   return {std::move(pipeline), std::move(config), std::move(calibrated), std::move(model_error)};
 }
 
+ModelSwap prepareModelSwap(const Config& user_config, const PipelineParams& in_force, const std::string& model_path)
+{
+  Config with_model = user_config;
+  with_model.model = model_path;
+  std::optional<Autoencoder> model = loadConfiguredModel(with_model);
+  if (!model)
+    throw ModelError("no model given (an empty path)");
+  std::vector<std::string> calibrated = applyModelCalibration(with_model, model->metadata());
+  PipelineParams params = in_force;
+  for (const std::string& key : calibratedKeys())
+    if (!user_config.explicit_keys.count(key))
+    {
+      const ScalarParameter* p = findScalarParameter(key);
+      p->field(params) = p->field(with_model.params);
+    }
+  if (!user_config.explicit_keys.count("anchor_bias"))
+    params.anchor_bias = with_model.params.anchor_bias;
+  if (!user_config.explicit_keys.count("anchor_scale"))
+    params.anchor_scale = with_model.params.anchor_scale;
+  params.validate();
+  return {std::move(*model), params, std::move(calibrated)};
+}
+
 NoveltyPipeline makePipeline(Config config)
 {
   return std::move(assemblePipeline(std::move(config), ModelErrorPolicy::kRefuse).pipeline);

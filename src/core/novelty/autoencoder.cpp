@@ -172,6 +172,8 @@ Autoencoder Autoencoder::load(const std::string& onnx_path, const std::string& s
   if (static_cast<int>(ae.output_.total()) != n)
     throw ModelError(onnx_path + ": the network outputs " + std::to_string(ae.output_.total()) +
                      " values but the sidecar lists " + std::to_string(n) + " anchors");
+  if (!cv::checkRange(ae.output_))
+    throw ModelError(onnx_path + ": the network's output for a mid-range input is not finite (corrupt weights?)");
   return ae;
 }
 

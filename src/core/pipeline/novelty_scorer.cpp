@@ -20,6 +20,13 @@ NoveltyScorer::NoveltyScorer(std::optional<Autoencoder> model, const AnchorSet& 
     model_->checkAnchors(anchors.ids());
 }
 
+void NoveltyScorer::replaceModel(Autoencoder model, const AnchorSet& anchors)
+{
+  model.checkAnchors(anchors.ids());
+  model_ = std::move(model);
+  smoothed_.assign(smoothed_.size(), RunningMean{});
+}
+
 void NoveltyScorer::run(const AnchorSet& anchors, const PipelineParams& params,
                         const std::vector<int>& range_of_anchor, std::vector<RangeOutcome>& outcomes, double stamp,
                         const Eigen::Vector2d& tag)

@@ -47,6 +47,14 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
     min_anchor_height_ = std::min(min_anchor_height_, std::abs(anchors_[a].position.z() - params_.ekf.tag_height));
 }
 
+void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& params)
+{
+  model.checkAnchors(anchors_.ids());
+  params.validateFor(anchors_.size());  // the mode's need of a model is met by this one
+  scorer_.replaceModel(std::move(model), anchors_);
+  setParams(params);
+}
+
 void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
 {
   base_.setTagOffset(tag_offset);  // validates
