@@ -69,6 +69,7 @@ add_library(uwb_novelty_ekf_core
   src/core/pipeline/range_weighting.cpp
   src/core/pipeline/running_mean.cpp
   src/core/pipeline/statistics.cpp
+  src/core/pipeline/drift_monitor.cpp
 )
 if(YAML_CPP_INCLUDE_DIR)
   target_include_directories(uwb_novelty_ekf_core SYSTEM PUBLIC ${YAML_CPP_INCLUDE_DIR})
@@ -107,7 +108,7 @@ add_executable(replay_bag src/tools/replay_bag.cpp)
 target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES} Boost::program_options)
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
-catkin_install_python(PROGRAMS scripts/driver_adapter scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/simulate scripts/train_autoencoder
+catkin_install_python(PROGRAMS scripts/driver_adapter scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/recalibrate scripts/simulate scripts/train_autoencoder
   DESTINATION ${CATKIN_PACKAGE_BIN_DESTINATION})
 
 install(TARGETS uwb_novelty_ekf_core uwb_novelty_ekf_ros uwb_novelty_ekf_nodelet novelty_ekf_node score_ranges replay_bag
@@ -139,7 +140,7 @@ if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
-    test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream)
+    test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream test_drift_monitor)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)
@@ -158,7 +159,7 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
-  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node driver_adapter fault_suite live_input model_errors model_swap odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
+  foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node driver_adapter drift_diagnostics fault_suite live_input model_errors model_swap odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
       output_rates)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()

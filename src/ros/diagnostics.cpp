@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 namespace uwb_novelty_ekf
@@ -165,6 +166,37 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   stat.add("covariance scale (recent mean NIS, covariance_scaling)", covariance_scale_);
   addCallbackTimes(stat);
   addCounters(stat, c);
+  addDriftSummary(stat);
+}
+
+void NodeDiagnostics::addDriftSummary(diagnostic_updater::DiagnosticStatusWrapper& stat) const
+{
+  std::string drifting;
+  for (std::size_t a = 0; a < pipeline_.anchorDrift().size(); ++a)
+    if (pipeline_.anchorDrift()[a].drifting)
+      drifting += (drifting.empty() ? "" : ", ") + config_.anchors[a].id;
+  stat.add("anchors drifting (drift monitor)", drifting.empty() ? "none" : drifting);
+  if (!drifting.empty())
+    stat.mergeSummary(DiagnosticStatus::WARN, "ranges off the calibration (drift): " + drifting);
+}
+
+void NodeDiagnostics::addDrift(const AnchorDrift& d, const std::string& id, double window,
+                               diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  if (d.drifting)
+  {
+    char text[320];
+    std::snprintf(text, sizeof(text),
+                  "%s: ranges %+.2f m off the calibration (mean innovation over %.0f s, limit %.2f m) since %.1f: "
+                  "moved, re-mounted, an obstacle in front of it, or its antenna delay changed; recalibrate "
+                  "(doc/on-a-robot.md)", id.c_str(), d.mean_innovation, window, d.limit, d.since);
+    stat.mergeSummary(DiagnosticStatus::WARN, text);
+  }
+  stat.add("drift: mean innovation (m, over drift_window)", d.judged ? d.mean_innovation : std::nan(""));
+  stat.add("drift: mean NIS (over drift_window)", d.judged ? d.mean_nis : std::nan(""));
+  stat.add("drift: limit (m)", d.limit);
+  stat.add("drift: drifting", d.drifting);
+  stat.add("drift: alarms", d.alarms);
 }
 
 void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat)
@@ -193,6 +225,7 @@ void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::Diagn
   stat.add("variance raised by the consistency check (innovations larger than the variances say)", s.inconsistent);
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
+  addDrift(pipeline_.anchorDrift()[anchor], config_.anchors[anchor].id, pipeline_.params().drift_window, stat);
   before = s;
   // The updater runs the anchor tasks in order, after the filter's: the report period
   // ends with the last anchor.

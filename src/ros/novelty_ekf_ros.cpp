@@ -367,9 +367,16 @@ std::string NoveltyEkfRos::swapModel(const std::string& path)
   {
     const ros::WallTime start = ros::WallTime::now();
     ModelSwap swap = prepareModelSwap(user_config_, in_force, path);  // the slow part, outside the lock
+    // Re-surveyed positions (recalibrate) come with the model, from ~anchors; with
+    // anchors_from_tf the positions stay tf's of the start.
+    std::optional<AnchorSet> anchors;
+    if (!config_.node.anchors_from_tf)
+      anchors = AnchorSet(readAnchorParameter(pnh_));
     std::lock_guard<std::mutex> lock(mutex_);
-    pipeline_->replaceModel(std::move(swap.model), swap.params);
+    pipeline_->replaceModel(std::move(swap.model), swap.params, anchors);
     config_.model = path;
+    if (anchors)
+      user_config_.anchors = config_.anchors = anchors->anchors();
     model_error_.clear();
     std::string applied;
     for (const std::string& key : swap.calibrated)

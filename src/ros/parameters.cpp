@@ -129,6 +129,17 @@ Config readParameters(const ros::NodeHandle& private_nh, XmlRpc::XmlRpcValue* us
   return parseConfig(config, "parameters of " + ns, "/");
 }
 
+std::vector<Anchor> readAnchorParameter(const ros::NodeHandle& private_nh)
+{
+  XmlRpc::XmlRpcValue anchors;
+  if (!private_nh.getParam("anchors", anchors))
+    throw ConfigError(private_nh.resolveName("anchors") + ": not set");
+  YAML::Node config(YAML::NodeType::Map);
+  config["anchors"] = toNode(anchors);
+  config["mode"] = "static";  // only the anchors are read here
+  return parseConfig(config, "parameter " + private_nh.resolveName("anchors"), "/").anchors;
+}
+
 void recordUserSettings(const ros::NodeHandle& private_nh, const XmlRpc::XmlRpcValue& user_settings)
 {
   private_nh.deleteParam(kUserSettings);

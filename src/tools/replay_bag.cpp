@@ -203,6 +203,32 @@ void writeNovelty(std::FILE* out, double stamp, const PipelineOutput& o)
                  r.innovation, r.down_weighted ? 1 : 0, r.effective_score);
 }
 
+// The drift monitor's verdict, one line (the evaluation reads it: "drift: none" or each
+// anchor that drifted, with its first alarm, the alarms and the largest mean innovation).
+void printDrift(const NoveltyPipeline& pipeline)
+{
+  if (!(pipeline.params().drift_threshold > 0.0))
+    return;
+  std::string drifted, largest;
+  for (std::size_t a = 0; a < pipeline.anchorDrift().size(); ++a)
+  {
+    const AnchorDrift& d = pipeline.anchorDrift()[a];
+    char text[160];
+    if (d.alarms > 0)
+    {
+      std::snprintf(text, sizeof(text), " %s=%.3f/%llu/%+.3f", pipeline.anchors()[a].id.c_str(), d.first_alarm,
+                    static_cast<unsigned long long>(d.alarms), d.largest);
+      drifted += text;
+    }
+    std::snprintf(text, sizeof(text), " %s=%+.3f", pipeline.anchors()[a].id.c_str(), d.largest);
+    largest += text;
+  }
+  std::fprintf(stderr, "replay_bag: drift (first alarm stamp/alarms/largest mean innovation m, limit %.3f m):%s\n",
+               pipeline.anchorDrift().empty() ? 0.0 : pipeline.anchorDrift()[0].limit,
+               drifted.empty() ? " none" : drifted.c_str());
+  std::fprintf(stderr, "replay_bag: drift monitor, largest mean innovation per anchor (m):%s\n", largest.c_str());
+}
+
 void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double span, double wall)
 {
   const PipelineCounters& c = pipeline.counters();
@@ -227,6 +253,7 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
       inconsistent += " " + pipeline.anchors()[a].id + "=" + std::to_string(n);
   if (!inconsistent.empty())
     std::fprintf(stderr, "replay_bag: variances raised by the consistency check:%s\n", inconsistent.c_str());
+  printDrift(pipeline);
 }
 // One message through the filter (or the least-squares baseline), its rows written.
 void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, const std::vector<RangeInput>& ranges,

@@ -93,3 +93,16 @@ def automatic_hold(messages, anchor_ids, factor=1.5):
     if not medians:
         raise ValueError("no anchor of %s has two ranges in the bags" % list(anchor_ids))
     return float(factor * max(medians))
+
+
+def slice_bag(source, target, start, end):
+    """Writes the messages of `source` recorded at bag times [start, end) (s since its
+    first message) to `target`: a time block of a run, e.g. the part after a site change."""
+    import rosbag
+
+    with rosbag.Bag(source) as bag, rosbag.Bag(target, "w") as out:
+        t0 = bag.get_start_time()
+        for topic, msg, t in bag.read_messages():
+            if start <= t.to_sec() - t0 < end:
+                out.write(topic, msg, t)
+    return target

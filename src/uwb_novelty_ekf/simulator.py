@@ -33,6 +33,12 @@ Range model (per tag-anchor pair and ranging epoch), each term with its physical
 * Gross outliers (rate outlier_rate): a wrong first-path detection adds U(outlier_range)
   (APS011).
 
+* Site changes after the calibration (a scenario's `anchor_changes`: the drift
+  monitor's test): from time `at` on, an anchor's antenna sits `move` [dx, dy, dz] m from
+  its configured position (re-mounted, knocked) and/or its ranges are `offset` m longer
+  (a changed antenna delay: a new cable, a firmware update, temperature). The site's
+  configuration keeps the position it was calibrated with.
+
 Nothing here knows about the filter: the error comes from geometry and materials only.
 """
 import math
@@ -336,6 +342,7 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
     model = RangeModel(lab, scenario["obstacles"], rng)
     anchors = [a for a in lab["anchors"] if anchor_ids is None or a["id"] in anchor_ids]
     all_anchors = lab["anchors"]
+    changes = _anchor_changes(scenario, all_anchors)
     epochs = []
     times = np.arange(0.0, gt[-1, 0], 1.0 / m["rate"])
     iterator = times
@@ -349,11 +356,27 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
         # Every anchor is drawn even when left out of this layout, so that the 4-, 5- and
         # 6-anchor bags of a scenario share the same noise on the anchors they share.
         for a in all_anchors:
-            r = model.measure(tag, np.array(a["position"], float), a.get("bias", 0.0), t, a.get("scale", 0.0))
+            move, offset = changes.get(a["id"], (None, None))
+            changed = move is not None and t >= move[0]
+            position = np.array(a["position"], float) + (move[1] if changed else 0.0)
+            bias = a.get("bias", 0.0) + (offset if changed else 0.0)
+            r = model.measure(tag, position, bias, t, a.get("scale", 0.0))
             if r is not None and a in anchors:
                 ranges.append((a["id"], r))
         epochs.append((float(t), ranges))
     return gt, epochs
+
+
+def _anchor_changes(scenario, anchors):
+    """{anchor id: ((at, move [3]), offset)} from the scenario's `anchor_changes`."""
+    known = {a["id"] for a in anchors}
+    out = {}
+    for c in scenario.get("anchor_changes", []):
+        if c["anchor"] not in known:
+            raise ValueError("anchor_changes: unknown anchor %r (the site has %s)" % (c["anchor"], sorted(known)))
+        move = np.array(c.get("move", [0.0, 0.0, 0.0]), float)
+        out[c["anchor"]] = ((float(c["at"]), move), float(c.get("offset", 0.0)))
+    return out
 
 
 # --------------------------------------------------------------------------- odometry

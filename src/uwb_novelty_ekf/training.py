@@ -86,9 +86,11 @@ def corrupt(xb, spans, max_error, fraction, gen):
 
 
 def _train(x_train, x_val, e1, e2, batch, lr, epochs, seed, progress=None, spans=None, corruption=0.0,
-           corruption_fraction=0.5):
+           corruption_fraction=0.5, model=None):
+    """Trains a new network, or `model` further (fine-tuning); returns it and the
+    (training, validation) MSE per epoch."""
     torch.manual_seed(seed)
-    model = NoveltyAutoencoder(x_train.shape[1], e1=e1, e2=e2, d1=e1)
+    model = NoveltyAutoencoder(x_train.shape[1], e1=e1, e2=e2, d1=e1) if model is None else model
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     loss_fn = torch.nn.MSELoss()
     gen = torch.Generator().manual_seed(seed)

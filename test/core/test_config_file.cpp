@@ -621,6 +621,16 @@ TEST(ModelSwap, TheNewModelAndItsCalibrationFromTheNextMessageWithTheFilterKept)
   EXPECT_GT(differs, 1e-3) << "the two models must reconstruct differently for the check to mean anything";
   EXPECT_LT((pipeline.state().head<2>() - test::figureEight(t)).norm(), 0.1);
 
+  // Re-surveyed anchors come with a swap (the same ids); other ids are refused, nothing changed.
+  std::vector<Anchor> moved = user.anchors;
+  moved[3].position.x() += 0.5;
+  pipeline.replaceModel(Autoencoder::load(wider), pipeline.params(), AnchorSet(moved));
+  EXPECT_DOUBLE_EQ(pipeline.anchors()[3].position.x(), user.anchors[3].position.x() + 0.5);
+  std::vector<Anchor> renamed = moved;
+  renamed[3].id = "A9";
+  EXPECT_THROW(pipeline.replaceModel(Autoencoder::load(wider), pipeline.params(), AnchorSet(renamed)), ConfigError);
+  EXPECT_EQ(pipeline.anchors()[3].id, "A3");
+
   // Back to the model without a calibration: nothing of the other's stays.
   const ModelSwap back = prepareModelSwap(user, pipeline.params(), onnx);
   EXPECT_TRUE(back.calibrated.empty());

@@ -201,7 +201,7 @@ TEST(PipelineStatistics, CountsPerCauseAndPerAnchor)
   out[0].score = 0.2;
   out[2].rejection = RangeRejection::kGated;  // updated, but gated
   out[2].score = 0.4;
-  s.record(7.0, out, intake.anchorOfRange());
+  s.record(7.0, out, intake.anchorOfRange(), PipelineParams{});
   EXPECT_EQ(s.anchors()[0].used, 1u);
   EXPECT_DOUBLE_EQ(s.anchors()[0].last_stamp, 7.0);
   EXPECT_EQ(s.anchors()[2].rejected[static_cast<std::size_t>(RangeRejection::kNonFinite)], 1u);

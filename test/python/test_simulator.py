@@ -251,3 +251,26 @@ def test_a_bag_with_odometry_gives_replay_bag_the_robots_heading(tmp_path):
     true_yaw = np.interp(est["stamp"][known] - simulator.BAG_START, gt[:, 0], np.unwrap(gt[:, 3]))
     error = np.degrees(np.abs(np.angle(np.exp(1j * (est["yaw"][known] - true_yaw)))))
     assert np.median(error) < 5.0 and np.max(error) < 20.0, (np.median(error), np.max(error))
+
+
+def test_anchor_changes_offset_and_move_one_anchor_from_their_time_on():
+    from uwb_novelty_ekf import simulator
+
+    path = os.path.join(REPO, "cfg", "scenarios", "drift", "d0_unchanged.yaml")
+
+    def a3(changes):
+        s = simulator.load_scenario(path)
+        s["trajectory"]["duration"] = 20.0
+        s["anchor_changes"] = changes
+        _, epochs = simulator.simulate(s)
+        return {t: dict(r)["A3"] for t, r in epochs if "A3" in dict(r)}
+
+    base = a3([])
+    offset = a3([{"anchor": "A3", "at": 10.0, "offset": 0.4}])
+    assert all(offset[t] == base[t] for t in base if t < 10.0 and t in offset)
+    shifted = [offset[t] - base[t] for t in base if t >= 10.0 and t in offset]
+    assert len(shifted) > 50 and np.allclose(shifted, 0.4, atol=1e-9)
+    moved = a3([{"anchor": "A3", "at": 10.0, "move": [0.0, 0.0, 1.0]}])  # 1 m higher: every range longer
+    assert all(moved[t] > base[t] for t in base if t >= 10.0 and t in moved)
+    with pytest.raises(ValueError, match="unknown anchor"):
+        a3([{"anchor": "A9", "at": 1.0, "offset": 0.1}])

@@ -21,6 +21,7 @@ import rostest
 import yaml
 from nav_msgs.msg import Odometry
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from rostest_support import Recorder, Site, wait_for_subscriber
 from uwb_novelty_ekf.msg import NoveltyScores, UwbRanges
@@ -66,14 +67,20 @@ class ModelSwap(unittest.TestCase, Recorder):
         self.folder = tempfile.mkdtemp()
         self.model = rospy.get_param("~model")
         self.site = Site(rospy.get_param("~config"), self.model)
-        self.novelty, self.odom, self.sent = [], [], {}
+        self.novelty, self.odom, self.sent, self.a3_marker = [], [], {}, []
         rospy.Subscriber("/swap/uwb/novelty", NoveltyScores, lambda m: self.store(self.novelty, m))
         rospy.Subscriber("/swap/uwb/odometry", Odometry, lambda m: self.store(self.odom, m))
+        rospy.Subscriber("/swap/uwb/novelty_markers", MarkerArray, self.on_markers)
         self.pub = rospy.Publisher("/swap/uwb/ranges", UwbRanges, queue_size=1000)
         wait_for_subscriber(self, self.pub)
         rospy.wait_for_service(NS + "/reload_model", 20.0)
         self.reload = rospy.ServiceProxy(NS + "/reload_model", Trigger)
         self.streaming = True
+
+    def on_markers(self, msg):
+        for m in msg.markers:
+            if m.ns == "anchors" and m.id == 3 and m.action == m.ADD:
+                self.store(self.a3_marker, (rospy.Time.now(), m.pose.position.x))
 
     def stream(self):
         rng = np.random.default_rng(4)
@@ -99,6 +106,11 @@ class ModelSwap(unittest.TestCase, Recorder):
         streamer = threading.Thread(target=self.stream)
         streamer.start()
         rospy.sleep(2.0)
+        # A re-surveyed A3 (recalibrate's new position) comes with the swap, from ~anchors.
+        anchors = rospy.get_param(NS + "/anchors")
+        x3 = anchors[3]["position"][0]
+        anchors[3]["position"][0] = x3 + 0.5
+        rospy.set_param(NS + "/anchors", anchors)
         asked, answered, ok = self.swap(variant)
         rospy.sleep(1.0)
         other = self.swap(rospy.get_param("~other_anchors_model"))[2]
@@ -156,6 +168,11 @@ class ModelSwap(unittest.TestCase, Recorder):
         self.assertTrue(back_asked - in_flight <= switches[1][0] <= back_answered)
         self.assertEqual(phases[0], "old")
         self.assertGreater(phases.count("new"), 2.0 * RATE)
+        with self.lock:
+            marker = list(self.a3_marker)
+        self.assertTrue(any(abs(x - x3) < 1e-6 for t, x in marker if t < asked), "A3's marker before the swap")
+        self.assertTrue(any(abs(x - x3 - 0.5) < 1e-6 for t, x in marker if answered < t < back_asked),
+                        "A3's re-surveyed position not in force after the swap")
 
 
 if __name__ == "__main__":

@@ -82,6 +82,19 @@ struct PipelineParams
   /// against an NLoS episode of tens of seconds. Restarted at every (re)initialisation and
   /// clock jump; below 1 disables the check.
   double consistency_window = 20.0;
+  /// s: the time constant of each anchor's long-window mean innovation (and NIS), which the
+  /// drift monitor reads (DriftMonitor; diagnostics and replay_bag's summary only, the
+  /// filter is untouched). Long against the noise and against most NLoS episodes (a person,
+  /// a door), short enough to notice a moved anchor or a changed antenna delay within a
+  /// minute (measured in the lab: 20-50 s for 0.4-0.5 m). An anchor is judged once the
+  /// window holds half of this time of its ranges.
+  double drift_window = 60.0;
+  /// The drift monitor warns about an anchor whose mean innovation over drift_window is
+  /// larger than this many standard deviations of the calibrated nominal range noise
+  /// (sqrt of variance_min in the novelty modes, of static_variance in static mode): a
+  /// threshold in the site's own units. 3: on the nominal runs of the lab, the 60 m site,
+  /// LIAS and the Labyrinth no anchor exceeded 1.5 (doc/on-a-robot.md); 0 disables.
+  double drift_threshold = 3.0;
   /// m, per anchor in the anchors' order (empty: none): each anchor's constant range
   /// offset (antenna-delay residual), removed from its ranges in every mode; the mode's
   /// own bias (static_bias, or the novelty bias) comes on top. Calibrated by the trainer.

@@ -45,10 +45,13 @@ public:
   void setParams(const PipelineParams& params);
   const PipelineParams& params() const { return params_; }
   /// Swaps the autoencoder and the parameters that come with it (its sidecar's site
-  /// calibration) from the next message on; the filter's state is kept (a new model
-  /// changes the scores, not where the robot is). Throws ModelError (other anchors) or
-  /// ConfigError (invalid parameters) with nothing changed.
-  void replaceModel(Autoencoder model, const PipelineParams& params);
+  /// calibration) from the next message on, and with `anchors` the anchors' positions
+  /// (recalibrate re-surveys a moved one; the same ids in the same order); the filter's
+  /// state is kept (a new model changes the scores, not where the robot is). Throws
+  /// ModelError (the model's anchors differ) or ConfigError (invalid parameters, other
+  /// anchor ids) with nothing changed.
+  void replaceModel(Autoencoder model, const PipelineParams& params,
+                    const std::optional<AnchorSet>& anchors = std::nullopt);
 
   /// Processes one ranging epoch. `odom`: the robot's odometry for it (nullopt: none, or
   /// none recent enough; non-finite values, coordinates beyond 1e6 m or a stamp more than
@@ -82,6 +85,8 @@ public:
   const AnchorSet& anchors() const { return anchors_; }
   const PipelineCounters& counters() const { return statistics_.counters(); }
   const std::vector<AnchorStatistics>& anchorStatistics() const { return statistics_.anchors(); }
+  /// Per anchor: its ranges against the calibration over the last drift_window (DriftMonitor).
+  const std::vector<AnchorDrift>& anchorDrift() const { return statistics_.drift(); }
   /// Current estimate (as of the last processed message); the covariance as reported
   /// (times covariance_scale, see PipelineParams::covariance_scaling).
   /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts.

@@ -104,6 +104,21 @@ struct PipelineOutput
   BaseEstimate base;
 };
 
+/// What the drift monitor (DriftMonitor) says about one anchor: its ranges against the
+/// calibration over the last drift_window.
+struct AnchorDrift
+{
+  bool judged = false;           ///< the window holds drift_window / 2 of this anchor's ranges
+  double mean_innovation = 0.0;  ///< m, over the window: the range minus what the calibration predicts
+  double mean_nis = 0.0;         ///< over the window (each NIS clipped at kNisClip); about 1 when the ranges fit
+  double limit = 0.0;            ///< m, drift_threshold x the nominal range sigma
+  bool drifting = false;         ///< |mean_innovation| > limit
+  double since = 0.0;            ///< stamp at which the current drift began
+  double first_alarm = 0.0;      ///< stamp at which it first began to drift (with alarms > 0)
+  double largest = 0.0;          ///< m, the judged mean innovation of the largest magnitude so far
+  std::uint64_t alarms = 0;      ///< times this anchor began to drift
+};
+
 struct AnchorStatistics
 {
   std::uint64_t received = 0;  ///< ranges naming this anchor, valid or not

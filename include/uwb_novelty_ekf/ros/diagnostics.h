@@ -59,6 +59,11 @@ public:
   void reportFilter(diagnostic_updater::DiagnosticStatusWrapper& stat, const std::string& model_error,
                     const FrameStatus& frames, const StreamStatus& stream);
   void reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// The anchors the drift monitor says drift (the filter's status: WARN naming them).
+  void addDriftSummary(diagnostic_updater::DiagnosticStatusWrapper& stat) const;
+  /// The drift monitor's verdict on one anchor: WARN naming it and the size of the change.
+  static void addDrift(const AnchorDrift& drift, const std::string& id, double window,
+                       diagnostic_updater::DiagnosticStatusWrapper& stat);
 
 private:
   void addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapper& stat);

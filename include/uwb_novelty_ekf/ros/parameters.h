@@ -29,6 +29,9 @@ constexpr char kUserSettings[] = "user_settings";
 /// and a model that now loads apply. `user_settings` (optional): the user's settings read,
 /// for recordUserSettings(). Throws ConfigError naming the parameter.
 Config readParameters(const ros::NodeHandle& private_nh, XmlRpc::XmlRpcValue* user_settings = nullptr);
+/// The anchors as `~anchors` has them now (validated as the configuration's; a live model
+/// swap takes re-surveyed positions from there). Throws ConfigError naming the parameter.
+std::vector<Anchor> readAnchorParameter(const ros::NodeHandle& private_nh);
 /// Records the user's settings of this start (readParameters) under kUserSettings.
 void recordUserSettings(const ros::NodeHandle& private_nh, const XmlRpc::XmlRpcValue& user_settings);
 

@@ -47,12 +47,17 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
     min_anchor_height_ = std::min(min_anchor_height_, std::abs(anchors_[a].position.z() - params_.ekf.tag_height));
 }
 
-void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& params)
+void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& params,
+                                   const std::optional<AnchorSet>& anchors)
 {
   model.checkAnchors(anchors_.ids());
   params.validateFor(anchors_.size());  // the mode's need of a model is met by this one
+  if (anchors && anchors->ids() != anchors_.ids())
+    throw ConfigError("anchors: a live swap keeps the anchors' ids and order (restart for other anchors)");
   scorer_.replaceModel(std::move(model), anchors_);
-  setParams(params);
+  if (anchors)
+    anchors_ = *anchors;
+  setParams(params);  // min_anchor_height_ from the anchors in force
 }
 
 void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
@@ -201,7 +206,7 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
   else
     out_.outcome = MessageOutcome::kAwaitingInitialisation;
   intake_.accept(stamp);
-  statistics_.record(stamp, out_.ranges, intake_.anchorOfRange());
+  statistics_.record(stamp, out_.ranges, intake_.anchorOfRange(), params_);
 }
 
 const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::optional<OdometryPose>& odom_in) noexcept

@@ -6,7 +6,7 @@
 
 namespace uwb_novelty_ekf
 {
-PipelineStatistics::PipelineStatistics(std::size_t anchor_count) : anchors_(anchor_count)
+PipelineStatistics::PipelineStatistics(std::size_t anchor_count) : anchors_(anchor_count), drift_(anchor_count)
 {
 }
 
@@ -25,7 +25,7 @@ void PipelineStatistics::countRejectedMessage(const AnchorSet& anchors, const st
 }
 
 void PipelineStatistics::record(double stamp, const std::vector<RangeOutcome>& ranges,
-                                const std::vector<std::size_t>& anchor_of_range)
+                                const std::vector<std::size_t>& anchor_of_range, const PipelineParams& params)
 {
   for (std::size_t i = 0; i < ranges.size(); ++i)
   {
@@ -48,6 +48,7 @@ void PipelineStatistics::record(double stamp, const std::vector<RangeOutcome>& r
       s.has_range = true;
       s.last_stamp = stamp;
       s.last_score = r.score;
+      drift_.record(anchor_of_range[i], stamp, r.innovation, r.nis, params);
       if (std::isfinite(r.score))
       {
         s.score_sum += r.score;
