@@ -284,6 +284,9 @@ void NoveltyEkfRos::onInitialPose(const geometry_msgs::PoseWithCovarianceStamped
 void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t level)
 {
   // The server holds reconfigure_mutex_ here, which swapModel needs; mutex_ it takes itself.
+  // A request that changes the model applies the model with its calibration and nothing
+  // else: its other values are the old calibration's, which would undo the new one.
+  bool swapped = false;
   if ((level & kLevelModel) && cfg.model != config_.model)
   {
     std::string why;
@@ -295,7 +298,8 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t level)
     {
       why = e.what();
     }
-    if (!why.empty())
+    swapped = why.empty();
+    if (!swapped)
       ROS_ERROR("uwb_novelty_ekf: model change refused, still running %s: %s", config_.model.c_str(), why.c_str());
   }
   std::lock_guard<std::mutex> lock(mutex_);
@@ -303,7 +307,8 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t level)
   {
     // The server clamps nothing (the .cfg has no ranges): out-of-range values reach the
     // core's validation, which refuses the whole request with a message.
-    pipeline_->setParams(fromReconfigure(cfg, pipeline_->params()));
+    if (!swapped)
+      pipeline_->setParams(fromReconfigure(cfg, pipeline_->params()));
   }
   catch (const ConfigError& e)
   {

@@ -32,12 +32,14 @@ MATCH = 1e-5  # m: the reconstruction of one model, as score_ranges gives it (fl
 
 
 def variant_of(model, folder):
-    """The same network with a wider normalisation: other reconstructions of the same ranges."""
+    """The same network with a wider normalisation (other reconstructions of the same ranges)
+    and twice the calibrated variance_min."""
     onnx = os.path.join(folder, "variant.onnx")
     shutil.copy(model, onnx)
     sidecar = yaml.safe_load(open(model.replace(".onnx", ".yaml")))
     sidecar["normalization"]["range_min"] = [v - 0.5 for v in sidecar["normalization"]["range_min"]]
     sidecar["normalization"]["range_max"] = [v + 0.5 for v in sidecar["normalization"]["range_max"]]
+    sidecar["calibration"]["variance_min"] *= 2.0
     yaml.safe_dump(sidecar, open(os.path.join(folder, "variant.yaml"), "w"))
     return onnx
 
@@ -117,6 +119,7 @@ class ModelSwap(unittest.TestCase, Recorder):
         corrupt = self.swap(corrupt_of(self.model, self.folder))[2]
         rospy.sleep(1.0)
         client = dynamic_reconfigure.client.Client(NS, timeout=10)
+        variant_variance = client.get_configuration(timeout=10)["variance_min"]
         missing = client.update_configuration({"model": "/nonexistent/model.onnx"})
         rospy.sleep(0.5)
         back_asked = rospy.Time.now()
@@ -134,6 +137,10 @@ class ModelSwap(unittest.TestCase, Recorder):
         self.assertIn("corrupt.onnx", corrupt.message)
         self.assertEqual(missing["model"], variant, "a missing model was taken")
         self.assertEqual(back["model"], self.model)
+        # Each model's calibration in force with it (the swap back by reconfigure too).
+        original_variance = yaml.safe_load(open(self.model.replace(".onnx", ".yaml")))["calibration"]["variance_min"]
+        self.assertAlmostEqual(variant_variance, 2.0 * original_variance, delta=1e-12)
+        self.assertAlmostEqual(back["variance_min"], original_variance, delta=1e-12)
         with self.lock:
             sent, novelty, odom = dict(self.sent), list(self.novelty), list(self.odom)
         scored = {n.header.stamp: n for n in novelty}
