@@ -31,6 +31,7 @@ private:
     bool started = false;
     double first = 0.0, last = 0.0;  // stamps
     double weight = 0.0, innovation = 0.0, nis = 0.0;  // exponentially weighted sums
+    double dt = -1.0, decay = 0.0;  // the last step's decay, reused while the rate holds
   };
   std::vector<Window> windows_;
   std::vector<AnchorDrift> drift_;

@@ -24,7 +24,15 @@ void DriftMonitor::record(std::size_t anchor, double stamp, double innovation, d
   }
   // Sums, not a running mean: divided by the sum of the weights, the mean is the plain
   // mean of the ranges so far while the window is still filling.
-  const double decay = std::exp(-(stamp - w.last) / params.drift_window);
+  // A steady rate repeats the step: its exp() is reused (the step equal to 1e-9 of the
+  // window; exp() was most of this function's cost).
+  const double dt = stamp - w.last;
+  if (std::abs(dt - w.dt) > 1e-9 * params.drift_window)
+  {
+    w.dt = dt;
+    w.decay = std::exp(-dt / params.drift_window);
+  }
+  const double decay = w.decay;
   w.weight = w.weight * decay + 1.0;
   w.innovation = w.innovation * decay + innovation;
   w.nis = w.nis * decay + std::min(nis, kNisClip);
