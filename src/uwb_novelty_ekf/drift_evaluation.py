@@ -22,7 +22,6 @@ import glob
 import json
 import os
 import re
-import subprocess
 import tempfile
 
 from . import bag_io, evaluation, recalibration
@@ -33,20 +32,6 @@ TEST = (135.0, 181.0)         # s: where the recalibration is judged
 RUNS = ("drift_unchanged", "drift_offset_a3", "drift_moved_a3", "drift_moved_a3_sideways")
 NOMINAL = ("scenario_1", "scenario_2", "scenario_3", "train_random")  # no obstacle, nothing changed
 TARGET_RATIO = 1.10           # RMSE after recalibration within 10 % of the pre-change figure
-
-
-def drift_line(bag, config, work):
-    """replay_bag's drift verdict: ({anchor: (first alarm stamp, alarms, largest)}, limit)."""
-    cmd = [evaluation.find_tool("replay_bag"), "--bag", bag, "--config", config, "--output",
-           os.path.join(work, os.path.basename(bag) + ".csv")]
-    err = subprocess.run(cmd, capture_output=True, text=True, check=True).stderr
-    line = next(l for l in err.splitlines() if l.startswith("replay_bag: drift ("))
-    limit = float(re.search(r"limit ([0-9.]+) m", line).group(1))
-    flagged = {m.group(1): (float(m.group(2)), int(m.group(3)), float(m.group(4)))
-               for m in re.finditer(r" (\S+?)=([-0-9.]+)/(\d+)/([-+0-9.]+)", line.split("):", 1)[1])}
-    largest_line = next(l for l in err.splitlines() if "largest mean innovation per anchor" in l)
-    largest = {m.group(1): float(m.group(2)) for m in re.finditer(r" (\S+?)=([-+0-9.]+)", largest_line.split(":", 2)[2])}
-    return flagged, limit, largest
 
 
 def rmse(bag, config, work):
@@ -61,7 +46,8 @@ def false_alarms(grid_dir, models_dir, work):
     rows = []
     for bag in sorted(glob.glob(os.path.join(grid_dir, "*_[456]anchors.bag"))):
         name, n = re.match(r"(.*)_(\d)anchors\.bag", os.path.basename(bag)).groups()
-        flagged, limit, _ = drift_line(bag, os.path.join(models_dir, "lab_%s_anchors_config.yaml" % n), work)
+        config = os.path.join(models_dir, "lab_%s_anchors_config.yaml" % n)
+        flagged, limit, _ = recalibration.drift_verdict(bag, config, work)
         rows.append({"scenario": name, "anchors": int(n), "flagged": sorted(flagged), "limit": limit,
                      "nominal": name.startswith(NOMINAL)})
     return rows
@@ -78,7 +64,7 @@ def run(drift_dir, grid_dir, models_dir, output_dir, log=print):
         before = rmse(unchanged_test, config, work)
         for name in RUNS:
             bag = os.path.join(drift_dir, "%s_%danchors.bag" % (name, n))
-            flagged, limit, largest = drift_line(bag, config, work)
+            flagged, limit, largest = recalibration.drift_verdict(bag, config, work)
             start = bag_io.read_range_messages(bag)[0][0]
             recent = bag_io.slice_bag(bag, os.path.join(work, "%s_%d_recent.bag" % (name, n)), *RECENT)
             test = bag_io.slice_bag(bag, os.path.join(work, "%s_%d_test.bag" % (name, n)), *TEST)

@@ -109,7 +109,6 @@ def _field_type(msg_class, path, key):
             raise AdapterError("%s: '%s' of %s is %s, not a message with fields"
                                % (key, ".".join(walked), msg_class._type, slot_type))
         current = _message_class(msg_class, slot_type)
-    return None
 
 
 def _full_name(slot_type):

@@ -121,16 +121,25 @@ def fine_tune(bags, cfg, model_path, sidecar, output, epochs, lr, seed, log):
     return intervals, record
 
 
+def drift_verdict(bag, config, work):
+    """replay_bag's drift lines for `bag` with `config`: ({anchor: (first alarm stamp,
+    alarms, largest mean innovation)} for the anchors that drifted, the limit (m),
+    {anchor: largest mean innovation})."""
+    cmd = [evaluation.find_tool("replay_bag"), "--bag", bag, "--config", config, "--output",
+           os.path.join(work, os.path.basename(bag) + ".csv")]
+    err = subprocess.run(cmd, capture_output=True, text=True, check=True).stderr
+    line = next(l for l in err.splitlines() if l.startswith("replay_bag: drift ("))
+    limit = float(re.search(r"limit ([0-9.]+) m", line).group(1))
+    flagged = {m.group(1): (float(m.group(2)), int(m.group(3)), float(m.group(4)))
+               for m in re.finditer(r" (\S+?)=([-0-9.]+)/(\d+)/([-+0-9.]+)", line.split("):", 1)[1])}
+    largest_line = next(l for l in err.splitlines() if "largest mean innovation per anchor" in l)
+    largest = {m.group(1): float(m.group(2)) for m in re.finditer(r" (\S+?)=([-+0-9.]+)", largest_line.split(":", 2)[2])}
+    return flagged, limit, largest
+
+
 def drifted_anchors(bags, config_path, work):
     """The anchors the drift monitor flags on any of `bags` with the configuration in use."""
-    flagged = []
-    for k, bag in enumerate(bags):
-        cmd = [evaluation.find_tool("replay_bag"), "--bag", bag, "--config", config_path, "--output",
-               os.path.join(work, "drift_%d.csv" % k)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=True)
-        line = [l for l in proc.stderr.splitlines() if l.startswith("replay_bag: drift (")]
-        if line:
-            flagged += [m.group(1) for m in re.finditer(r" (\S+?)=[-0-9.]+/\d+/", line[0].split("):", 1)[1])]
+    flagged = [a for bag in bags for a in drift_verdict(bag, config_path, work)[0]]
     return sorted(set(flagged), key=flagged.index)
 
 
