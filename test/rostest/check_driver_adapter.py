@@ -13,7 +13,7 @@ import rospy
 import rostest
 from nav_msgs.msg import Odometry
 
-from rostest_support import Recorder, wait_for_subscriber
+from rostest_support import Recorder, wait_for_outbound_connection, wait_for_subscriber, wait_for_subscription
 from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures"))
@@ -37,11 +37,13 @@ class DriverAdapter(unittest.TestCase, Recorder):
     def setUp(self):
         Recorder.__init__(self)
         self.odom = {}
+        self.odom_subscribers = []
         for kind in ("via", "direct"):
             for layout in fx.LAYOUTS:
                 ns = "/%s_%s" % (kind, layout)
                 self.odom[ns] = []
-                rospy.Subscriber(ns + "/uwb/odometry", Odometry, lambda m, w=self.odom[ns]: self.store(w, m))
+                self.odom_subscribers.append(
+                    rospy.Subscriber(ns + "/uwb/odometry", Odometry, lambda m, w=self.odom[ns]: self.store(w, m)))
 
     def test_layouts_give_the_estimates_of_direct_input(self):
         classes = {layout: fx.classes(layout) for layout in fx.LAYOUTS}
@@ -52,7 +54,10 @@ class DriverAdapter(unittest.TestCase, Recorder):
                   for layout in fx.LAYOUTS}
         for p in list(drivers.values()) + list(direct.values()):
             wait_for_subscriber(self, p)
-        rospy.sleep(1.0)  # the filters' subscriptions to the adapters
+        for layout in fx.LAYOUTS:  # the adapters' own output to their filters
+            wait_for_outbound_connection(self, "/via_%s/novelty_ekf_driver_adapter" % layout, "/via_%s/uwb/ranges" % layout)
+        for s in self.odom_subscribers:
+            wait_for_subscription(self, s)
         epochs = {layout: 0 for layout in fx.LAYOUTS}
         rate = rospy.Rate(EPOCH_RATE)
         with rosbag.Bag(rospy.get_param("~bag")) as bag:
@@ -70,7 +75,7 @@ class DriverAdapter(unittest.TestCase, Recorder):
                         direct[layout].publish(out)
                         epochs[layout] += 1
                 rate.sleep()
-        rospy.sleep(3.0)
+        self.wait_until_settled()
         for layout in fx.LAYOUTS:
             with self.lock:
                 via = {o.header.stamp: o for o in self.odom["/via_" + layout]}
@@ -82,6 +87,19 @@ class DriverAdapter(unittest.TestCase, Recorder):
                             max(abs(a - b) for a, b in zip(via[s].pose.covariance, ref[s].pose.covariance)))
                         for s in ref)
             self.assertLessEqual(worst, TOLERANCE, layout)
+
+    def wait_until_settled(self, seconds=30.0):
+        """Until every filter's estimates stopped arriving for a second (the adapters' path
+        has one hop more than the direct one, longer on a loaded machine)."""
+        deadline = rospy.Time.now() + rospy.Duration(seconds)
+        last = None
+        while rospy.Time.now() < deadline:
+            with self.lock:
+                counts = [len(v) for v in self.odom.values()]
+            if counts == last:
+                return
+            last = counts
+            rospy.sleep(1.0)
 
     def refused(self, namespace, params, words, publish=None):
         """Starts an adapter with `params`; it must exit 1 with a FATAL naming `words` and

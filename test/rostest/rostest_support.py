@@ -3,6 +3,9 @@ range messages, and waiting for the nodelet."""
 import os
 import subprocess
 import threading
+import xmlrpc.client
+
+import rosgraph
 
 import numpy as np
 import rospy
@@ -57,6 +60,34 @@ def wait_for_subscriber(test, publisher, seconds=20.0):
     while publisher.get_num_connections() == 0 and rospy.Time.now() < deadline:
         rospy.sleep(0.1)
     test.assertGreater(publisher.get_num_connections(), 0, "the nodelet did not subscribe to " + publisher.name)
+
+
+def wait_for_subscription(test, subscriber, seconds=20.0):
+    """Waits until the test's `subscriber` is connected to a publisher (messages published
+    before that are lost to it); fails the test otherwise."""
+    deadline = rospy.Time.now() + rospy.Duration(seconds)
+    while subscriber.get_num_connections() == 0 and rospy.Time.now() < deadline:
+        rospy.sleep(0.1)
+    test.assertGreater(subscriber.get_num_connections(), 0, "no publisher connected to " + subscriber.name)
+
+
+def wait_for_outbound_connection(test, node, topic, seconds=20.0):
+    """Waits until `node` (another process) sends `topic` over an established connection,
+    as its XML-RPC getBusInfo reports: a chain publisher -> node -> subscriber is only
+    complete once the second hop is connected, which the test cannot see from its own
+    publishers and which takes longer the more loaded the machine."""
+    master = rosgraph.Master(rospy.get_name())
+    deadline = rospy.Time.now() + rospy.Duration(seconds)
+    while rospy.Time.now() < deadline:
+        try:
+            connections = xmlrpc.client.ServerProxy(master.lookupNode(node)).getBusInfo(rospy.get_name())[2]
+        except (rosgraph.MasterError, OSError):
+            connections = []
+        # [id, destination, direction, transport, topic, connected, ...]
+        if any(c[2] == "o" and c[4] == topic and c[5] for c in connections):
+            return
+        rospy.sleep(0.1)
+    test.fail("%s has no connection sending %s" % (node, topic))
 
 
 class RosoutLog:
