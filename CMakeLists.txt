@@ -70,6 +70,7 @@ add_library(uwb_novelty_ekf_core
   src/core/pipeline/running_mean.cpp
   src/core/pipeline/statistics.cpp
   src/core/pipeline/drift_monitor.cpp
+  src/core/pipeline/range_curvature.cpp
 )
 if(YAML_CPP_INCLUDE_DIR)
   target_include_directories(uwb_novelty_ekf_core SYSTEM PUBLIC ${YAML_CPP_INCLUDE_DIR})
@@ -140,7 +141,8 @@ if(CATKIN_ENABLE_TESTING)
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
-    test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream test_drift_monitor)
+    test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream test_drift_monitor
+    test_range_curvature)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
     target_link_libraries(${t} uwb_novelty_ekf_core)

@@ -250,8 +250,12 @@ def choose_accel_noise(table, default):
     lowest rms error when it beats the default's by range_error_model.MIN_IMPROVEMENT
     (one scalar fitted on the runs that judge it: it must earn the change), else the
     default when that is honest; when the default is not, the honest q with the lowest
-    error; when none is (a geometry no process noise makes honest: the compact array),
-    the default, whose error is known. Returns (q, why)."""
+    error unless that error is more than MIN_IMPROVEMENT above the default's (honesty
+    bought with accuracy: a large q keeps a long ellipse around a lagging estimate, which
+    the reported covariance's own guards, covariance_scaling and curvature_inflation, do
+    not need; measured on the Labyrinth: 50, honest there once the curvature was in the
+    covariance, doubled the error); when none is (a geometry no process noise makes
+    honest: the compact array), the default, whose error is known. Returns (q, why)."""
     by_q = dict((t[0], t) for t in table)
     honest = [t for t in table if _honest(t)]
     best = min(honest, key=lambda t: t[3]) if honest else None
@@ -260,8 +264,12 @@ def choose_accel_noise(table, default):
             return best[0], "the honest value with the lowest error, %.0f %% below the default's" % (
                 100 * (1 - best[3] / by_q[default][3]))
         return default, "the default: no honest value is %.0f %% better" % (100 * range_error_model.MIN_IMPROVEMENT)
-    if best is not None:
+    if best is not None and (default not in by_q
+                             or best[3] <= (1.0 + range_error_model.MIN_IMPROVEMENT) * by_q[default][3]):
         return best[0], "the honest value with the lowest error (the default is not honest here)"
+    if best is not None:
+        return default, "the honest values cost more than %.0f %% of the default's error: the default" % (
+            100 * range_error_model.MIN_IMPROVEMENT)
     return default, "none is honest in every stretch: the default"
 
 

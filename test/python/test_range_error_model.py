@@ -102,5 +102,10 @@ def test_the_process_noise_must_be_honest_and_earn_its_change_from_the_default()
     assert calibration.choose_accel_noise(dishonest_best, 0.5)[0] == 0.5
     default_dishonest = [(0.05, 0.96, 0.92, 0.30), (0.5, 0.90, 0.70, 0.29), (5.0, 0.97, 0.95, 0.33)]
     assert calibration.choose_accel_noise(default_dishonest, 0.5)[0] == 0.05
+    # the Labyrinth's training runs: only the largest value honest, at 1.8x the default's error
+    honest_but_worse = [(0.158, 0.949, 0.94, 0.128), (0.5, 0.949, 0.94, 0.140), (50.0, 0.96, 0.94, 0.246)]
+    assert calibration.choose_accel_noise(honest_but_worse, 0.5)[0] == 0.5
+    honest_and_close = [(0.5, 0.949, 0.94, 0.140), (5.0, 0.96, 0.94, 0.145)]
+    assert calibration.choose_accel_noise(honest_and_close, 0.5)[0] == 5.0  # 3.6 % worse, honest: taken
     none_honest = [(0.05, 0.62, 0.14, 2.9), (0.5, 0.73, 0.27, 2.5), (5.0, 0.67, 0.42, 5.1)]
     assert calibration.choose_accel_noise(none_honest, 0.5)[0] == 0.5  # not the best worst stretch at 2x the error

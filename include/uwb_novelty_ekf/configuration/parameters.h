@@ -61,6 +61,14 @@ struct PipelineParams
   /// disagreement. The estimate, the gate and the weighting are unchanged. 0 disables it
   /// (the paper).
   double covariance_scaling = 2.0;
+  /// The reported position covariance also covers the curvature of the range constraints
+  /// (RangeCurvature): across its long axis it grows by this x (lambda_max kappa)^2. 2: the
+  /// 95 % ellipse then holds about 95 % of the curved spread of an error along the long
+  /// axis (derived in RangeCurvature). Matters only where the ellipse is long against the
+  /// distances (a compact anchor array seen from 30 m: measured, 83-84 % inside the 95 %
+  /// ellipse without it, 93-96 % with it); in a room it changes the reported variances by
+  /// far less than a percent. The estimate is unchanged. 0 disables it (the paper).
+  double curvature_inflation = 2.0;
   /// s: the innovation agreement (EkfParams::innovation_agreement) compares a raised
   /// novelty variance with each anchor's recent innovations, averaged with this time
   /// constant, instead of the range's own innovation alone. Why: with four anchors one

@@ -19,6 +19,7 @@
 #include "uwb_novelty_ekf/pipeline/motion_models.h"
 #include "uwb_novelty_ekf/pipeline/novelty_scorer.h"
 #include "uwb_novelty_ekf/pipeline/pipeline_types.h"
+#include "uwb_novelty_ekf/pipeline/range_curvature.h"
 #include "uwb_novelty_ekf/pipeline/range_intake.h"
 #include "uwb_novelty_ekf/pipeline/range_weighting.h"
 #include "uwb_novelty_ekf/pipeline/statistics.h"
@@ -87,8 +88,9 @@ public:
   const std::vector<AnchorStatistics>& anchorStatistics() const { return statistics_.anchors(); }
   /// Per anchor: its ranges against the calibration over the last drift_window (DriftMonitor).
   const std::vector<AnchorDrift>& anchorDrift() const { return statistics_.drift(); }
-  /// Current estimate (as of the last processed message); the covariance as reported
-  /// (times covariance_scale, see PipelineParams::covariance_scaling).
+  /// Current estimate (as of the last processed message); the filter's covariance times
+  /// covariance_scale (PipelineParams::covariance_scaling). PipelineOutput::covariance, the
+  /// one reported, also holds the ranges' curvature (PipelineParams::curvature_inflation).
   /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts.
   Eigen::Vector4d state() const { return motion_.tagState(); }
   Eigen::Matrix4d covariance() const { return motion_.tagCovariance() * scaler_.scale(); }
@@ -109,6 +111,9 @@ private:
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void checkRecovery(double stamp);
   void publishEstimate();  // out_'s state and (reported) covariance
+  /// The ranges' curvature (RangeCurvature) added to the reported position covariance of
+  /// the tag, and of the base when `base_too` (it was computed for this output).
+  void reportRangeCurvature(bool base_too);
   /// Innovations before a (re)initialisation were measured against another estimate.
   void restartInnovationHistory();
   void startOutput(double stamp);
@@ -124,6 +129,7 @@ private:
   RangeWeighting weighting_;
   RecoveryMonitor recovery_;
   CovarianceScaler scaler_;
+  RangeCurvature curvature_;
   BaseTracker base_;
   PipelineStatistics statistics_;
   PipelineOutput out_;

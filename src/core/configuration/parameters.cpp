@@ -14,8 +14,8 @@ constexpr double kNotPaper = std::numeric_limits<double>::quiet_NaN();
 constexpr bool kCal = true, kFixed = false;
 // The table itself: constant-initialised (no static initialisation order to mind). 0
 // disables: gate_threshold, robust_threshold, innovation_agreement, recovery_timeout,
-// covariance_scaling, agreement_memory, consistency_threshold, consistency_window,
-// score_smoothing, score_sharing.
+// covariance_scaling, curvature_inflation, agreement_memory, consistency_threshold,
+// consistency_window, score_smoothing, score_sharing.
 constexpr ScalarParameter kScalarParameters[] = {
     {"score_nominal", 0.0, 1e6, UWB_FIELD(mapping.score_nominal), "",
      "score at or below which the variance is variance_min (paper: close to nominal)", kLevelMapping, 0.025, kCal},
@@ -57,6 +57,10 @@ constexpr ScalarParameter kScalarParameters[] = {
      0.0, kFixed},
     {"covariance_scaling", 0.0, 1e4, UWB_FIELD(covariance_scaling), "s",
      "time constant of the mean NIS that scales the reported covariance when above 1, 0 = off (paper)",
+     kLevelGate, 0.0, kFixed},
+    {"curvature_inflation", 0.0, 1e3, UWB_FIELD(curvature_inflation), "",
+     "the reported covariance grows across its long axis by this x (lambda_max x the ranges' curvature)^2, "
+     "0 = off (paper)",
      kLevelGate, 0.0, kFixed},
     {"agreement_memory", 0.0, 1e4, UWB_FIELD(agreement_memory), "s",
      "time constant of each anchor's recent innovations the innovation agreement reads, 0 = this range's only",

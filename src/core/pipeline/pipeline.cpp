@@ -42,6 +42,7 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
   params_ = params;
   motion_.setParams(params_.ekf, params_.odometry_noise);
+  curvature_.configure(anchors_, params_.ekf.tag_height, params_.init_window);
   min_anchor_height_ = std::numeric_limits<double>::infinity();
   for (std::size_t a = 0; a < anchors_.size(); ++a)
     min_anchor_height_ = std::min(min_anchor_height_, std::abs(anchors_[a].position.z() - params_.ekf.tag_height));
@@ -152,10 +153,14 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
   if (out_.reset_by_time_jump || out_.reset_by_divergence)
     base_.reset();  // the path it fitted the heading on was another (or the diverged) one
   if (!initialised_ || (out_.outcome != MessageOutcome::kUpdated && out_.outcome != MessageOutcome::kInitialised))
+  {
+    reportRangeCurvature(false);
     return;  // a message that did not reach the filter leaves the base (and its heading fit) as it was
+  }
   base_.update(out_, motion_, scaler_.scale(),
                motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom, odom);
   base_.engageWhenReady(motion_, params_, out_, odom, statistics_.counters());
+  reportRangeCurvature(true);  // after the heading fit, which weighs its samples by the filter's own covariance
 }
 
 void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges,
@@ -207,6 +212,8 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
     out_.outcome = MessageOutcome::kAwaitingInitialisation;
   intake_.accept(stamp);
   statistics_.record(stamp, out_.ranges, intake_.anchorOfRange(), params_);
+  if (params_.curvature_inflation > 0.0)
+    curvature_.record(stamp, out_.ranges, intake_.anchorOfRange());
 }
 
 const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::optional<OdometryPose>& odom_in) noexcept
@@ -237,10 +244,12 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::option
         out_.covariance_scale = scaler_.scale();
         out_.covariance = preview.tagCovariance() * scaler_.scale();
         base_.preview(out_, preview, scaler_.scale(), filter_odom, odom);
+        reportRangeCurvature(true);
         return out_;
       }
     }
     publishEstimate();  // the estimate as it is (nothing new to publish)
+    reportRangeCurvature(false);
   }
   catch (const std::exception&)
   {
@@ -396,5 +405,16 @@ void NoveltyPipeline::publishEstimate()
   out_.state = motion_.tagState();
   out_.covariance_scale = scaler_.scale();
   out_.covariance = motion_.tagCovariance() * scaler_.scale();
+}
+
+void NoveltyPipeline::reportRangeCurvature(bool base_too)
+{
+  if (!out_.initialised)
+    return;
+  const Eigen::Matrix2d added = curvature_.addition(out_.covariance.topLeftCorner<2, 2>(), out_.state.head<2>(),
+                                                    params_.ekf.tag_height, anchors_, params_.curvature_inflation);
+  out_.covariance.topLeftCorner<2, 2>() += added;
+  if (base_too)
+    out_.base.covariance.topLeftCorner<2, 2>() += added;
 }
 }  // namespace uwb_novelty_ekf
