@@ -97,14 +97,23 @@ TEST(RangeCurvature, TheInflatedEllipseHoldsTheCurvedSpreadFarFromACompactArray)
   EXPECT_GT(radial.dot(added * radial), 0.02);
 }
 
-TEST(RangeCurvature, NegligibleForARoundCovarianceInARoom)
+TEST(RangeCurvature, NegligibleForARoundCovarianceInARoomAndTheShortcutAgrees)
 {
   const AnchorSet anchors = room();
-  RangeCurvature curvature;
-  curvature.configure(anchors, kTagHeight, 1.0);
-  curvature.record(10.0, usedRanges(anchors.size(), 0.0014), identity(anchors.size()));
   const Eigen::Matrix2d P = Eigen::Vector2d(4e-4, 6e-4).asDiagonal();
-  const Eigen::Matrix2d added = curvature.addition(P, Eigen::Vector2d(3.0, 2.5), 0.2, anchors, 2.0);
+  const Eigen::Vector2d tag(3.0, 2.5);
+  // Tag 1.8 m below the anchors: addition()'s bound applies and skips the sum.
+  RangeCurvature below;
+  below.configure(anchors, 0.2, 1.0);
+  below.record(10.0, usedRanges(anchors.size(), 0.0014), identity(anchors.size()));
+  EXPECT_EQ(below.addition(P, tag, 0.2, anchors, 2.0), Eigen::Matrix2d::Zero());
+  // Told the tag is at the anchors' height, the bound cannot apply (a range could be 0):
+  // the full sum, at the real height, is as negligible as the shortcut said.
+  RangeCurvature full;
+  full.configure(anchors, 2.0, 1.0);
+  full.record(10.0, usedRanges(anchors.size(), 0.0014), identity(anchors.size()));
+  const Eigen::Matrix2d added = full.addition(P, tag, 0.2, anchors, 2.0);
+  EXPECT_GT(added.norm(), 0.0);
   EXPECT_LT(added.norm(), 1e-3 * 4e-4);
 }
 

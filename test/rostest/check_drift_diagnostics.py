@@ -13,7 +13,7 @@ import rospy
 import rostest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, Site, wait_for_connection
 from uwb_novelty_ekf.msg import UwbRanges
 
 NS = "drift"
@@ -31,7 +31,7 @@ class DriftDiagnostics(unittest.TestCase, Recorder):
         self.last_stamp = 0.0
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
         self.pub = rospy.Publisher("/%s/uwb/ranges" % NS, UwbRanges, queue_size=1000)
-        wait_for_subscriber(self, self.pub)
+        wait_for_connection(self, self.pub)
 
     def on_diagnostics(self, msg):
         ours = {s.name.split(": ", 1)[1]: s for s in msg.status if s.name.lstrip("/").startswith(NS + "/")}

@@ -13,7 +13,7 @@ import rospy
 import rostest
 from nav_msgs.msg import Odometry
 
-from rostest_support import Recorder, wait_for_outbound_connection, wait_for_subscriber, wait_for_subscription
+from rostest_support import Recorder, wait_for_connection, wait_for_outbound_connection
 from uwb_novelty_ekf.msg import AnchorRange, UwbRanges
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "fixtures"))
@@ -53,11 +53,11 @@ class DriverAdapter(unittest.TestCase, Recorder):
         direct = {layout: rospy.Publisher("/direct_%s/uwb/ranges" % layout, UwbRanges, queue_size=1000)
                   for layout in fx.LAYOUTS}
         for p in list(drivers.values()) + list(direct.values()):
-            wait_for_subscriber(self, p)
+            wait_for_connection(self, p)
         for layout in fx.LAYOUTS:  # the adapters' own output to their filters
             wait_for_outbound_connection(self, "/via_%s/novelty_ekf_driver_adapter" % layout, "/via_%s/uwb/ranges" % layout)
         for s in self.odom_subscribers:
-            wait_for_subscription(self, s)
+            wait_for_connection(self, s)
         epochs = {layout: 0 for layout in fx.LAYOUTS}
         rate = rospy.Rate(EPOCH_RATE)
         with rosbag.Bag(rospy.get_param("~bag")) as bag:

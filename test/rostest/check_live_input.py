@@ -15,7 +15,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 
-from rostest_support import wait_for_subscriber
+from rostest_support import wait_for_connection
 from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 NS = "/live"
@@ -35,7 +35,7 @@ class LiveInput(unittest.TestCase):
         rospy.Subscriber(NS + "/uwb/odometry", Odometry, lambda m: self.store(self.odom, m))
         rospy.Subscriber(NS + "/uwb/novelty", NoveltyScores, lambda m: self.store(self.novelty, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
-        wait_for_subscriber(self, self.pub)
+        wait_for_connection(self, self.pub)
 
     def store(self, where, msg):
         with self.lock:

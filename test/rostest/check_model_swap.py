@@ -23,7 +23,7 @@ from nav_msgs.msg import Odometry
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, Site, wait_for_connection
 from uwb_novelty_ekf.msg import NoveltyScores, UwbRanges
 
 NS = "/swap/novelty_ekf"
@@ -74,7 +74,7 @@ class ModelSwap(unittest.TestCase, Recorder):
         rospy.Subscriber("/swap/uwb/odometry", Odometry, lambda m: self.store(self.odom, m))
         rospy.Subscriber("/swap/uwb/novelty_markers", MarkerArray, self.on_markers)
         self.pub = rospy.Publisher("/swap/uwb/ranges", UwbRanges, queue_size=1000)
-        wait_for_subscriber(self, self.pub)
+        wait_for_connection(self, self.pub)
         rospy.wait_for_service(NS + "/reload_model", 20.0)
         self.reload = rospy.ServiceProxy(NS + "/reload_model", Trigger)
         self.streaming = True

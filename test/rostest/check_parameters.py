@@ -11,7 +11,7 @@ import rostest
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Log
 
-from rostest_support import Recorder, RosoutLog, Site, load_nodelet, wait_for_subscriber
+from rostest_support import Recorder, RosoutLog, Site, load_nodelet, wait_for_connection
 from uwb_novelty_ekf.msg import NoveltyScores, UwbRanges
 
 NS = "/params"
@@ -45,7 +45,7 @@ class Parameters(unittest.TestCase):
             rospy.sleep(0.1)
 
     def test_diagnostic_period_and_package_url(self):
-        wait_for_subscriber(self, self.pub)
+        wait_for_connection(self, self.pub)
         self.publish_for(4.0)
         with self.lock:
             reports = list(self.reports)

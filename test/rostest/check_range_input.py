@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Range
 
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, Site, wait_for_connection
 from uwb_novelty_ekf.msg import NoveltyScores
 
 NS = "/single"
@@ -25,7 +25,7 @@ class RangeInput(unittest.TestCase, Recorder):
         rospy.Subscriber(NS + "/uwb/novelty", NoveltyScores, lambda m: self.store(self.novelty, m))
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
         self.pub = rospy.Publisher(NS + "/uwb/range", Range, queue_size=100)
-        wait_for_subscriber(self, self.pub)
+        wait_for_connection(self, self.pub)
 
     def on_diagnostics(self, msg):
         for s in msg.status:

@@ -17,7 +17,7 @@ from geometry_msgs.msg import TransformStamped, TwistWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from tf2_msgs.msg import TFMessage
 
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, Site, wait_for_connection
 from uwb_novelty_ekf.msg import UwbRanges
 
 ARM = np.array([0.3, 0.0])          # the tag in the base frame
@@ -72,7 +72,7 @@ class RobotChain(unittest.TestCase, Recorder):
         rospy.Subscriber("/uwb/velocity", TwistWithCovarianceStamped, lambda m: self.store(self.velocity, m))
         rospy.Subscriber("/tf", TFMessage, self.on_tf)
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics)
-        wait_for_subscriber(self, self.ranges)
+        wait_for_connection(self, self.ranges)
         self.rng = np.random.default_rng(5)
 
     def on_tf(self, msg):

@@ -22,7 +22,7 @@ import rostest
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from rostest_support import Recorder, Site, wait_for_subscriber
+from rostest_support import Recorder, Site, wait_for_connection
 from sensor_msgs.msg import Range
 from tf2_msgs.msg import TFMessage
 
@@ -158,7 +158,7 @@ class StreamFaults(unittest.TestCase):
         return longest
 
     def test_stream_faults(self):
-        wait_for_subscriber(self, self.range_pub)
+        wait_for_connection(self, self.range_pub)
         # The odometry model engages; from then on the heading stays known through the
         # reorders (every 7th message 30 ms late).
         self.wait_for(lambda: self.diagnostics("odo").get("motion (last estimate)") == "odometry", 40.0,

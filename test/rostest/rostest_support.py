@@ -54,21 +54,14 @@ class Recorder:
             where.append(msg)
 
 
-def wait_for_subscriber(test, publisher, seconds=20.0):
-    """Waits until the nodelet subscribed to `publisher`; fails the test otherwise."""
+def wait_for_connection(test, endpoint, seconds=20.0):
+    """Waits until the test's publisher or subscriber `endpoint` is connected to the other
+    side (a nodelet subscribed to it, or it to a nodelet's topic: messages sent before are
+    lost); fails the test otherwise."""
     deadline = rospy.Time.now() + rospy.Duration(seconds)
-    while publisher.get_num_connections() == 0 and rospy.Time.now() < deadline:
+    while endpoint.get_num_connections() == 0 and rospy.Time.now() < deadline:
         rospy.sleep(0.1)
-    test.assertGreater(publisher.get_num_connections(), 0, "the nodelet did not subscribe to " + publisher.name)
-
-
-def wait_for_subscription(test, subscriber, seconds=20.0):
-    """Waits until the test's `subscriber` is connected to a publisher (messages published
-    before that are lost to it); fails the test otherwise."""
-    deadline = rospy.Time.now() + rospy.Duration(seconds)
-    while subscriber.get_num_connections() == 0 and rospy.Time.now() < deadline:
-        rospy.sleep(0.1)
-    test.assertGreater(subscriber.get_num_connections(), 0, "no publisher connected to " + subscriber.name)
+    test.assertGreater(endpoint.get_num_connections(), 0, "nothing connected to " + endpoint.name)
 
 
 def wait_for_outbound_connection(test, node, topic, seconds=20.0):
