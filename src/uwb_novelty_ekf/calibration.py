@@ -293,8 +293,9 @@ def _range_model_overrides(range_calibration):
     """--set overrides that give a replay the calibrated range model and variance."""
     base = {"static_variance": "%.8g" % range_calibration["static_variance"],
             "anchor_bias": _yaml_list(range_calibration["anchor_bias"])}
-    if "anchor_scale" in range_calibration:
-        base["anchor_scale"] = _yaml_list(range_calibration["anchor_scale"])
+    for key in ("anchor_scale", "range_model_uncertainty"):
+        if key in range_calibration:
+            base[key] = _yaml_list(range_calibration[key])
     if "accel_noise_density" in range_calibration:
         base["accel_noise_density"] = "%.8g" % range_calibration["accel_noise_density"]
     return base
@@ -451,6 +452,18 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
     }
     if np.any(scale != 0.0):
         calibration["anchor_scale"] = [float(v) for v in scale]
+    uncertainty = np.asarray(model.get("uncertainty", np.zeros((0, 2 * len(anchor_ids)))))
+    if len(uncertainty):
+        # What the ranges alone could not tell (self_calibration.held_combinations), held at 0
+        # and given to the reported covariance: the estimates do not contain it.
+        calibration["range_model_uncertainty"] = [float(v) for v in uncertainty.ravel()]
+        log("WARNING: %d combination(s) of the range error model cannot be told from the ranges alone here (the "
+            "largest: offsets [%s] m, scales [%s] per standard error), held at 0: the positions carry that unknown "
+            "error, and the reported covariance holds it (range_model_uncertainty). Typical of anchors close "
+            "together as seen from the robot (their common offset moves the position along the line to them); "
+            "calibrating with ground truth, even one run, determines it"
+            % (len(uncertainty), ", ".join("%.3f" % v for v in uncertainty[0][:len(anchor_ids)]),
+               ", ".join("%.4f" % v for v in uncertainty[0][len(anchor_ids):])))
     if use_ground_truth:
         calibration.update(calibrate_accel_noise(bags, gts, cfg_path, calibration, work, log))
         calibration.update(calibrate_odometry_noise(bags, gts, cfg_path, calibration, work, log))

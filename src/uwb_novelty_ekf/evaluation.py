@@ -147,7 +147,7 @@ def oracle_method(site, anchor_ids):
     if missing:
         raise ValueError("oracle: anchors %s are not in the site file" % missing)
     fmt = lambda key: "[" + ",".join("%.6f" % anchors[a].get(key, 0.0) for a in anchor_ids) + "]"
-    overrides = {"anchor_bias": fmt("bias"), "anchor_scale": fmt("scale"),
+    overrides = {"anchor_bias": fmt("bias"), "anchor_scale": fmt("scale"), "range_model_uncertainty": "[]",
                  "static_variance": "%.8g" % site["range_model"]["los_sigma"] ** 2}
     METHODS["static_oracle"] = ("static", overrides, "static EKF, true range error model (oracle)")
 

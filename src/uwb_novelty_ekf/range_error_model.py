@@ -62,9 +62,9 @@ def split_parameters(full, n):
     return np.array(full[:n]), np.array(full[n:])
 
 
-def column_anchors(name, n):
-    """Per parameter of the candidate: the anchors whose ranges depend on it."""
-    C = design_columns(name, n)
+def anchors_of_columns(C, n):
+    """Per column of a parameters -> [offsets, scales] matrix (design_columns, or a
+    candidate reduced to some combinations of them): the anchors whose ranges depend on it."""
     return [np.nonzero((C[:n, j] != 0) | (C[n:, j] != 0))[0] for j in range(C.shape[1])]
 
 
@@ -150,9 +150,14 @@ def scale_refusal(name, support):
 
 def describe(table, candidates):
     """Every candidate's held-out RMS and standard error, or why it was refused: the log line."""
-    return ", ".join("%s %s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
-                                if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"])
-                     for c in candidates)
+    def held(c):
+        se = table[c].get("held") or []
+        return (" (%d combination%s the ranges cannot tell, standard error %s m > the range sigma %.3f m: held at 0)"
+                % (len(se), "" if len(se) == 1 else "s", "/".join("%.2f" % v for v in se), table[c]["range_sigma"])
+                if se else "")
+    return ", ".join("%s %s%s" % (c, "%.4f +- %.4f m" % (table[c]["held_out_rms"], table[c]["stderr"])
+                                  if table[c]["held_out_rms"] is not None else "refused (%s)" % table[c]["refused"],
+                                  held(c)) for c in candidates)
 
 
 def folds_of(bag, stamps, folds=FOLDS):

@@ -23,9 +23,29 @@ well it explains ranges it was not fitted on.
 
 The residual spread of the solved problem underestimates the range noise by the share of
 the data the path absorbs: the variance is scaled by m / (m - p) (m ranges, p unknowns).
+
+What the ranges cannot tell: some combinations of a candidate's parameters move the
+ranges the way a different path would, and the batch cannot separate them from the path.
+The clearest case is a compact array seen from outside (anchors within 2 m, the robot
+3-40 m away): a common offset of every range is the robot a little further out along
+the same bearing (measured: per-anchor offsets of -1.5 m solved there, against true
++0.05-0.15 m; 2.4 m RMSE and 1 % of the errors inside the 95 % ellipse after it). Each
+candidate's parameters get their information once the path has taken its share (the
+Schur complement of the Gauss-Newton information), measured per combination in ranges'
+worth: a combination whose standard error on the ranges (rms of the correction it makes)
+is larger than the range noise sigma, i.e. that the data know less well than a single
+independent range, is held at 0 (no correction) and the rest is fitted. The trainer says
+so and writes each held combination, one standard error of it, as
+range_model_uncertainty: the filter's estimates do not know it, its reported covariance
+does (through the geometry of the moment). With ground truth the distances are known and
+nothing is held. On the 60 m site, LIAS and the Labyrinth the largest standard error of any
+candidate's combination is 0.23 sigma (nothing is held, nothing changes there); on the
+compact array the common offset is held (standard error 0.82 m, 14 sigma), the relative
+offsets are fitted.
 """
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 from scipy.optimize import least_squares
 
 from . import range_error_model
@@ -91,16 +111,17 @@ class Problem:
         return np.linalg.norm(tag - self.anchor_positions[self.anchor[rows]], axis=1)
 
 
-def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
-    """Solves the path (and, without `model`, the candidate's parameters) on `rows`, from
-    the path `start` (default: the problem's). Returns (path, offsets, scales, residuals,
-    unknowns)."""
+def _solve(problem, columns, rows, model=None, f_scale=1.0, start=None):
+    """Solves the path (and, without `model`, the parameters of the candidate whose
+    parameters -> [offsets, scales] matrix is `columns`, range_error_model.design_columns)
+    on `rows`, from the path `start` (default: the problem's). Returns (path, offsets,
+    scales, residuals, unknowns, the Jacobian at the solution: the path's columns, then
+    the parameters')."""
     n, K = problem.n, len(problem.knot_stamp)
     used_knots = np.unique(np.concatenate([problem.left[rows], problem.left[rows] + 1]))
     knot_index = -np.ones(K, int)
     knot_index[used_knots] = np.arange(len(used_knots))
     anchor = problem.anchor[rows]
-    columns = None if model is not None else range_error_model.design_columns(name, n)
     P = 0 if model is not None else columns.shape[1]
 
     initial = problem.start if start is None else start
@@ -123,7 +144,7 @@ def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
     row_ids = [np.arange(m)] * 4
     col_ids = [2 * l, 2 * l + 1, 2 * r, 2 * r + 1]
     if P:
-        for j, dependent in enumerate(range_error_model.column_anchors(name, n)):
+        for j, dependent in enumerate(range_error_model.anchors_of_columns(columns, n)):
             sel = np.nonzero(np.isin(anchor, dependent))[0]
             row_ids.append(sel)
             col_ids.append(np.full(len(sel), 2 * len(used_knots) + j))
@@ -133,17 +154,85 @@ def _solve(problem, name, rows, model=None, f_scale=1.0, start=None):
     sol = least_squares(residual, x0, jac_sparsity=J, loss="soft_l1", f_scale=f_scale, x_scale="jac",
                         method="trf", max_nfev=100)
     path, offsets, scales = unpack(sol.x)
-    return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P
+    return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P, sol.jac
+
+
+def held_combinations(problem, path, columns, residuals, jac, inflation=1.0):
+    """The combinations of a candidate's parameters that the ranges alone do not
+    determine (module docstring, "What the ranges cannot tell"). Returns (basis, held,
+    uncertainty): basis (P x P') spans the combinations kept (columns @ basis is the
+    candidate reduced to them), held the standard error (m, rms on the ranges) of each one
+    held at 0, uncertainty (one row per held one) its standard error as [offsets, scales]
+    (the configuration's range_model_uncertainty)."""
+    P = columns.shape[1]
+    if P == 0:
+        return np.zeros((0, 0)), np.zeros(0), np.zeros((0, 2 * problem.n))
+    J = sp.csc_matrix(jac)
+    Jp, Jm = J[:, :-P], J[:, -P:].toarray()
+    # The information about the parameters once the path has taken its share (Schur complement).
+    A = (Jp.T @ Jp).tocsc()
+    A = A + sp.identity(A.shape[0], format="csc") * 1e-12 * max(float(A.diagonal().max()), 1e-30)
+    B = np.asarray(Jp.T @ Jm)
+    information = Jm.T @ Jm - B.T @ splu(A).solve(B)
+    # Each combination measured by its correction of the ranges: unit rms over the data.
+    rows = np.arange(len(problem.range))
+    distance = problem.distances(path.ravel(), rows)
+    onehot = np.zeros((len(rows), problem.n))
+    onehot[rows, problem.anchor] = 1.0
+    X = np.column_stack([onehot, onehot * distance[:, None]]) @ columns
+    G = X.T @ X / len(rows)
+    L = np.linalg.cholesky(G + np.eye(P) * 1e-12 * max(float(np.trace(G)), 1e-30))
+    Linv = np.linalg.inv(L)
+    # mu: how many ranges' worth each combination is known to (its variance sigma^2 x
+    # inflation / mu); fewer than one independent range's worth: held.
+    mu, U = np.linalg.eigh(Linv @ information @ Linv.T)
+    held = mu < max(inflation, 1.0)
+    standard_error = _robust_sigma(residuals) * np.sqrt(max(inflation, 1.0) / np.maximum(mu, 1e-30))
+    directions = np.linalg.solve(L.T, U)  # parameter space, unit rms on the ranges
+    return (directions[:, ~held], standard_error[held],
+            (columns @ (directions[:, held] * standard_error[held])).T)
+
+
+def _score_candidate(problem, name, fold, f_scale, clip, inflation):
+    """A candidate's table entry: fitted on all data (its combinations the ranges cannot
+    tell held at 0), then scored on each held-out fold with the parameters of the others."""
+    everything = np.arange(len(problem.range))
+    columns = range_error_model.design_columns(name, problem.n)
+    # The candidate on all data first: its path starts the folds' solves (a path is a
+    # nuisance the held-out solve re-optimises; the parameters are the training folds').
+    path, o, s, e, p, jac = _solve(problem, columns, everything, f_scale=f_scale)
+    basis, held, uncertainty = held_combinations(problem, path, columns, e, jac, inflation)
+    if len(held):
+        columns = columns @ basis
+        path, o, s, e, p, _ = _solve(problem, columns, everything, f_scale=f_scale, start=path.reshape(-1, 2))
+    if np.any(np.abs(s) > range_error_model.MAX_SCALE):
+        return {"held_out_rms": None, "stderr": None, "fit": None, "refused": "a fitted scale of %.3f exceeds +-%.2f"
+                % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)}
+    start = path.reshape(-1, 2)
+    scores = []
+    for f in np.unique(fold):
+        train, test = np.nonzero(fold != f)[0], np.nonzero(fold == f)[0]
+        if len(train) < 20 or len(test) < 20:
+            continue
+        _, fo, fs, _, _, _ = _solve(problem, columns, train, f_scale=f_scale, start=start)
+        _, _, _, fe, _, _ = _solve(problem, None, test, model=(fo, fs), f_scale=f_scale, start=start)
+        scores.append(float(np.sqrt(np.mean(np.minimum(np.abs(fe), clip) ** 2))))
+    return {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
+            "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
+            "refused": None if scores else "too few folds", "fit": (o, s, e, p, path),
+            "held": [float(v) for v in held], "range_sigma": _robust_sigma(e), "uncertainty": uncertainty}
 
 
 def calibrate(problem, fold, log=print, inflation_of=None):
     """Chooses and fits the range error model (module docstring). Returns a dict: choice,
     offsets, scales, residuals (per range, of the chosen model's solve on all data),
-    dof_factor m / (m - p), path (knots x 2) and the candidates' held-out RMS.
+    dof_factor m / (m - p), path (knots x 2), uncertainty (the chosen candidate's held
+    combinations, held_combinations) and the candidates' held-out RMS.
     `inflation_of(stamps, residuals)`: ranges per independent one, for the scales' support."""
     everything = np.arange(len(problem.range))
     # The scale of the robust loss: the spread of the simplest model's residuals.
-    first_path, _, _, first, _ = _solve(problem, "per_anchor_offset", everything, f_scale=1.0)
+    first_path, _, _, first, _, _ = _solve(problem, range_error_model.design_columns("per_anchor_offset", problem.n),
+                                           everything, f_scale=1.0)
     f_scale = max(_robust_sigma(first), 1e-6)
     clip = range_error_model.CLIP_SIGMAS * f_scale
     # A scale the anchor's distances cannot separate from its offset is not fitted (as with ground truth).
@@ -159,35 +248,15 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     candidates = range_error_model.CANDIDATES
     table = {}
     for name in candidates:
-        scores = []
         refused = range_error_model.scale_refusal(name, support)
-        if refused:
-            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused": refused}
-            continue
-        # The candidate on all data first: its path starts the folds' solves (a path is a
-        # nuisance the held-out solve re-optimises; the parameters are the training folds').
-        path, o, s, e, p = _solve(problem, name, everything, f_scale=f_scale)
-        if np.any(np.abs(s) > range_error_model.MAX_SCALE):
-            table[name] = {"held_out_rms": None, "stderr": None, "fit": None, "refused":
-                           "a fitted scale of %.3f exceeds +-%.2f" % (float(np.max(np.abs(s))),
-                                                                     range_error_model.MAX_SCALE)}
-            continue
-        start = path.reshape(-1, 2)
-        for f in np.unique(fold):
-            train, test = np.nonzero(fold != f)[0], np.nonzero(fold == f)[0]
-            if len(train) < 20 or len(test) < 20:
-                continue
-            _, fo, fs, _, _ = _solve(problem, name, train, f_scale=f_scale, start=start)
-            _, _, _, fe, _ = _solve(problem, name, test, model=(fo, fs), f_scale=f_scale, start=start)
-            scores.append(float(np.sqrt(np.mean(np.minimum(np.abs(fe), clip) ** 2))))
-        table[name] = {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
-                       "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
-                       "refused": None if scores else "too few folds", "fit": (o, s, e, p, path)}
+        table[name] = ({"held_out_rms": None, "stderr": None, "fit": None, "refused": refused} if refused else
+                       _score_candidate(problem, name, fold, f_scale, clip, inflation))
     choice = range_error_model.one_standard_error_choice(table, candidates)
     log("range error model (no ground truth: self-calibration of the path and the model, held-out RMS over %d "
         "contiguous folds): %s -> %s" % (len(np.unique(fold)), range_error_model.describe(table, candidates), choice))
     o, s, e, p, path = table[choice]["fit"]
     m = len(problem.range)
     return {"choice": choice, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),
-            "path": path.reshape(-1, 2),
-            "candidates": {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores")} for c in candidates}}
+            "path": path.reshape(-1, 2), "uncertainty": table[choice]["uncertainty"],
+            "candidates": {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty")}
+                           for c in candidates}}

@@ -86,35 +86,52 @@ def report(with_gt_json, without_gt_json, output_dir):
     return 0
 
 
-def compact_report(results_json, output_dir):
-    """The compact-array table and its two targets: no estimate outside its own 99 %
-    ellipse for more than 1 s, a correct fix within 5 s of the robot's first motion."""
-    by = _by(results_json)
-    bags = sorted(by[DEFAULT])
+def compact_report(results_json, output_dir, without_gt_json=None):
+    """The compact-array table and its targets: no estimate outside its own 99 % ellipse
+    for more than 1 s, a correct fix within 5 s of the robot's first motion, and with
+    `without_gt_json` (the same bags, the trainer calibrated with --no-ground-truth) the
+    large site's two: within 1.3x the ground-truth calibration, >= 85 % inside."""
+    calibrations = [("ground truth", _by(results_json))]
+    if without_gt_json:
+        calibrations.append(("none (self-calibration)", _by(without_gt_json)))
+    bags = sorted(calibrations[0][1][DEFAULT])
     lines = ["#### Compact array (two masts 2 m apart, the robot 3-40 m away, standing still for 13 s): "
              "RMSE_tot (cm) / inside the 95 % ellipse / longest stretch outside the 99 % ellipse (s) / "
              "first estimate (s) / correct fix after the first motion (s)", "",
-             "| method | " + " | ".join(bags) + " |", "|---|" + "---|" * len(bags)]
+             "| method | calibration | " + " | ".join(bags) + " |", "|---|---|" + "---|" * len(bags)]
     rows = []
-    for method in (ORACLE, STATIC, DEFAULT, ODOMETRY):
-        if method not in by:
-            continue
-        cells = []
-        for b in bags:
-            m = by[method].get(b)
-            cells.append("%.1f / %.0f %% / %.1f / %.1f / %.1f" % (
-                m["rmse_tot"], 100 * m["inside_95"], m["longest_outside_99_s"], m["first_estimate_s"],
-                m["correct_fix_after_motion_s"]) if m else "-")
-        lines.append("| %s | %s |" % (LABELS[method], " | ".join(cells)))
-    for method in (DEFAULT, ODOMETRY):
-        if method not in by:
-            continue
-        worst = max(m["longest_outside_99_s"] for m in by[method].values() if m)
-        late = max(m["correct_fix_after_motion_s"] for m in by[method].values() if m)
-        rows.append("| %s: no estimate outside its 99 %% ellipse for more than 1 s | longest %.1f s | %s |"
-                    % (LABELS[method], worst, "yes" if worst <= 1.0 else "**no**"))
-        rows.append("| %s: a correct fix within 5 s of the first motion | worst %.1f s | %s |"
-                    % (LABELS[method], late, "yes" if late <= 5.0 else "**no**"))
+    for label, by in calibrations:
+        for method in (ORACLE, STATIC, DEFAULT, ODOMETRY):
+            if method not in by or (method == ORACLE and label != calibrations[0][0]):
+                continue
+            cells = []
+            for b in bags:
+                m = by[method].get(b)
+                cells.append("%.1f / %.0f %% / %.1f / %.1f / %.1f" % (
+                    m["rmse_tot"], 100 * m["inside_95"], m["longest_outside_99_s"], m["first_estimate_s"],
+                    m["correct_fix_after_motion_s"]) if m else "-")
+            lines.append("| %s | %s | %s |" % (LABELS[method], "true model" if method == ORACLE else label,
+                                                " | ".join(cells)))
+    for label, by in calibrations:
+        short = "ground truth" if label == calibrations[0][0] else "none"
+        for method in (DEFAULT, ODOMETRY):
+            if method not in by:
+                continue
+            worst = max(m["longest_outside_99_s"] for m in by[method].values() if m)
+            late = max(m["correct_fix_after_motion_s"] for m in by[method].values() if m)
+            rows.append("| %s (calibration: %s): no estimate outside its 99 %% ellipse for more than 1 s | "
+                        "longest %.1f s | %s |" % (LABELS[method], short, worst, "yes" if worst <= 1.0 else "**no**"))
+            rows.append("| %s (calibration: %s): a correct fix within 5 s of the first motion | worst %.1f s | %s |"
+                        % (LABELS[method], short, late, "yes" if late <= 5.0 else "**no**"))
+            if without_gt_json:
+                w = _worst(by, method, "inside_95")
+                rows.append("| %s (calibration: %s): >= 85 %% inside the 95 %% ellipse in every bag | worst %.0f %% | "
+                            "%s |" % (LABELS[method], short, 100 * w, "yes" if w >= 0.85 else "**no**"))
+    if without_gt_json:
+        gt, ng = calibrations[0][1], calibrations[1][1]
+        r = _mean(ng, DEFAULT, "rmse_tot") / _mean(gt, DEFAULT, "rmse_tot")
+        rows.append("| without ground truth within 1.3x the ground-truth calibration (default) | %.2fx | %s |"
+                    % (r, "yes" if r <= 1.3 else "**no**"))
     lines += ["", "| target | measured | met |", "|---|---|---|"] + rows
     text = "\n".join(lines) + "\n"
     with open(os.path.join(output_dir, "compact_array.md"), "w") as f:

@@ -511,6 +511,48 @@ TEST(ConfigFile, AnchorScaleComesFromTheFileOrTheSidecarAndIsBounded)
                ModelError);
 }
 
+// The range error model's undetermined combinations (range_model_uncertainty): groups of
+// two values per anchor, from the file or the sidecar like the other lists, refused with
+// the key's name when the groups are not whole, dropped by paper_defaults.
+TEST(ConfigFile, RangeModelUncertaintyComesInWholeGroupsFromTheFileOrTheSidecar)
+{
+  const Config file =
+      parseConfig(kAnchors + "range_model_uncertainty: [0.8, 0.8, 0.8, 0, 0, 0]\n", "cfg.yaml", "/base");
+  EXPECT_EQ(file.params.range_model_uncertainty, (std::vector<double>{0.8, 0.8, 0.8, 0.0, 0.0, 0.0}));
+  EXPECT_NO_THROW(file.params.validateFor(3));
+  PipelineParams half = file.params;
+  half.range_model_uncertainty.pop_back();
+  try
+  {
+    half.validateFor(3);
+    FAIL() << "accepted 5 values for 3 anchors";
+  }
+  catch (const ConfigError& e)
+  {
+    EXPECT_NE(std::string(e.what()).find("range_model_uncertainty"), std::string::npos) << e.what();
+  }
+  const std::string base = "%YAML 1.0\n---\nanchor_ids: [A0, A1, A2]\nnormalization:\n"
+                           "  range_min: [0, 0, 0]\n  range_max: [8, 8, 8]\nformat_version: 2\n";
+  const AutoencoderMetadata m = Autoencoder::readMetadata(writeTemp(
+      "held.yaml", base + "calibration:\n  range_model_uncertainty: [0.5, 0.5, 0.5, 0, 0, 0, 0, 0.1, -0.1, 0, 0, 0]\n"));
+  ASSERT_TRUE(m.calibration.has_value());
+  ASSERT_EQ(m.calibration->range_model_uncertainty.size(), 12u);  // two combinations
+  Config c = parseConfig(kAnchors, "cfg.yaml", "/base");
+  const std::vector<std::string> applied = applyModelCalibration(c, m);
+  EXPECT_NE(std::find(applied.begin(), applied.end(), "range_model_uncertainty"), applied.end());
+  EXPECT_EQ(c.params.range_model_uncertainty, m.calibration->range_model_uncertainty);
+  Config paper = parseConfig(kAnchors + "paper_defaults: true\n", "cfg.yaml", "/base");
+  EXPECT_TRUE(applyModelCalibration(paper, m).empty());
+  EXPECT_TRUE(paper.params.range_model_uncertainty.empty());
+  Config own = parseConfig(kAnchors, "cfg.yaml", "/base");
+  applyConfigOverride(own, "range_model_uncertainty", "[]");  // e.g. the oracle baseline: none
+  applyModelCalibration(own, m);
+  EXPECT_TRUE(own.params.range_model_uncertainty.empty());
+  EXPECT_THROW(Autoencoder::readMetadata(
+                   writeTemp("held_n.yaml", base + "calibration:\n  range_model_uncertainty: [0.5, 0.5, 0.5]\n")),
+               ModelError);
+}
+
 // assemblePipeline: the one way the drivers build a pipeline, and its model-error policy.
 TEST(AssemblePipeline, AMissingNetworkRefusesOrRunsStaticWithTheSidecarsCalibration)
 {

@@ -109,3 +109,44 @@ def test_the_process_noise_must_be_honest_and_earn_its_change_from_the_default()
     assert calibration.choose_accel_noise(honest_and_close, 0.5)[0] == 5.0  # 3.6 % worse, honest: taken
     none_honest = [(0.05, 0.62, 0.14, 2.9), (0.5, 0.73, 0.27, 2.5), (5.0, 0.67, 0.42, 5.1)]
     assert calibration.choose_accel_noise(none_honest, 0.5)[0] == 0.5  # not the best worst stretch at 2x the error
+
+
+COMPACT = np.array([[0.0, 0.0, 0.5], [0.0, 0.3, 2.0], [2.0, 0.0, 0.5], [2.0, 0.3, 2.0]])  # cfg/scenarios/compact_array
+
+
+def test_without_ground_truth_a_compact_arrays_common_offset_is_held_and_handed_to_the_covariance():
+    # Seen from 5-30 m, a common offset of the four ranges is the robot further out on the
+    # same bearing: the ranges alone cannot tell it. The relative offsets they can.
+    offsets = np.array([0.10, 0.15, 0.05, 0.12])
+    rng = np.random.default_rng(5)
+    t = np.arange(0.0, 120.0, 0.2)
+    xy = np.column_stack([17.5 + 12.5 * np.sin(0.05 * t), 10.0 * np.sin(0.083 * t + 0.5)])
+    stamp, anchor = np.repeat(t, 4), np.tile(np.arange(4), len(t))
+    tag = np.column_stack([np.repeat(xy, 4, axis=0), np.full(len(stamp), 0.5)])
+    ranges = np.linalg.norm(tag - COMPACT[anchor], axis=1) + offsets[anchor] + rng.normal(0, 0.05, len(stamp))
+    start = xy + rng.normal(0.0, 0.5, xy.shape)
+    problem = self_calibration.Problem(np.zeros(len(stamp), int), stamp, anchor, ranges, COMPACT, 0.5,
+                                       {0: t}, {0: start})
+    out = self_calibration.calibrate(problem, range_error_model.folds_of(np.zeros(len(stamp), int), stamp),
+                                     log=lambda *_: None)
+    held = out["candidates"][out["choice"]]["held"]
+    assert len(held) >= 1 and held[0] > 0.05  # standard error above the range noise: held
+    assert out["uncertainty"].shape == (len(held), 8)
+    common = out["uncertainty"][np.argmax(np.abs(out["uncertainty"][:, :4]).sum(axis=1))]
+    assert np.ptp(common[:4]) < 0.1 * np.abs(common[:4]).mean()  # the same offset on every anchor
+    # The fitted part: the relative offsets, to a few cm; the common part not invented.
+    assert np.allclose(out["offsets"] - out["offsets"].mean(), offsets - offsets.mean(), atol=0.03)
+    assert abs(out["offsets"].mean()) < 0.1
+    # Where the array surrounds the robot nothing is held (the 60 m site's geometry).
+    for name in range_error_model.CANDIDATES[:2]:
+        assert not _held_on_the_large_site(name)
+
+
+def _held_on_the_large_site(name):
+    _, xy, stamp, anchor, _, rng = _site([0.0] * 4, [0.3, -0.2, 0.5, 0.1], seconds=120.0)
+    problem = self_calibration.Problem(np.zeros(len(stamp), int), stamp, anchor, rng, ANCHORS, TAG_HEIGHT,
+                                       {0: stamp[::4]}, {0: xy})
+    columns = range_error_model.design_columns(name, 4)
+    every = np.arange(len(stamp))
+    path, _, _, e, _, jac = self_calibration._solve(problem, columns, every, f_scale=0.3)
+    return len(self_calibration.held_combinations(problem, path, columns, e, jac)[1])

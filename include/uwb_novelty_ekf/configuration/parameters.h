@@ -115,6 +115,14 @@ struct PipelineParams
   /// |anchor_scale| <= kMaxAnchorScale. Calibrated by the trainer (when its cross-validation
   /// says the data support it).
   std::vector<double> anchor_scale;
+  /// Groups of 2 x the anchor count (empty: none): the combinations of the range error
+  /// model that its calibration could not determine, each as one standard error of it,
+  /// its offsets (m, per anchor) then its scales. The trainer without ground truth holds
+  /// such a combination at 0 and writes it here (a compact array's common offset: the
+  /// ranges alone cannot tell it from the distance to the array). The reported covariance
+  /// adds what each does to the position through the current geometry (RangeCurvature::
+  /// modelUncertainty); the estimates are unchanged.
+  std::vector<double> range_model_uncertainty;
   /// constant_velocity (default) or odometry. With odometry the filter starts as the
   /// constant-velocity one, switches to OdometryEkf once the ranges have fixed the heading
   /// (BaseFrameEstimator's fit of the odom frame, with its variance), and falls back to the
@@ -126,7 +134,8 @@ struct PipelineParams
   /// Throws ConfigError naming the first invalid parameter: outside its bounds
   /// (scalarParameters()), or score_saturation <= score_nominal, variance_max < variance_min.
   void validate() const;
-  /// validate(), and anchor_bias and anchor_scale each empty or one value per anchor.
+  /// validate(), anchor_bias and anchor_scale each empty or one value per anchor, and
+  /// range_model_uncertainty whole groups of two values per anchor.
   void validateFor(std::size_t anchor_count) const;
   /// anchor_bias[a], 0 when anchor_bias is empty.
   double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }

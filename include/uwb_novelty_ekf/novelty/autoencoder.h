@@ -22,6 +22,7 @@ struct ModelCalibration
   std::vector<std::pair<std::string, double>> values;   ///< configuration key -> value
   std::vector<double> anchor_bias;                      ///< m, per input (may be empty)
   std::vector<double> anchor_scale;                     ///< per input (may be empty)
+  std::vector<double> range_model_uncertainty;          ///< groups of 2 x inputs (may be empty)
 };
 
 struct AutoencoderMetadata
@@ -33,7 +34,8 @@ struct AutoencoderMetadata
   std::optional<ModelCalibration> calibration;  ///< absent in format 1 sidecars
 };
 
-/// The configuration keys a sidecar's `calibration` may set (besides anchor_bias and anchor_scale).
+/// The configuration keys a sidecar's `calibration` may set (besides the lists anchor_bias,
+/// anchor_scale and range_model_uncertainty).
 const std::vector<std::string>& calibratedKeys();
 
 /// Not thread-safe (cv::dnn::Net is not): one instance per filter, used under its lock.

@@ -90,7 +90,8 @@ public:
   const std::vector<AnchorDrift>& anchorDrift() const { return statistics_.drift(); }
   /// Current estimate (as of the last processed message); the filter's covariance times
   /// covariance_scale (PipelineParams::covariance_scaling). PipelineOutput::covariance, the
-  /// one reported, also holds the ranges' curvature (PipelineParams::curvature_inflation).
+  /// one reported, also holds the ranges' curvature (PipelineParams::curvature_inflation) and
+  /// the range error model's undetermined part (PipelineParams::range_model_uncertainty).
   /// The tag's [x, y, vx, vy] in the world frame, whichever model predicts.
   Eigen::Vector4d state() const { return motion_.tagState(); }
   Eigen::Matrix4d covariance() const { return motion_.tagCovariance() * scaler_.scale(); }
@@ -111,9 +112,10 @@ private:
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void checkRecovery(double stamp);
   void publishEstimate();  // out_'s state and (reported) covariance
-  /// The ranges' curvature (RangeCurvature) added to the reported position covariance of
-  /// the tag, and of the base when `base_too` (it was computed for this output).
-  void reportRangeCurvature(bool base_too);
+  /// What the filter's covariance leaves out (RangeCurvature: the ranges' curvature, the
+  /// range error model's undetermined combinations) added to the reported position
+  /// covariance of the tag, and of the base when `base_too` (it was computed for this output).
+  void reportLeftOutCovariance(bool base_too);
   /// Innovations before a (re)initialisation were measured against another estimate.
   void restartInnovationHistory();
   void startOutput(double stamp);

@@ -94,8 +94,9 @@ struct PipelineOutput
   /// the heading is known and this epoch had odometry.
   MotionModel motion = MotionModel::kConstantVelocity;
   Eigen::Vector4d state = Eigen::Vector4d::Zero();       ///< the tag's [x, y, vx, vy], world frame
-  /// the filter's, times covariance_scale, plus the ranges' curvature in the position block
-  /// (PipelineParams::curvature_inflation; also in base.covariance)
+  /// the filter's, times covariance_scale, plus the ranges' curvature and the range error
+  /// model's undetermined part in the position block (PipelineParams::curvature_inflation,
+  /// range_model_uncertainty; also in base.covariance)
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Zero();
   double covariance_scale = 1.0;  ///< >= 1: the recent mean NIS (covariance_scaling), 1 when off
   std::vector<RangeOutcome> ranges;  ///< one per input range, input order

@@ -1,5 +1,5 @@
-// The curvature of the range constraints, which a linearised filter leaves out of the
-// covariance it reports.
+// The curvature of the range constraints, and the range error model's undetermined part,
+// which a linearised, calibrated filter leaves out of the covariance it reports.
 #pragma once
 
 #include "uwb_novelty_ekf/geometry/anchors.h"
@@ -46,6 +46,16 @@ public:
   /// or with `inflation` 0.
   Eigen::Matrix2d addition(const Eigen::Matrix2d& P, const Eigen::Vector2d& tag, double tag_height,
                            const AnchorSet& anchors, double inflation) const;
+  /// The other thing a calibrated filter's covariance leaves out: the range error model's
+  /// combinations its calibration could not determine (PipelineParams::
+  /// range_model_uncertainty, groups of 2 x anchors: one standard error's offsets, then
+  /// scales). Each moves the ranges of the anchors in the window by offset + scale x
+  /// distance, and the position by what a least-squares fix of those ranges (weighted by
+  /// their variances) would move: a common offset of a compact array moves it along the
+  /// line to the array by as much, and leaves the bearing alone. The sum of the moves'
+  /// outer products (m^2); zero without a combination or without two directions of sight.
+  Eigen::Matrix2d modelUncertainty(const Eigen::Vector2d& tag, double tag_height, const AnchorSet& anchors,
+                                   const std::vector<double>& combinations) const;
 
 private:
   std::vector<double> last_used_;  // s, per anchor: stamp of its last used range (-inf: none)

@@ -13,6 +13,20 @@ namespace
 {
 using Setter = std::function<void(Config&, const YAML::Node&, const std::string& where)>;
 
+// The per-anchor lists of the range error model: a configuration key, and what a model's
+// calibration may set (paper_defaults clears them; the configuration's own value wins).
+struct CalibratedList
+{
+  const char* key;
+  std::vector<double> PipelineParams::*param;
+  std::vector<double> ModelCalibration::*calibrated;
+};
+constexpr CalibratedList kCalibratedLists[] = {
+    {"anchor_bias", &PipelineParams::anchor_bias, &ModelCalibration::anchor_bias},
+    {"anchor_scale", &PipelineParams::anchor_scale, &ModelCalibration::anchor_scale},
+    {"range_model_uncertainty", &PipelineParams::range_model_uncertainty, &ModelCalibration::range_model_uncertainty},
+};
+
 double readNumber(const YAML::Node& n, const std::string& where)
 {
   return detail::readScalar<double>(n, where, "a number");
@@ -92,12 +106,6 @@ std::vector<std::pair<std::string, Setter>> schema()
       {"alignment_path_length", baseNumber(&BaseFrameParams::alignment_path_length)},
       {"alignment_min_spread", baseNumber(&BaseFrameParams::alignment_min_spread)},
       {"alignment_max_stddev", baseNumber(&BaseFrameParams::alignment_max_stddev)},
-      {"anchor_bias", [](Config& c, const YAML::Node& n, const std::string& w) {
-         c.params.anchor_bias = detail::readNumbers(n, w);
-       }},
-      {"anchor_scale", [](Config& c, const YAML::Node& n, const std::string& w) {
-         c.params.anchor_scale = detail::readNumbers(n, w);
-       }},
       {"motion_model", [](Config& c, const YAML::Node& n, const std::string& w) {
          const std::string v = readString(n, w);
          try
@@ -119,8 +127,8 @@ std::vector<std::pair<std::string, Setter>> schema()
   };
 }
 
-// The entry of `key`: the schema's own, a scalar parameter of the pipeline, or a numeric
-// option of the node.
+// The entry of `key`: the schema's own, a scalar parameter of the pipeline, a list of the
+// range error model, or a numeric option of the node.
 const Setter* findSetter(const std::string& key)
 {
   static const std::vector<std::pair<std::string, Setter>> table = [] {
@@ -128,6 +136,10 @@ const Setter* findSetter(const std::string& key)
     for (const ScalarParameter& p : scalarParameters())
       all.emplace_back(p.key, [&p](Config& c, const YAML::Node& n, const std::string& w) {
         p.field(c.params) = readNumber(n, w);
+      });
+    for (const CalibratedList& list : kCalibratedLists)
+      all.emplace_back(list.key, [&list](Config& c, const YAML::Node& n, const std::string& w) {
+        c.params.*list.param = detail::readNumbers(n, w);
       });
     for (const NodeParameter& p : nodeParameters())
       all.emplace_back(p.key, [&p](Config& c, const YAML::Node& n, const std::string& w) {
@@ -157,10 +169,9 @@ void applyPaperConstants(Config& config)
   for (const ScalarParameter& p : scalarParameters())
     if (p.isPaperConstant() && !config.explicit_keys.count(p.key))
       p.field(config.params) = p.paper;
-  if (!config.explicit_keys.count("anchor_bias"))
-    config.params.anchor_bias.clear();
-  if (!config.explicit_keys.count("anchor_scale"))
-    config.params.anchor_scale.clear();
+  for (const CalibratedList& list : kCalibratedLists)
+    if (!config.explicit_keys.count(list.key))
+      (config.params.*list.param).clear();
 }
 
 bool isAbsolute(const std::string& path) { return !path.empty() && path.front() == '/'; }
@@ -304,16 +315,12 @@ std::vector<std::string> applyModelCalibration(Config& config, const Autoencoder
       p->field(updated.params) = value;
       applied.push_back(key);
     }
-  if (!model.calibration->anchor_bias.empty() && !updated.explicit_keys.count("anchor_bias"))
-  {
-    updated.params.anchor_bias = model.calibration->anchor_bias;
-    applied.push_back("anchor_bias");
-  }
-  if (!model.calibration->anchor_scale.empty() && !updated.explicit_keys.count("anchor_scale"))
-  {
-    updated.params.anchor_scale = model.calibration->anchor_scale;
-    applied.push_back("anchor_scale");
-  }
+  for (const CalibratedList& list : kCalibratedLists)
+    if (!((*model.calibration).*list.calibrated).empty() && !updated.explicit_keys.count(list.key))
+    {
+      updated.params.*list.param = (*model.calibration).*list.calibrated;
+      applied.push_back(list.key);
+    }
   try
   {
     updated.params.validate();
@@ -388,10 +395,9 @@ ModelSwap prepareModelSwap(const Config& user_config, const PipelineParams& in_f
       const ScalarParameter* p = findScalarParameter(key);
       p->field(params) = p->field(with_model.params);
     }
-  if (!user_config.explicit_keys.count("anchor_bias"))
-    params.anchor_bias = with_model.params.anchor_bias;
-  if (!user_config.explicit_keys.count("anchor_scale"))
-    params.anchor_scale = with_model.params.anchor_scale;
+  for (const CalibratedList& list : kCalibratedLists)
+    if (!user_config.explicit_keys.count(list.key))
+      params.*list.param = with_model.params.*list.param;
   params.validate();
   return {std::move(*model), params, std::move(calibrated)};
 }

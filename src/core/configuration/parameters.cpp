@@ -166,6 +166,8 @@ void PipelineParams::validate() const
     requireInRange("anchor_bias[" + std::to_string(i) + "]", anchor_bias[i], -100.0, 100.0);
   for (std::size_t i = 0; i < anchor_scale.size(); ++i)
     requireInRange("anchor_scale[" + std::to_string(i) + "]", anchor_scale[i], -kMaxAnchorScale, kMaxAnchorScale);
+  for (std::size_t i = 0; i < range_model_uncertainty.size(); ++i)
+    requireInRange("range_model_uncertainty[" + std::to_string(i) + "]", range_model_uncertainty[i], -100.0, 100.0);
 }
 
 void PipelineParams::validateFor(std::size_t anchor_count) const
@@ -177,5 +179,9 @@ void PipelineParams::validateFor(std::size_t anchor_count) const
   if (!anchor_scale.empty() && anchor_scale.size() != anchor_count)
     throw ConfigError("anchor_scale: one value per anchor (" + std::to_string(anchor_count) + "), got " +
                       std::to_string(anchor_scale.size()));
+  if (anchor_count == 0 ? !range_model_uncertainty.empty() : range_model_uncertainty.size() % (2 * anchor_count) != 0)
+    throw ConfigError("range_model_uncertainty: groups of two values per anchor (offsets, then scales: " +
+                      std::to_string(2 * anchor_count) + " each), got " +
+                      std::to_string(range_model_uncertainty.size()) + " values");
 }
 }  // namespace uwb_novelty_ekf

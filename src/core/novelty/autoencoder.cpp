@@ -41,6 +41,13 @@ ModelCalibration readCalibration(const YAML::Node& node, const std::string& path
         throw ConfigError(where + ": one value per anchor (" + std::to_string(n) + "), got " +
                           std::to_string(values.size()));
     }
+    else if (key == "range_model_uncertainty")
+    {
+      c.range_model_uncertainty = detail::readNumbers(entry.second, where);
+      if (n == 0 || c.range_model_uncertainty.size() % (2 * n) != 0)
+        throw ConfigError(where + ": groups of two values per anchor (" + std::to_string(2 * n) + " each), got " +
+                          std::to_string(c.range_model_uncertainty.size()));
+    }
     else if (std::find(calibratedKeys().begin(), calibratedKeys().end(), key) != calibratedKeys().end())
     {
       const double v = detail::readScalar<double>(entry.second, where, "one finite number");

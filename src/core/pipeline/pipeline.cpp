@@ -154,13 +154,13 @@ void NoveltyPipeline::processUnchecked(double stamp, const std::vector<RangeInpu
     base_.reset();  // the path it fitted the heading on was another (or the diverged) one
   if (!initialised_ || (out_.outcome != MessageOutcome::kUpdated && out_.outcome != MessageOutcome::kInitialised))
   {
-    reportRangeCurvature(false);
+    reportLeftOutCovariance(false);
     return;  // a message that did not reach the filter leaves the base (and its heading fit) as it was
   }
   base_.update(out_, motion_, scaler_.scale(),
                motion_.odometryActive() ? std::optional<OdometryPose>(motion_.lastOdometry()) : odom, odom);
   base_.engageWhenReady(motion_, params_, out_, odom, statistics_.counters());
-  reportRangeCurvature(true);  // after the heading fit, which weighs its samples by the filter's own covariance
+  reportLeftOutCovariance(true);  // after the heading fit, which weighs its samples by the filter's own covariance
 }
 
 void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput>& ranges,
@@ -212,7 +212,7 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
     out_.outcome = MessageOutcome::kAwaitingInitialisation;
   intake_.accept(stamp);
   statistics_.record(stamp, out_.ranges, intake_.anchorOfRange(), params_);
-  if (params_.curvature_inflation > 0.0)
+  if (params_.curvature_inflation > 0.0 || !params_.range_model_uncertainty.empty())
     curvature_.record(stamp, out_.ranges, intake_.anchorOfRange());
 }
 
@@ -244,12 +244,12 @@ const PipelineOutput& NoveltyPipeline::predictTo(double stamp, const std::option
         out_.covariance_scale = scaler_.scale();
         out_.covariance = preview.tagCovariance() * scaler_.scale();
         base_.preview(out_, preview, scaler_.scale(), filter_odom, odom);
-        reportRangeCurvature(true);
+        reportLeftOutCovariance(true);
         return out_;
       }
     }
     publishEstimate();  // the estimate as it is (nothing new to publish)
-    reportRangeCurvature(false);
+    reportLeftOutCovariance(false);
   }
   catch (const std::exception&)
   {
@@ -407,12 +407,15 @@ void NoveltyPipeline::publishEstimate()
   out_.covariance = motion_.tagCovariance() * scaler_.scale();
 }
 
-void NoveltyPipeline::reportRangeCurvature(bool base_too)
+void NoveltyPipeline::reportLeftOutCovariance(bool base_too)
 {
   if (!out_.initialised)
     return;
-  const Eigen::Matrix2d added = curvature_.addition(out_.covariance.topLeftCorner<2, 2>(), out_.state.head<2>(),
-                                                    params_.ekf.tag_height, anchors_, params_.curvature_inflation);
+  const Eigen::Matrix2d added =
+      curvature_.addition(out_.covariance.topLeftCorner<2, 2>(), out_.state.head<2>(), params_.ekf.tag_height,
+                          anchors_, params_.curvature_inflation) +
+      curvature_.modelUncertainty(out_.state.head<2>(), params_.ekf.tag_height, anchors_,
+                                  params_.range_model_uncertainty);
   out_.covariance.topLeftCorner<2, 2>() += added;
   if (base_too)
     out_.base.covariance.topLeftCorner<2, 2>() += added;

@@ -81,4 +81,40 @@ Eigen::Matrix2d RangeCurvature::addition(const Eigen::Matrix2d& P, const Eigen::
   const double offset = lambda_max * weighted_curvature / weight;  // m: kappa lambda_max
   return inflation * offset * offset * across * across.transpose();
 }
+
+Eigen::Matrix2d RangeCurvature::modelUncertainty(const Eigen::Vector2d& tag, double tag_height,
+                                                 const AnchorSet& anchors, const std::vector<double>& combinations) const
+{
+  const std::size_t n = std::min(anchors.size(), last_used_.size());
+  if (combinations.empty() || n == 0 || combinations.size() % (2 * anchors.size()) != 0)
+    return Eigen::Matrix2d::Zero();
+  // The weighted least-squares fix's information and each anchor's line of sight.
+  Eigen::Matrix2d information = Eigen::Matrix2d::Zero();
+  std::vector<Eigen::Vector2d> sight(n, Eigen::Vector2d::Zero());
+  std::vector<double> distance(n, 0.0);
+  for (std::size_t a = 0; a < n; ++a)
+  {
+    if (!(newest_ - last_used_[a] <= window_))
+      continue;
+    const Eigen::Vector3d d = Eigen::Vector3d(tag.x(), tag.y(), tag_height) - anchors[a].position;
+    distance[a] = std::max(d.norm(), kMinLinearisationDistance);
+    sight[a] = weight_[a] * d.head<2>() / distance[a];  // weighted gradient of the range in the plane
+    information += sight[a] * d.head<2>().transpose() / distance[a];
+  }
+  // Fewer than two directions of sight: the ranges do not fix the position, nothing to move.
+  if (!(information.determinant() > 1e-9 * information.trace() * information.trace()))
+    return Eigen::Matrix2d::Zero();
+  const Eigen::Matrix2d fix = information.inverse();
+  Eigen::Matrix2d added = Eigen::Matrix2d::Zero();
+  const std::size_t group = 2 * anchors.size();
+  for (std::size_t c = 0; c + group <= combinations.size(); c += group)
+  {
+    Eigen::Vector2d pull = Eigen::Vector2d::Zero();
+    for (std::size_t a = 0; a < n; ++a)
+      pull += sight[a] * (combinations[c + a] + combinations[c + anchors.size() + a] * distance[a]);
+    const Eigen::Vector2d move = fix * pull;
+    added += move * move.transpose();
+  }
+  return added;
+}
 }  // namespace uwb_novelty_ekf
