@@ -179,6 +179,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
           s.field(q) = fuzzedDouble(in);
       if (in.ConsumeBool())
         q.anchor_bias.assign(in.ConsumeIntegralInRange<std::size_t>(0, 8), fuzzedDouble(in));
+      if (in.ConsumeBool())  // whole groups or not, finite or not: validateFor decides
+        q.range_model_uncertainty.assign(in.ConsumeIntegralInRange<std::size_t>(0, 16), fuzzedDouble(in));
       try
       {
         p.setParams(q);
