@@ -91,18 +91,19 @@ def compact_report(results_json, output_dir, without_gt_json=None):
     for more than 1 s, a correct fix within 5 s of the robot's first motion, and with
     `without_gt_json` (the same bags, the trainer calibrated with --no-ground-truth) the
     large site's two: within 1.3x the ground-truth calibration, >= 85 % inside."""
-    calibrations = [("ground truth", _by(results_json))]
+    # (the table's calibration column, the targets' name for it, results by method)
+    calibrations = [("ground truth", "ground truth", _by(results_json))]
     if without_gt_json:
-        calibrations.append(("none (self-calibration)", _by(without_gt_json)))
-    bags = sorted(calibrations[0][1][DEFAULT])
+        calibrations.append(("none (self-calibration)", "none", _by(without_gt_json)))
+    bags = sorted(calibrations[0][2][DEFAULT])
     lines = ["#### Compact array (two masts 2 m apart, the robot 3-40 m away, standing still for 13 s): "
              "RMSE_tot (cm) / inside the 95 % ellipse / longest stretch outside the 99 % ellipse (s) / "
              "first estimate (s) / correct fix after the first motion (s)", "",
              "| method | calibration | " + " | ".join(bags) + " |", "|---|---|" + "---|" * len(bags)]
     rows = []
-    for label, by in calibrations:
+    for label, _, by in calibrations:
         for method in (ORACLE, STATIC, DEFAULT, ODOMETRY):
-            if method not in by or (method == ORACLE and label != calibrations[0][0]):
+            if method not in by or (method == ORACLE and by is not calibrations[0][2]):
                 continue
             cells = []
             for b in bags:
@@ -112,8 +113,7 @@ def compact_report(results_json, output_dir, without_gt_json=None):
                     m["correct_fix_after_motion_s"]) if m else "-")
             lines.append("| %s | %s | %s |" % (LABELS[method], "true model" if method == ORACLE else label,
                                                 " | ".join(cells)))
-    for label, by in calibrations:
-        short = "ground truth" if label == calibrations[0][0] else "none"
+    for _, short, by in calibrations:
         for method in (DEFAULT, ODOMETRY):
             if method not in by:
                 continue
@@ -128,7 +128,7 @@ def compact_report(results_json, output_dir, without_gt_json=None):
                 rows.append("| %s (calibration: %s): >= 85 %% inside the 95 %% ellipse in every bag | worst %.0f %% | "
                             "%s |" % (LABELS[method], short, 100 * w, "yes" if w >= 0.85 else "**no**"))
     if without_gt_json:
-        gt, ng = calibrations[0][1], calibrations[1][1]
+        gt, ng = calibrations[0][2], calibrations[1][2]
         r = _mean(ng, DEFAULT, "rmse_tot") / _mean(gt, DEFAULT, "rmse_tot")
         rows.append("| without ground truth within 1.3x the ground-truth calibration (default) | %.2fx | %s |"
                     % (r, "yes" if r <= 1.3 else "**no**"))

@@ -34,6 +34,9 @@ public:
 
   /// Index of the anchor with this id, or nullopt for an unknown id.
   std::optional<std::size_t> indexOf(const std::string& id) const;
+  /// m, the smallest |anchor z - tag_height| (inf without anchors): no range from a tag at
+  /// that height is shorter, whatever its position in the plane.
+  double shortestRange(double tag_height) const;
 
 private:
   std::vector<Anchor> anchors_;

@@ -2,7 +2,9 @@
 
 #include "uwb_novelty_ekf/errors.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace uwb_novelty_ekf
 {
@@ -62,5 +64,13 @@ std::optional<std::size_t> AnchorSet::indexOf(const std::string& id) const
   if (it == index_.end())
     return std::nullopt;
   return it->second;
+}
+
+double AnchorSet::shortestRange(double tag_height) const
+{
+  double shortest = std::numeric_limits<double>::infinity();
+  for (const Anchor& a : anchors_)
+    shortest = std::min(shortest, std::abs(a.position.z() - tag_height));
+  return shortest;
 }
 }  // namespace uwb_novelty_ekf

@@ -43,9 +43,7 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
   params_ = params;
   motion_.setParams(params_.ekf, params_.odometry_noise);
   curvature_.configure(anchors_, params_.ekf.tag_height, params_.init_window);
-  min_anchor_height_ = std::numeric_limits<double>::infinity();
-  for (std::size_t a = 0; a < anchors_.size(); ++a)
-    min_anchor_height_ = std::min(min_anchor_height_, std::abs(anchors_[a].position.z() - params_.ekf.tag_height));
+  min_anchor_height_ = anchors_.shortestRange(params_.ekf.tag_height);
 }
 
 void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& params,

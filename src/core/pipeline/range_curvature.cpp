@@ -11,9 +11,7 @@ namespace uwb_novelty_ekf
 void RangeCurvature::configure(const AnchorSet& anchors, double tag_height, double window)
 {
   const std::size_t num_anchors = anchors.size();
-  shortest_range_ = std::numeric_limits<double>::infinity();
-  for (std::size_t a = 0; a < num_anchors; ++a)
-    shortest_range_ = std::min(shortest_range_, std::abs(anchors[a].position.z() - tag_height));
+  shortest_range_ = anchors.shortestRange(tag_height);
   if (last_used_.size() != num_anchors)
   {
     last_used_.assign(num_anchors, -std::numeric_limits<double>::infinity());
