@@ -19,11 +19,11 @@ constexpr double kMarkerPeriod = 0.05;  // s: markers at most at 20 Hz
 EstimatePublisher::EstimatePublisher(ros::NodeHandle& nh, const Config& config, const NoveltyPipeline& pipeline)
   : config_(config), pipeline_(pipeline)
 {
-  odom_pub_ = nh.advertise<nav_msgs::Odometry>("uwb/odometry", 10);
-  pose_pub_ = nh.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", 10);
-  velocity_pub_ = nh.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", 10);
-  novelty_pub_ = nh.advertise<NoveltyScores>("uwb/novelty", 10);
-  markers_pub_ = nh.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);
+  odom_pub_ = nh.advertise<nav_msgs::Odometry>("uwb/odometry", kMessageQueue);
+  pose_pub_ = nh.advertise<geometry_msgs::PoseWithCovarianceStamped>("uwb/pose", kMessageQueue);
+  velocity_pub_ = nh.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", kMessageQueue);
+  novelty_pub_ = nh.advertise<NoveltyScores>("uwb/novelty", kMessageQueue);
+  markers_pub_ = nh.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);  // rviz wants the latest
 }
 
 void EstimatePublisher::publish(const std_msgs::Header& header, const PipelineOutput& out, FrameStatus& frames)

@@ -22,15 +22,16 @@ NoveltyEkfRos::NoveltyEkfRos(ros::NodeHandle nh, ros::NodeHandle private_nh)
   startReconfigure();
   startDiagnostics();
   silence_timer_ = nh_.createTimer(ros::Duration(0.1), [this](const ros::TimerEvent&) { onSilenceTimer(); });
-  // 1 s of a 1 kHz driver: bursts are buffered, not dropped.
+  // Bursts are buffered, not dropped (kMessageQueue).
+  const ros::TransportHints no_delay = ros::TransportHints().tcpNoDelay();
   if (config_.node.input_type == "range")
-    ranges_sub_ = nh_.subscribe("uwb/range", 1000, &NoveltyEkfRos::onRange, this, ros::TransportHints().tcpNoDelay());
+    ranges_sub_ = nh_.subscribe("uwb/range", kMessageQueue, &NoveltyEkfRos::onRange, this, no_delay);
   else
-    ranges_sub_ = nh_.subscribe("uwb/ranges", 1000, &NoveltyEkfRos::onRanges, this, ros::TransportHints().tcpNoDelay());
+    ranges_sub_ = nh_.subscribe("uwb/ranges", kMessageQueue, &NoveltyEkfRos::onRanges, this, no_delay);
   initial_pose_sub_ = nh_.subscribe("initialpose", 1, &NoveltyEkfRos::onInitialPose, this);
   reload_service_ = pnh_.advertiseService("reload_model", &NoveltyEkfRos::onReloadModel, this);
   if (usesOdometryTopic())
-    odom_sub_ = nh_.subscribe("odom", 1000, &NoveltyEkfRos::onOdometry, this, ros::TransportHints().tcpNoDelay());
+    odom_sub_ = nh_.subscribe("odom", kMessageQueue, &NoveltyEkfRos::onOdometry, this, no_delay);
   const std::string odometry_input = usesOdometryTopic() ? " on " + odom_sub_.getTopic() : "";
   ROS_INFO("uwb_novelty_ekf: %zu anchors, mode %s, model %s, input %s, motion model %s%s, tf %s -> %s",
            config_.anchors.size(), toString(pipeline_->params().mode),

@@ -12,10 +12,17 @@
 #include <std_msgs/Header.h>
 #include <tf2_ros/transform_broadcaster.h>
 
+#include <cstdint>
 #include <deque>
 
 namespace uwb_novelty_ekf
 {
+/// Messages of one topic held for a subscriber that falls behind before the oldest are
+/// dropped, in and out: 1 s of a 1 kHz driver. Every range message gives NoveltyScores and
+/// usually an estimate, so the outputs burst as the input does; with roscpp's usual 10 a
+/// few tens of ms without the network thread (a loaded machine) lost estimates.
+constexpr std::uint32_t kMessageQueue = 1000;
+
 class EstimatePublisher
 {
 public:
