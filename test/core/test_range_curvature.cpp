@@ -205,7 +205,7 @@ TEST(RangeCurvature, ThePipelineReportsItWithoutChangingTheEstimates)
   EXPECT_GT(largest_ratio, 2.0);  // somewhere on that path the ellipse at least doubles across
 }
 
-// A fix of the ranges (Gauss-Newton on the plane, the tag's height known) from `start`.
+// A fix of the ranges (Gauss-Newton on the plane, the tag's height known) from `p`.
 Eigen::Vector2d fixOf(const AnchorSet& anchors, const std::vector<double>& ranges, Eigen::Vector2d p)
 {
   for (int iteration = 0; iteration < 50; ++iteration)
