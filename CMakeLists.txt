@@ -162,7 +162,7 @@ if(CATKIN_ENABLE_TESTING)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
   foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node driver_adapter drift_diagnostics fault_suite live_input model_errors model_swap odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
-      output_rates)
+      output_rates respawn_model_swap stamp_ahead)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()
 

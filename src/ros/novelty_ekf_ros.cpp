@@ -56,9 +56,8 @@ void NoveltyEkfRos::readConfiguration()
 {
   try
   {
-    XmlRpc::XmlRpcValue user_settings;
-    config_ = readParameters(pnh_, &user_settings);
-    recordUserSettings(pnh_, user_settings);
+    config_ = readParameters(pnh_, &user_settings_);
+    recordUserSettings(pnh_, user_settings_);
   }
   catch (const ConfigError& e)
   {
@@ -290,15 +289,7 @@ void NoveltyEkfRos::onReconfigure(NoveltyEkfConfig& cfg, uint32_t level)
   bool swapped = false;
   if ((level & kLevelModel) && cfg.model != config_.model)
   {
-    std::string why;
-    try
-    {
-      why = swapModel(resolveModelPath(cfg.model, "model"));
-    }
-    catch (const ConfigError& e)
-    {
-      why = e.what();
-    }
+    const std::string why = swapModel(cfg.model);
     swapped = why.empty();
     if (!swapped)
       ROS_ERROR("uwb_novelty_ekf: model change refused, still running %s: %s", config_.model.c_str(), why.c_str());
@@ -336,7 +327,7 @@ bool NoveltyEkfRos::onReloadModel(std_srvs::Trigger::Request& /*request*/, std_s
   {
     if (!pnh_.getParam("model", path))
       throw ConfigError("~model is not set");
-    response.message = swapModel(resolveModelPath(path, "model"));
+    response.message = swapModel(path);
   }
   catch (const ConfigError& e)
   {
@@ -360,7 +351,7 @@ bool NoveltyEkfRos::onReloadModel(std_srvs::Trigger::Request& /*request*/, std_s
   return true;
 }
 
-std::string NoveltyEkfRos::swapModel(const std::string& path)
+std::string NoveltyEkfRos::swapModel(const std::string& requested)
 {
   PipelineParams in_force;
   {
@@ -371,6 +362,7 @@ std::string NoveltyEkfRos::swapModel(const std::string& path)
     in_force.mode = user_config_.params.mode;  // a start degraded to static: the configured mode again
   try
   {
+    const std::string path = resolveModelPath(requested, pnh_.resolveName("model"));
     const ros::WallTime start = ros::WallTime::now();
     ModelSwap swap = prepareModelSwap(user_config_, in_force, path);  // the slow part, outside the lock
     // Re-surveyed positions (recalibrate) come with the model, from ~anchors; with
@@ -378,18 +370,26 @@ std::string NoveltyEkfRos::swapModel(const std::string& path)
     std::optional<AnchorSet> anchors;
     if (!config_.node.anchors_from_tf)
       anchors = AnchorSet(readAnchorParameter(pnh_));
-    std::lock_guard<std::mutex> lock(mutex_);
-    pipeline_->replaceModel(std::move(swap.model), swap.params, anchors);
-    config_.model = path;
-    if (anchors)
-      user_config_.anchors = config_.anchors = anchors->anchors();
-    model_error_.clear();
+    FilterMode mode;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      pipeline_->replaceModel(std::move(swap.model), swap.params, anchors);
+      mode = pipeline_->params().mode;
+      config_.model = path;
+      if (anchors)
+        user_config_.anchors = config_.anchors = anchors->anchors();
+      model_error_.clear();
+    }
+    // The user asked for this model: the next start takes it (and its sidecar), even though
+    // the reconfigure server now writes the same path as the node's own.
+    user_settings_["model"] = requested;
+    recordUserSettings(pnh_, user_settings_);
     std::string applied;
     for (const std::string& key : swap.calibrated)
       applied += (applied.empty() ? "" : ", ") + key;
     ROS_INFO("uwb_novelty_ekf: model %s in force from the next message (loaded and checked in %.0f ms); mode %s; "
-             "its calibration: %s", path.c_str(), (ros::WallTime::now() - start).toSec() * 1e3,
-             toString(pipeline_->params().mode), applied.empty() ? "(none)" : applied.c_str());
+             "its calibration: %s", path.c_str(), (ros::WallTime::now() - start).toSec() * 1e3, toString(mode),
+             applied.empty() ? "(none)" : applied.c_str());
     return "";
   }
   catch (const std::exception& e)  // ModelError, ConfigError, cv::Exception

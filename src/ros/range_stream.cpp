@@ -28,14 +28,17 @@ void RangeStream::accept(const std_msgs::Header& header, const std::vector<Range
     return;
   }
   const double stamp = header.stamp.toSec();
-  const Message message{header, ranges, ros::WallTime::now()};
-  ReorderVerdict verdict = reorder_.push(stamp, message);
-  if (verdict == ReorderVerdict::kNewStream)
+  last_arrival_ = ros::WallTime::now();
+  const ReorderVerdict verdict = reorder_.push(stamp, Message{header, ranges, last_arrival_},
+                                               [this](double, Message& m) { whenOdometryIsThere(std::move(m)); });
+  if (const std::size_t strays = reorder_.takeStrays())
   {
-    while (auto m = reorder_.popOldest())  // the old stream first; the pipeline then sees the jump back
-      whenOdometryIsThere(std::move(m->second));
-    reorder_.restart();
-    verdict = reorder_.push(stamp, message);
+    // Not given to the pipeline: older than its last message by more than time_jump_reset,
+    // it would take them for a new stream.
+    status_.late_messages += strays;
+    ROS_WARN_THROTTLE(5.0, "uwb_novelty_ekf: %zu range message(s) stamped more than time_jump_reset (%.1f s) before "
+                      "the stream, which went on after them: dropped as stale (%llu so far)", strays,
+                      config_.params.time_jump_reset, static_cast<unsigned long long>(status_.late_messages));
   }
   if (verdict == ReorderVerdict::kTooLate)
   {
@@ -58,12 +61,14 @@ void RangeStream::release()
 
 void RangeStream::releaseInOrder(bool timer)
 {
-  const ros::WallTime now = ros::WallTime::now();
+  // By stamp, as replay_bag: a message waits for one stamped a window after it. The timer
+  // releases the rest only once the input has been silent for a window of wall time (the
+  // driver stopped, as a bag's end): a message stamped ahead stays held while the messages
+  // before it still arrive, instead of making them stale.
+  const bool silent = timer && (ros::WallTime::now() - last_arrival_).toSec() > reorder_.window();
   for (;;)
   {
-    auto m = reorder_.popReady();
-    if (!m && timer && reorder_.oldest() && (now - reorder_.oldest()->arrived).toSec() > reorder_.window())
-      m = reorder_.popOldest();
+    auto m = silent ? reorder_.popOldest() : reorder_.popReady();
     if (!m)
       return;
     whenOdometryIsThere(std::move(m->second));

@@ -294,13 +294,8 @@ public:
     std::vector<RangeInput> ranges(msg.ranges.size());
     for (std::size_t i = 0; i < ranges.size(); ++i)
       ranges[i] = {msg.ranges[i].anchor_id, msg.ranges[i].range};
-    ReorderVerdict verdict = reorder_.push(stamp, ranges);
-    if (verdict == ReorderVerdict::kNewStream)
-    {
-      flush(replay);  // the old stream first; the pipeline then sees the jump back
-      reorder_.restart();
-      verdict = reorder_.push(stamp, ranges);
-    }
+    const ReorderVerdict verdict = reorder_.push(stamp, ranges, replay);
+    late_ += reorder_.takeStrays();  // far behind and not followed: never given to the pipeline
     if (verdict == ReorderVerdict::kTooLate)
     {
       ++late_;
@@ -312,15 +307,15 @@ public:
   template <class Replay>
   void flush(Replay&& replay)
   {
-    while (auto m = reorder_.popOldest())
-      replay(m->first, m->second);
+    reorder_.flush(replay);
+    late_ += reorder_.takeStrays();
   }
   void printSummary(const OdometryTrack& odometry) const
   {
     if (zero_stamps_ + ahead_stamps_ + late_ + odometry.refused() > 0)
       std::fprintf(stderr,
                    "replay_bag: refused range messages: %llu zero stamps, %llu stamped ahead of the record time; "
-                   "%llu later than the reorder window (%.3f s); odometry messages refused (stamp not advancing): "
+                   "%llu stale (later than the reorder window of %.3f s, or far behind the stream); odometry messages refused (stamp not advancing): "
                    "%zu\n",
                    zero_stamps_, ahead_stamps_, late_, reorder_.window(), odometry.refused());
   }

@@ -130,7 +130,8 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
         parts["range"].append(rows["range"][sel])
     data = {k: np.concatenate(v) for k, v in parts.items()}
     problem = self_calibration.Problem(data["bag"], data["stamp"], data["anchor"], data["range"], anchor_positions,
-                                       tag_height, start_stamps, start_xy)
+                                       tag_height, start_stamps, start_xy, anchor_ids=sorted(index, key=index.get),
+                                       bag_names=[os.path.basename(b) for b in bags])
     model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
                                        inflation_of=correlation_inflation)
     residuals = model["residuals"] * np.sqrt(model["dof_factor"])

@@ -8,13 +8,15 @@ bags), so the driver's message package need not be installed where the adapter r
 
 The configuration (the node's private parameters, `AdapterConfig.from_params`) is checked
 twice and refused with the parameter and the field named: its values when the node
-starts, its field paths against the driver's message definition as soon as that type is
-known (the first message, or at start-up when `driver_type` names an installed type).
-Nothing is published from a message type the paths do not fit.
+starts, its field paths and `anchor_id_format` against the driver's message definition
+(the types of its fields) as soon as that type is known (the first message, or at
+start-up when `driver_type` names an installed type). Nothing is published from a message
+type the configuration does not fit.
 """
 import dataclasses
 import math
 import re
+import string
 
 import genpy
 import genpy.dynamic
@@ -25,6 +27,8 @@ NUMERIC_TYPES = {"float32", "float64", "int8", "uint8", "int16", "uint16", "int3
 ID_TYPES = NUMERIC_TYPES - {"float32", "float64"} | {"string"}
 VALID_TYPES = NUMERIC_TYPES | {"bool"}
 STAMP_SOURCES = ("header", "receipt")
+# Ends every refusal of header_field: a driver without a header is the usual cause.
+RECEIPT_HINT = "(for a driver without a header: stamp: receipt)"
 _ARRAY = re.compile(r"^(.*)\[(\d*)\]$")
 
 
@@ -85,10 +89,57 @@ class AdapterConfig:
             raise AdapterError("stamp: must be one of %s, got %r" % (" | ".join(STAMP_SOURCES), self.stamp))
         if self.stamp == "header" and not self.header_field:
             raise AdapterError("header_field: required with stamp: header (the path of the std_msgs/Header)")
+        _check_format_shape("anchor_id_format", self.anchor_id_format)
+
+
+def _check_format_shape(key, fmt):
+    """The start-up check of a format of one id, before its type is known: one replacement
+    field, of the id itself. An index or attribute of it ('{[0]}', '{.x}') is refused: it
+    would fail on some values of any type (an empty string has no [0]), so no check by
+    type could tell the format fits every message."""
+    try:
+        fields = [(name, spec, conversion) for _, name, spec, conversion in string.Formatter().parse(fmt)
+                  if name is not None]
+    except ValueError as e:
+        raise AdapterError("%s: not a format (%s): %r" % (key, e, fmt))
+    if len(fields) != 1:
+        raise AdapterError("%s: not a format with one '{}' (the id), it has %d: %r" % (key, len(fields), fmt))
+    name, spec, conversion = fields[0]
+    if name and name[0] in "[.":
+        raise AdapterError("%s: the id itself ('{}'), not an index or attribute of it ('{%s}'): %r"
+                           % (key, name, fmt))
+    if name not in ("", "0"):
+        raise AdapterError("%s: the one field is the id, '{}' or '{0}', not '{%s}': %r" % (key, name, fmt))
+    if "{" in spec:
+        raise AdapterError("%s: nested fields in the format spec are not supported: %r" % (key, fmt))
+    if conversion not in (None, "r", "s", "a"):
+        raise AdapterError("%s: unknown conversion '!%s' (!r, !s or !a): %r" % (key, conversion, fmt))
+
+
+def _sample_values(id_type):
+    """Values of an id type (one of ID_TYPES) spanning all a format of one field can depend
+    on: an empty and a non-empty string; an integer type's two ends ('{:c}' fits every
+    uint8, not a negative int32)."""
+    if id_type == "string":
+        return ["", "A0"]
+    bits = 8 if id_type in ("byte", "char") else int(re.search(r"\d+", id_type).group())
+    if id_type.startswith("u") or id_type == "char":  # genpy: char is uint8, byte is int8
+        return [0, 2 ** bits - 1]
+    return [-2 ** (bits - 1), 2 ** (bits - 1) - 1]
+
+
+def _check_format_against_type(key, fmt, path, msg_class, id_type):
+    """The format parameter `key` against the type of the field `path` it formats, as the
+    definition gives it: one that passes formats every value of that type, so no message
+    fails on it after start-up."""
+    for value in _sample_values(id_type):
         try:
-            self.anchor_id_format.format(0)
-        except (IndexError, KeyError, ValueError) as e:
-            raise AdapterError("anchor_id_format: not a format with one '{}' (%s): %r" % (e, self.anchor_id_format))
+            fmt.format(value)
+        except Exception as e:  # whatever the format raises, the configuration is at fault
+            example = "'{}', 'A{:s}'" if id_type == "string" else "'{}', 'A{:02d}'"
+            raise AdapterError("%s: %r does not fit '%s' of %s (type %s): formatting %r raises %s: %s; for %s ids "
+                               "e.g. %s" % (key, fmt, path, msg_class._type, id_type, value, type(e).__name__, e,
+                                            id_type, example))
 
 
 def _field_type(msg_class, path, key):
@@ -154,20 +205,28 @@ class Adapter:
             element = _message_class(self.msg_class, m.group(1))
         self._element_class = element
         self._check_type(element, c.range_field, "range_field", NUMERIC_TYPES)
-        self._check_type(element, c.anchor_id_field, "anchor_id_field", ID_TYPES)
+        id_type = self._check_type(element, c.anchor_id_field, "anchor_id_field", ID_TYPES)
+        _check_format_against_type("anchor_id_format", c.anchor_id_format, c.anchor_id_field, element, id_type)
         if c.valid_field:
             self._check_type(element, c.valid_field, "valid_field", VALID_TYPES)
         if c.stamp == "header":
-            t = _field_type(self.msg_class, c.header_field, "header_field")
+            # A header-less type fails in the path lookup (no such field) as often as on
+            # the type: both get the hint.
+            try:
+                t = _field_type(self.msg_class, c.header_field, "header_field")
+            except AdapterError as e:
+                raise AdapterError("%s %s" % (e, RECEIPT_HINT)) from None
             if _full_name(t) != "std_msgs/Header":
-                raise AdapterError("header_field: '%s' of %s is %s, not a std_msgs/Header (stamp: receipt for a "
-                                   "driver without one)" % (c.header_field, self.type, t))
+                raise AdapterError("header_field: '%s' of %s is %s, not a std_msgs/Header %s"
+                                   % (c.header_field, self.type, t, RECEIPT_HINT))
 
     def _check_type(self, msg_class, path, key, allowed):
+        """The type of `path`, one of `allowed`, or AdapterError naming `key`."""
         t = _field_type(msg_class, path, key)
         if t not in allowed:
             raise AdapterError("%s: '%s' of %s is %s, not one of %s"
                                % (key, path, msg_class._type, t, ", ".join(sorted(allowed))))
+        return t
 
     def deserialize(self, buff):
         return self.msg_class().deserialize(buff)
@@ -217,7 +276,11 @@ class AdapterNode:
         self.counts = {"published": 0, "dropped_ranges": 0, "empty_messages": 0, "unreadable_messages": 0}
         self.config = AdapterConfig.from_params(self.rospy.get_param("~", {}))
         if self.config.driver_type:
-            cls = genpy.message.get_message_class(self.config.driver_type)
+            try:
+                cls = genpy.message.get_message_class(self.config.driver_type)
+            except ValueError as e:  # not a name of the form pkg/Msg
+                raise AdapterError("driver_type: %s is not a message type name pkg/Msg (%s)"
+                                   % (self.config.driver_type, e))
             if cls is None:
                 raise AdapterError("driver_type: %s is not an installed message type" % self.config.driver_type)
             self.adapters[(cls._type, cls._md5sum)] = Adapter(self.config, cls)
@@ -257,7 +320,8 @@ class AdapterNode:
         receipt = self.rospy.Time.now()
         adapter = self.adapter_for(msg)
         if adapter is None:
-            self.count("unreadable_messages")
+            if not self.failed:  # refused: the FATAL is the one word on it, no WARN after it
+                self.count("unreadable_messages")
             return
         try:
             stamp, frame_id, ranges, dropped = adapter.convert(adapter.deserialize(msg._buff), receipt)

@@ -283,6 +283,13 @@ def novelty_summary(novelty_rows):
             "per_anchor": {a: float(np.mean(v)) for a, v in sorted(scores.items())}}
 
 
+def median_nominal_score(ranges):
+    """Median score of the ranges the filter used (read_ranges' columns): on a run that is
+    mostly nominal, the score of a nominal range, whatever the few NLoS ones do."""
+    used = (ranges["used"] == 1) & np.isfinite(ranges["score"])
+    return float(np.median(ranges["score"][used])) if np.any(used) else float("nan")
+
+
 def evaluate_bag(job):
     """One (bag, config, method) job for a process pool. Returns a result dict."""
     bag, config, method, work_dir, label = job

@@ -53,6 +53,11 @@ from . import range_error_model
 KNOTS_PER_CYCLE = 1.0
 MAX_KNOTS = 4000
 MAD_TO_SIGMA = 1.4826
+# The freest candidate (per_anchor_affine) gives each anchor an offset and a scale: with no
+# more ranges than that they are fitted exactly, nothing is left to tell them from the
+# anchor's noise, and their information (held_combinations) is 0 (no ranges: a standard
+# error of 1e13 m). One range more than its parameters is the least an anchor needs.
+MIN_RANGES_PER_ANCHOR = range_error_model.design_columns("per_anchor_affine", 1).shape[1] + 1
 
 
 def _robust_sigma(x):
@@ -61,13 +66,28 @@ def _robust_sigma(x):
 
 
 class Problem:
-    """The nominal ranges of the runs, their knots and the starting path."""
+    """The nominal ranges of the runs, their knots and the starting path. `anchor_ids` and
+    `bag_names` (in the order of the indices in `anchor` and `bag`) name them in the
+    errors. Raises ValueError for data it cannot calibrate from: an anchor with fewer than
+    MIN_RANGES_PER_ANCHOR ranges, a bag whose ranges all share one stamp (one knot: no
+    path), a bag without a starting estimate (the filter never initialised on it)."""
 
-    def __init__(self, bag, stamp, anchor, rng, anchor_positions, tag_height, start_stamps, start_xy):
+    def __init__(self, bag, stamp, anchor, rng, anchor_positions, tag_height, start_stamps, start_xy,
+                 anchor_ids=None, bag_names=None):
         self.anchor_positions = np.asarray(anchor_positions, float)
         self.tag_height = float(tag_height)
         self.n = len(self.anchor_positions)
         self.anchor, self.range, self.bag, self.stamp = anchor, rng, bag, stamp
+        anchor_name = lambda a: str(anchor_ids[a]) if anchor_ids is not None else "anchor %d" % a
+        bag_name = lambda b: str(bag_names[b]) if bag_names is not None else "bag %d" % b
+        counts = np.bincount(np.asarray(anchor, int), minlength=self.n)
+        few = [a for a in range(self.n) if counts[a] < MIN_RANGES_PER_ANCHOR]
+        if few:
+            raise ValueError("self-calibration: %s in the nominal data; an anchor needs at least %d (one more than "
+                             "the offset and scale it may be given) to be calibrated: record it ranging longer, or "
+                             "leave it out of the configuration"
+                             % (", ".join("%s: %d ranges" % (anchor_name(a), counts[a]) for a in few),
+                                MIN_RANGES_PER_ANCHOR))
         knots, knot_bag = [], []
         for b in np.unique(bag):
             t = stamp[bag == b]
@@ -76,6 +96,10 @@ class Problem:
             cycle = max(intervals) if intervals else (t.max() - t.min())
             step = max(cycle / KNOTS_PER_CYCLE, (t.max() - t.min()) / MAX_KNOTS, 1e-6)
             k = np.arange(t.min(), t.max() + step, step)
+            if t.max() <= t.min() or len(k) < 2:  # each range lies between two knots of its bag
+                raise ValueError("self-calibration: %s: its %d nominal ranges all share one stamp (%.6f s): the path "
+                                 "is solved over time and needs ranges at two stamps at least"
+                                 % (bag_name(b), len(t), t.min()))
             knots.append(k)
             knot_bag.append(np.full(len(k), b))
         self.knot_stamp = np.concatenate(knots)
@@ -95,8 +119,12 @@ class Problem:
         self.start = np.zeros((len(self.knot_stamp), 2))
         for b in np.unique(bag):
             sel = self.knot_bag == b
-            ts, xy = start_stamps[b], start_xy[b]
-            ok = np.isfinite(xy).all(axis=1)
+            ts, xy = np.asarray(start_stamps[b], float), np.asarray(start_xy[b], float).reshape(-1, 2)
+            ok = np.isfinite(xy).all(axis=1) & np.isfinite(ts)
+            if not ok.any():
+                raise ValueError("self-calibration: %s: the starting filter never initialised on it (no estimate), so "
+                                 "there is no starting path: too few anchors ranging at once, or too short a bag"
+                                 % bag_name(b))
             for c in (0, 1):
                 self.start[sel, c] = np.interp(self.knot_stamp[sel], ts[ok], xy[ok, c])
 

@@ -85,32 +85,81 @@ TEST(DriftMonitor, LimitInTheModesNominalUnitsRestartsOnAClockJumpAndOff)
   EXPECT_EQ(off.anchors()[0].alarms, 0u);
 }
 
+/// The test site in static mode along the figure-8, A3's antenna delay 0.4 m longer from
+/// 60 s of stamps on.
+struct OffsetAnchorSite
+{
+  OffsetAnchorSite()
+    : cfg([] {
+        Config c = test::testConfig();
+        c.params.mode = FilterMode::kStatic;
+        c.params.static_variance = 0.02 * 0.02;
+        // The robust defaults' consistency check (the test configuration is the paper's): it
+        // lets the offset anchor go instead of spreading its offset over the others.
+        c.params.ekf.consistency_threshold = PipelineParams{}.ekf.consistency_threshold;
+        c.params.consistency_window = PipelineParams{}.consistency_window;
+        return c;
+      }())
+    , pipeline(makePipeline(cfg))
+  {
+  }
+  void run(double from, double to)
+  {
+    for (double t = from; t < to; t += 0.1)
+    {
+      auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.02);
+      if (t >= 60.0)
+        ranges[3].range += 0.4;
+      pipeline.process(t, ranges);
+    }
+  }
+  Config cfg;
+  NoveltyPipeline pipeline;
+  std::mt19937 rng{7};
+};
+
 TEST(DriftMonitor, ThePipelineFlagsTheAnchorWhoseRangesChanged)
 {
-  Config cfg = test::testConfig();
-  cfg.params.mode = FilterMode::kStatic;
-  cfg.params.static_variance = 0.02 * 0.02;
-  // The robust defaults' consistency check (the test configuration is the paper's): it
-  // lets the offset anchor go instead of spreading its offset over the others.
-  cfg.params.ekf.consistency_threshold = PipelineParams{}.ekf.consistency_threshold;
-  cfg.params.consistency_window = PipelineParams{}.consistency_window;
-  NoveltyPipeline pipeline = makePipeline(cfg);
-  std::mt19937 rng(7);
-  for (double t = 0.0; t < 150.0; t += 0.1)
-  {
-    auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.02);
-    if (t >= 60.0)
-      ranges[3].range += 0.4;  // A3's antenna delay changed
-    pipeline.process(t, ranges);
-  }
-  const auto& drift = pipeline.anchorDrift();
+  OffsetAnchorSite site;
+  site.run(0.0, 150.0);
+  const auto& drift = site.pipeline.anchorDrift();
   ASSERT_EQ(drift.size(), 6u);
   for (std::size_t a = 0; a < drift.size(); ++a)
   {
-    SCOPED_TRACE(cfg.anchors[a].id);
+    SCOPED_TRACE(site.cfg.anchors[a].id);
     EXPECT_EQ(drift[a].drifting, a == 3) << drift[a].mean_innovation << " m, limit " << drift[a].limit;
     EXPECT_EQ(drift[a].alarms, a == 3 ? 1u : 0u);
   }
   EXPECT_LT(drift[3].first_alarm - 60.0, 30.0);
   EXPECT_GT(drift[3].mean_innovation, 0.2);
+}
+
+TEST(DriftMonitor, ACalibrationThatFixesTheAnchorRestartsItsWindowAndNoOther)
+{
+  OffsetAnchorSite site;
+  NoveltyPipeline& pipeline = site.pipeline;
+  site.run(0.0, 120.0);
+  ASSERT_TRUE(pipeline.anchorDrift()[3].drifting);
+  // The recalibrated offset (a model swap's sidecar, or a reconfigure): A3's window starts
+  // again, so its WARN ends now instead of a window later; the others keep theirs.
+  PipelineParams fixed = pipeline.params();
+  fixed.anchor_bias.assign(site.cfg.anchors.size(), 0.0);
+  fixed.anchor_bias[3] = 0.4;
+  pipeline.setParams(fixed);
+  EXPECT_FALSE(pipeline.anchorDrift()[3].drifting);
+  EXPECT_FALSE(pipeline.anchorDrift()[3].judged);
+  EXPECT_EQ(pipeline.anchorDrift()[3].alarms, 1u);  // its history stays
+  for (std::size_t a = 0; a < site.cfg.anchors.size(); ++a)
+    if (a != 3)
+      EXPECT_TRUE(pipeline.anchorDrift()[a].judged) << a;
+  site.run(120.0, 200.0);
+  EXPECT_TRUE(pipeline.anchorDrift()[3].judged);
+  EXPECT_FALSE(pipeline.anchorDrift()[3].drifting) << pipeline.anchorDrift()[3].mean_innovation;
+  EXPECT_EQ(pipeline.anchorDrift()[3].alarms, 1u);
+  // What every anchor is measured against (the nominal sigma): every window restarts.
+  PipelineParams wider = pipeline.params();
+  wider.static_variance *= 4.0;
+  pipeline.setParams(wider);
+  for (const AnchorDrift& d : pipeline.anchorDrift())
+    EXPECT_FALSE(d.judged);
 }

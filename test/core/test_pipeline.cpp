@@ -823,3 +823,40 @@ TEST(Pipeline, ConsistencyCheckDeweightsAnAnchorWhoseRangesStayBiased)
   // 1 + 24 x 2 / 21 = 3.29: just over the threshold for two ranges, a raise of 0.3 S.
   EXPECT_LE(on.inconsistent_outlier, 2u);
 }
+
+TEST(Pipeline, AnAbsentAnchorsAutoencoderInputIsTheRangeItsErrorModelWouldReport)
+{
+  // Every anchor's ranges carry its calibrated offset and scale error. A message with one
+  // range gets, for the others, the ranges they would report (through the same model), so
+  // that the reconstruction and the score of that one range are those it gets with every
+  // range present: how a driver groups its ranges does not change a nominal score.
+  const std::vector<double> offsets = {0.25, -0.1, 0.15, 0.3, 0.2, -0.05};
+  const std::vector<double> scales = {0.02, -0.01, 0.03, 0.0, 0.015, 0.025};
+  Config cfg = test::testConfig();
+  cfg.params.mode = FilterMode::kNoveltyFull;
+  cfg.params.mapping.bias_offset = 0.0;
+  cfg.params.mapping.bias_slope = 0.0;
+  cfg.params.anchor_bias = offsets;
+  cfg.params.anchor_scale = scales;
+  NoveltyPipeline p = makePipeline(cfg);
+  std::mt19937 rng(3);
+  const auto reported = [&](double t) {
+    auto ranges = test::rangesAt(cfg, test::figureEight(t), rng, 0.0);
+    for (std::size_t i = 0; i < ranges.size(); ++i)
+      ranges[i].range = (1.0 + scales[i]) * ranges[i].range + offsets[i];
+    return ranges;
+  };
+  double t = 0.0;
+  for (; t < 10.0; t += 0.1)
+    p.process(t, reported(t));
+  const std::vector<RangeInput> all = reported(t);
+  const PipelineOutput together = p.process(t, all);
+  for (std::size_t i = 0; i < all.size(); ++i)
+  {
+    SCOPED_TRACE(all[i].anchor_id);
+    const PipelineOutput alone = p.process(t, {all[i]});  // same stamp: the same predicted state
+    ASSERT_EQ(alone.ranges.size(), 1u);
+    EXPECT_NEAR(alone.ranges[0].reconstructed, together.ranges[i].reconstructed, 2e-3);
+    EXPECT_NEAR(alone.ranges[0].score, together.ranges[i].score, 0.1 * together.ranges[i].score + 1e-4);
+  }
+}

@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -178,32 +179,85 @@ TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
   EXPECT_GT(wide_trace, 10.0 * fix->covariance.block(0, 0, 2, 2).trace());
 }
 
+namespace
+{
+/// Every message `buffer` releases now (popReady), appended to `released`.
+void drainReady(ReorderBuffer<int>& buffer, std::vector<int>& released)
+{
+  while (auto m = buffer.popReady())
+    released.push_back(m->second);
+}
+}  // namespace
+
 TEST(ReorderBuffer, PutsMessagesBackInStampOrderWithinTheWindow)
 {
   ReorderBuffer<int> buffer(0.25, 1.0);
   std::vector<int> released;
-  const auto drain = [&] {
-    while (auto m = buffer.popReady())
-      released.push_back(m->second);
-  };
+  const auto keep = [&](double, int id) { released.push_back(id); };
+  const auto drain = [&] { drainReady(buffer, released); };
   // Stamps 0.0, 0.1, 0.3 (arrived before 0.2), 0.2, 0.4, 0.5, 0.6 ...
   for (const auto& [stamp, id] : std::vector<std::pair<double, int>>{
            {0.0, 0}, {0.1, 1}, {0.3, 3}, {0.2, 2}, {0.4, 4}, {0.5, 5}, {0.6, 6}, {0.7, 7}})
   {
-    EXPECT_EQ(buffer.push(stamp, id), ReorderVerdict::kHeld);
+    EXPECT_EQ(buffer.push(stamp, id, keep), ReorderVerdict::kHeld);
     drain();
   }
   EXPECT_EQ(released, (std::vector<int>{0, 1, 2, 3, 4}));  // 0.5 waits for 0.75
   // 0.35 is older than 0.4, already released: too late.
-  EXPECT_EQ(buffer.push(0.35, 99), ReorderVerdict::kTooLate);
+  EXPECT_EQ(buffer.push(0.35, 99, keep), ReorderVerdict::kTooLate);
   EXPECT_EQ(buffer.size(), 3u);
   while (auto m = buffer.popOldest())
     released.push_back(m->second);
   EXPECT_EQ(released, (std::vector<int>{0, 1, 2, 3, 4, 5, 6, 7}));
-  // A clock that jumped back by more than the time jump: a new stream.
-  EXPECT_EQ(buffer.push(-5.0, 100), ReorderVerdict::kNewStream);
-  buffer.restart();
-  EXPECT_EQ(buffer.push(-5.0, 100), ReorderVerdict::kHeld);
+}
+
+TEST(ReorderBuffer, AStrayFarBehindIsDroppedAndAJumpBackConfirmedByTheMessagesAfterItStartsANewStream)
+{
+  ReorderBuffer<int> buffer(0.25, 1.0);
+  std::vector<int> released;
+  const auto keep = [&](double, int id) { released.push_back(id); };
+  const auto drain = [&] { drainReady(buffer, released); };
+  int id = 0;
+  for (; id < 30; ++id)  // 0.0 ... 2.9 s
+  {
+    buffer.push(0.1 * id, id, keep);
+    drain();
+  }
+  // One message 3 s back (a driver replaying its buffer): kept aside, then dropped as a
+  // stray once the stream goes on; nothing released early, nothing restarted.
+  EXPECT_EQ(buffer.push(-0.1, 1000, keep), ReorderVerdict::kBehind);
+  EXPECT_EQ(buffer.takeStrays(), 0u);
+  EXPECT_EQ(buffer.push(3.0, id++, keep), ReorderVerdict::kHeld);
+  EXPECT_EQ(buffer.takeStrays(), 1u);
+  drain();
+  // A replayed epoch of a one-message-per-anchor driver, all of one stamp: strays too.
+  for (int anchor = 0; anchor < 6; ++anchor)
+    EXPECT_EQ(buffer.push(0.5, 2000 + anchor, keep), ReorderVerdict::kBehind);
+  EXPECT_EQ(buffer.push(3.1, id++, keep), ReorderVerdict::kHeld);
+  EXPECT_EQ(buffer.takeStrays(), 6u);
+  drain();
+  EXPECT_TRUE(std::none_of(released.begin(), released.end(), [](int i) { return i >= 1000; }));
+  const std::size_t old_stream = released.size();
+  // A looping bag: the messages after the jump agree with it. The old stream's held
+  // messages are released first, then the new stream's from its first message.
+  for (int k = 0; k + 1 < static_cast<int>(ReorderBuffer<int>::kJumpConfirmations); ++k)
+    EXPECT_EQ(buffer.push(0.1 * k, 3000 + k, keep), ReorderVerdict::kBehind);
+  EXPECT_EQ(released.size(), old_stream);
+  const int last = 3000 + static_cast<int>(ReorderBuffer<int>::kJumpConfirmations) - 1;
+  EXPECT_EQ(buffer.push(0.1 * (last - 3000), last, keep), ReorderVerdict::kNewStream);
+  EXPECT_EQ(released.back(), id - 1);  // the old stream's newest, released by the jump
+  for (int k = 0; k < 10; ++k)
+    EXPECT_EQ(buffer.push(0.1 * (last - 3000 + 1 + k), 4000 + k, keep), ReorderVerdict::kHeld);
+  buffer.flush(keep);
+  EXPECT_EQ(buffer.takeStrays(), 0u);
+  const std::vector<int> new_stream(std::find(released.begin(), released.end(), 3000), released.end());
+  ASSERT_EQ(new_stream.size(), ReorderBuffer<int>::kJumpConfirmations + 10);
+  for (std::size_t k = 0; k < ReorderBuffer<int>::kJumpConfirmations; ++k)
+    EXPECT_EQ(new_stream[k], 3000 + static_cast<int>(k));  // none of the confirming messages lost
+  // Unconfirmed at the end of the input: strays.
+  EXPECT_EQ(buffer.push(-10.0, 5000, keep), ReorderVerdict::kBehind);
+  buffer.flush(keep);
+  EXPECT_EQ(buffer.takeStrays(), 1u);
 }
 
 TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTheMedianInterval)
@@ -213,7 +267,7 @@ TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTh
   int id = 0;
   for (int cycle = 0; cycle < 20; ++cycle)
     for (int anchor = 0; anchor < 3; ++anchor)  // one range per message, a cycle's anchors stamped alike
-      buffer.push(0.1 * cycle, id++);
+      buffer.push(0.1 * cycle, id++, [](double, int) {});
   EXPECT_NEAR(buffer.window(), 0.2, 1e-12);  // the positive intervals are the cycles' 0.1 s
   std::vector<int> released;
   while (auto m = buffer.popOldest())
@@ -221,7 +275,7 @@ TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTh
   for (int i = 0; i < id; ++i)
     EXPECT_EQ(released[static_cast<std::size_t>(i)], i);
   ReorderBuffer<int> off(0.0, 1.0);  // 0: arrival order, each message released at once
-  off.push(1.0, 1);
+  off.push(1.0, 1, [](double, int) {});
   EXPECT_TRUE(off.popReady());
 }
 

@@ -1,8 +1,14 @@
 """recalibrate on simulated runs of the lab whose A3 changed (cfg/scenarios/drift,
 shortened): the changed anchor found by its leave-one-out check and refitted (a new
 offset, a new position), the unchanged ones left alone, the autoencoder fine-tuned with
-its validation loss recorded, and the configurations it refuses."""
+its validation loss recorded, and the configurations it refuses; a model without a
+calibration, an anchor that stopped ranging, the drift monitor off, and what it cannot
+judge."""
 import os
+import re
+import shutil
+import subprocess
+import sys
 
 import pytest
 import yaml
@@ -10,19 +16,23 @@ import yaml
 from conftest import REPO
 
 pytest.importorskip("torch")
-from uwb_novelty_ekf import bag_io, recalibration, simulator  # noqa: E402
+from uwb_novelty_ekf import bag_io, evaluation, recalibration, simulator  # noqa: E402
 
 CONFIG = os.path.join(REPO, "models", "lab_6_anchors_config.yaml")
 A3 = [6.45, 3.45, 2.35]
+SCRIPT = os.path.join(REPO, "scripts", "recalibrate")
 
 
-def changed_run(folder, change, name):
-    """70 s of the drift set's trajectory, A3 changed from 10 s on; the part after the change."""
+def changed_run(folder, change, name, a3_silent_from=None):
+    """70 s of the drift set's trajectory, A3 changed from 10 s on (and silent from
+    `a3_silent_from` s on: a flat battery); the part after the change, 15-71 s."""
     s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "drift", "d0_unchanged.yaml"))
     s["trajectory"]["duration"] = 70.0
     if change:
         s["anchor_changes"] = [dict(anchor="A3", at=10.0, **change)]
     gt, epochs = simulator.simulate(s, anchor_ids=s["lab"]["anchor_sets"][6])
+    if a3_silent_from is not None:
+        epochs = [(t, [r for r in ranges if r[0] != "A3" or t < a3_silent_from]) for t, ranges in epochs]
     bag = os.path.join(str(folder), name + ".bag")
     simulator.write_bag(bag, gt, epochs)
     return bag_io.slice_bag(bag, os.path.join(str(folder), name + "_recent.bag"), 15.0, 71.0)
@@ -86,3 +96,126 @@ def test_refusals(tmp_path):
                                   model_output=os.path.join(REPO, "models", "lab_6_anchors.onnx"))
     with pytest.raises(ValueError, match="A9"):
         recalibration.recalibrate([recent], CONFIG, str(tmp_path / "o.yaml"), anchors=["A9"])
+
+
+def script_env():
+    """The environment the script needs: the package's sources behind the devel space."""
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [os.environ.get("PYTHONPATH"),
+                                                                     os.path.join(REPO, "src")])))
+
+
+def format_1_model(folder):
+    """The lab's model with a sidecar as written before the site calibration (format 1, no
+    `calibration`), and a configuration that uses it."""
+    os.makedirs(folder)
+    shutil.copyfile(os.path.join(REPO, "models", "lab_6_anchors.onnx"), os.path.join(folder, "old.onnx"))
+    with open(os.path.join(REPO, "models", "lab_6_anchors.yaml")) as f:
+        sidecar = yaml.safe_load(f)
+    sidecar = dict({k: v for k, v in sidecar.items() if k != "calibration"}, format_version=1)
+    with open(os.path.join(folder, "old.yaml"), "w") as f:
+        yaml.safe_dump(sidecar, f)
+    with open(CONFIG) as f:
+        cfg = dict(yaml.safe_load(f), model="old.onnx")
+    config = os.path.join(folder, "site.yaml")
+    with open(config, "w") as f:
+        yaml.safe_dump(cfg, f)
+    return config
+
+
+def test_a_model_without_calibration_gets_the_offsets_it_reports_and_nothing_else(tmp_path):
+    config = format_1_model(str(tmp_path / "old"))
+    recent = changed_run(tmp_path, {"offset": 0.4}, "offset")
+    out = str(tmp_path / "new" / "site.yaml")
+    lines = []
+    changed = recalibration.recalibrate([recent], config, out, fine_tune_epochs=0, log=lines.append)
+    # Never calibrated, the offsets are all it can refit: an offset error would look like a move.
+    assert "A3" in changed and all(c[0] == "offset" for c in changed.values()), "\n".join(lines)
+    assert positions(out) == positions(CONFIG)
+    # Every offset it reports is in the new sidecar, and no other.
+    ids, new = list(positions(CONFIG)), sidecar_bias(out)
+    assert new == [pytest.approx(changed[a][3], abs=1e-9) if a in changed else 0.0 for a in ids]
+    # The filter also removes its uncalibrated nominal novelty bias (bias_offset, plus the
+    # slope's share of a nominal score): with it, A3's offset is the site's calibrated one
+    # 0.4 m longer, the others' the site's.
+    nominal = evaluation.core_parameters()["bias_offset"]["default"]
+    site = sidecar_bias(CONFIG)
+    assert new[3] + nominal - site[3] == pytest.approx(0.4, abs=0.05)
+    assert all(abs(new[i] + nominal - site[i]) < 0.06 for i, a in enumerate(ids) if a in changed and a != "A3")
+    # ... and in force: replayed with the new configuration, A3 no longer drifts.
+    assert "A3" not in recalibration.drift_verdict(recent, out, str(tmp_path))[0]
+
+
+def test_an_anchor_that_stopped_ranging_is_judged_on_the_ranges_it_gave(tmp_path):
+    # A3's offset changed, then its battery died 20 s into the 56 s recording: all of its
+    # ranges in the recording's first half.
+    recent = changed_run(tmp_path, {"offset": 0.4}, "flat_battery", a3_silent_from=35.0)
+    out = str(tmp_path / "new" / "site.yaml")
+    lines = []
+    changed = recalibration.recalibrate([recent], CONFIG, out, fine_tune_epochs=0, log=lines.append)
+    assert list(changed) == ["A3"] and changed["A3"][0] == "offset", "\n".join(lines)
+    assert sidecar_bias(out)[3] - sidecar_bias(CONFIG)[3] == pytest.approx(0.4, abs=0.05)
+
+
+def test_with_the_drift_monitor_off_every_anchor_is_still_checked(tmp_path):
+    # The configuration also sets anchor_bias itself (the calibration's): it wins over the
+    # sidecar's, so the new offset must be written there too.
+    with open(CONFIG) as f:
+        cfg = dict(yaml.safe_load(f), model=os.path.join(REPO, "models", "lab_6_anchors.onnx"), drift_threshold=0,
+                   anchor_bias=sidecar_bias(CONFIG))
+    config = str(tmp_path / "monitor_off.yaml")
+    with open(config, "w") as f:
+        yaml.safe_dump(cfg, f)
+    recent = changed_run(tmp_path, {"offset": 0.4}, "offset")
+    out = str(tmp_path / "new" / "site.yaml")
+    lines = []
+    changed = recalibration.recalibrate([recent], config, out, fine_tune_epochs=0, log=lines.append)
+    assert list(changed) == ["A3"] and changed["A3"][0] == "offset", "\n".join(lines)
+    assert any("no verdict" in line and "drift_threshold 0" in line for line in lines)
+    with open(out) as f:
+        written = yaml.safe_load(f)["anchor_bias"]
+    assert written == sidecar_bias(out)
+    assert written[3] - cfg["anchor_bias"][3] == pytest.approx(0.4, abs=0.05) and written[:3] == cfg["anchor_bias"][:3]
+
+
+def test_an_anchor_it_cannot_judge_is_reported_and_only_nothing_judged_fails(tmp_path):
+    recent = changed_run(tmp_path, None, "a3_silent", a3_silent_from=16.5)  # 15 ranges of A3
+    out = str(tmp_path / "new" / "site.yaml")
+    run = lambda *extra: subprocess.run([sys.executable, SCRIPT, "--bag", recent, "--config", CONFIG, "--config-output",
+                                         out, "--fine-tune-epochs", "0"] + list(extra),
+                                        capture_output=True, text=True, env=script_env())
+    proc = run("--anchors", "A3")
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr + proc.stdout
+    assert re.search(r"error: nothing could be judged.*A3: only \d+ ranges", proc.stderr), proc.stderr
+    assert not os.path.exists(out)
+    proc = run()  # the other anchors can be judged
+    assert proc.returncode == 0, proc.stderr
+    assert re.search(r"A3: not judged: only \d+ ranges", proc.stdout), proc.stdout
+    assert os.path.exists(out)
+
+
+def test_ranges_that_fill_only_one_half_are_not_judged_and_say_why():
+    import numpy as np
+
+    # 24 ranges in the first half of the anchor's ranging time, one at its end.
+    stamps = np.r_[np.arange(24) * 0.1, 10.0]
+    tag = np.column_stack([1.0 + 0.1 * stamps, np.full(len(stamps), 1.0)])
+    position = np.array(A3)
+    ranges = np.sqrt(np.sum((tag - position[:2]) ** 2, axis=1) + (0.3 - position[2]) ** 2) + 0.2
+    obs = {"half": np.minimum((2 * stamps / stamps.max()).astype(int), 1).astype(float), "range": ranges, "tag": tag}
+    with pytest.raises(ValueError, match="held out"):
+        recalibration.refit_anchor(obs, position, 0.0, 0.0, 0.3)
+    assert re.search(r"its 25 ranges fall in the halves .* as 24/1", recalibration.why_not_judged(obs))
+    obs["half"] = (np.arange(len(stamps)) % 2).astype(float)  # both halves filled: judged
+    assert recalibration.why_not_judged(obs) is None
+    assert recalibration.refit_anchor(obs, position, 0.0, 0.0, 0.3)[0] == "offset"
+
+
+def test_the_help_says_which_anchors_are_checked_and_what_a_move_keeps():
+    proc = subprocess.run([sys.executable, SCRIPT, "--help"], capture_output=True, text=True, env=script_env())
+    assert proc.returncode == 0, proc.stderr
+    text = " ".join(proc.stdout.split())
+    # With four or more anchors every one is checked, not only those the drift monitor flags.
+    assert "else every anchor when there are four or more" in text
+    assert "(default: every anchor with four or more, else those the drift monitor flags)" in text
+    # A move keeps the anchor's offset.
+    assert "a new position and offset" not in text and "(its offset kept" in text

@@ -42,7 +42,7 @@ struct PipelineParams
   double static_variance = 0.01;       ///< m^2, range variance in static mode (paper: 0.01)
   double static_bias = 0.0;            ///< m, constant bias subtracted in static mode (paper: none)
   double max_range = 100.0;            ///< m, longer ranges are rejected
-  double time_jump_reset = 1.0;        ///< s, a stamp this much older than the last one resets the filter
+  double time_jump_reset = 1.0;        ///< s, a stamp this much older than the last one resets the filter (ReorderBuffer: once confirmed)
   double init_window = 1.0;            ///< s, ranges of different messages combined for initialisation
   double init_velocity_stddev = 1.0;   ///< m/s, initial velocity uncertainty
   double divergence_variance = 1.0e4;  ///< m^2, position variance (trace) above which the filter re-initialises

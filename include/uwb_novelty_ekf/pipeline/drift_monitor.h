@@ -24,6 +24,10 @@ public:
   /// are ignored. A stamp older than the anchor's last restarts its window (a new stream).
   void record(std::size_t anchor, double stamp, double innovation, double nis, const PipelineParams& params);
   const std::vector<AnchorDrift>& anchors() const { return drift_; }
+  /// The anchor's window starts again from its next range (its calibration changed: the
+  /// old window measured the old one); judged again after drift_window / 2. Its alarm
+  /// history (alarms, first_alarm, largest) stays.
+  void restart(std::size_t anchor);
 
 private:
   struct Window

@@ -31,9 +31,11 @@ public:
 
   /// Runs the autoencoder and fills reconstructed, score and effective_score of each valid
   /// range (`range_of_anchor` into `outcomes`). An anchor without a valid range in this
-  /// message gets `predicted_range(anchor)`, the range from the filter's predicted state:
-  /// that input is nominal by construction, so it neither raises nor hides the novelty of
-  /// the anchors that did report. `predicted_tag()`: the predicted tag position, which
+  /// message gets `predicted_range(anchor)`, the range it would report at the filter's
+  /// predicted state (RangeWeighting::nominalRange: through its range error model, as the
+  /// network's training ranges were): that input is nominal by construction, so it neither
+  /// raises nor hides the novelty of the anchors that did report, whether a driver sends
+  /// all ranges in one message or one per message. `predicted_tag()`: the predicted tag position, which
   /// score_sharing needs (not called without it).
   template <class PredictedRange, class PredictedTag>
   void score(const AnchorSet& anchors, const PipelineParams& params, const std::vector<int>& range_of_anchor,

@@ -28,6 +28,15 @@ public:
   /// The variance a range has without novelty, which the innovation agreement compares a
   /// raised one with: variance_min in the novelty modes; 0 in static mode (no agreement).
   static double nominalVariance(const PipelineParams& params);
+  /// The bias the mode removes from a nominal range (on top of anchor_bias): static_bias,
+  /// in novelty_full the bias at score 0 (walls and furniture bias even line-of-sight
+  /// ranges), 0 in novelty_cov.
+  static double nominalModeBias(const PipelineParams& params);
+  /// The range anchor `a` reports at `distance` when nominal: the distance through its
+  /// range error model, (1 + anchor_scale) x distance + anchor_bias + nominalModeBias.
+  /// What the autoencoder gets for an anchor absent from a message: it was trained on the
+  /// ranges as reported, not on distances.
+  static double nominalRange(const PipelineParams& params, std::size_t a, double distance);
 
   /// The anchor's memories of its innovations moved to `stamp`, with the weight this range
   /// gets in each: the agreement's excess (agreement_memory, and only where the agreement

@@ -3,10 +3,14 @@
 // pipeline refuses a message older than the last one it processed. The buffer holds each
 // message until one stamped `window` later has arrived, and releases them oldest first; a
 // message older than one already released is too late (the caller counts and drops it).
-// Used the same way by the nodelet and replay_bag, so that both process the same stream.
+// A message older by more than the time jump is either a stray (a driver replaying its
+// buffer, a second publisher with a stale clock) or the first of a new stream (a looping
+// bag, a restarted clock): the messages after it tell which, so it is kept aside until they
+// do. Used the same way by the nodelet and replay_bag, so that both process the same stream.
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <deque>
 #include <limits>
@@ -21,7 +25,10 @@ enum class ReorderVerdict
 {
   kHeld,       ///< kept until its turn
   kTooLate,    ///< older than a message already released: not kept (count and drop it)
-  kNewStream,  ///< older by more than the time jump: not kept; release the rest, restart(), push again
+  kBehind,     ///< older by more than the time jump: kept aside until the messages after it tell a
+               ///< stray (dropped: takeStrays()) from a new stream
+  kNewStream,  ///< with it the messages kept aside confirm a jump back: the old stream was released
+               ///< (through push's `release`), the new one is held from its first message
 };
 
 template <class Message>
@@ -31,6 +38,11 @@ public:
   /// Intervals of the input's rate the derived window is made of (its median, twice).
   static constexpr std::size_t kRateSamples = 32;
   static constexpr std::size_t kMinRateSamples = 8;
+  /// Messages, in a row and agreeing with each other, that confirm a jump back. One stray
+  /// message or a driver's replayed epoch (one message per anchor, all of one stamp) is not
+  /// a new stream; a looping bag or a restarted clock goes on, so waiting for a few of its
+  /// messages costs only their latency (they are kept, and released once confirmed).
+  static constexpr std::size_t kJumpConfirmations = 5;
 
   /// `window` (s) >= 0: fixed; < 0: twice the median positive interval between consecutive
   /// arrivals' stamps over the last kRateSamples (0 until kMinRateSamples are known).
@@ -38,20 +50,23 @@ public:
   /// jumped back (a looping bag, a restarted robot), as PipelineParams::time_jump_reset.
   ReorderBuffer(double window, double time_jump) : fixed_window_(window), time_jump_(time_jump) {}
 
-  ReorderVerdict push(double stamp, Message message)
+  /// One message. `release(stamp, message)` receives the old stream's held messages, oldest
+  /// first, when this one confirms a jump back (kNewStream); nothing otherwise.
+  template <class Release>
+  ReorderVerdict push(double stamp, Message message, Release&& release)
   {
     if (stamp < released_ - time_jump_)
-      return ReorderVerdict::kNewStream;
+      return keepBehind(stamp, std::move(message), release);
+    strays_ += behind_.size();  // the old stream goes on: what was kept aside were strays
+    behind_.clear();
     if (stamp < released_)
       return ReorderVerdict::kTooLate;
-    learnRate(stamp);
-    // After the messages of the same stamp: equal stamps keep their arrival order.
-    const auto at = std::upper_bound(held_.begin(), held_.end(), stamp,
-                                     [](double s, const Held& h) { return s < h.first; });
-    held_.insert(at, Held(stamp, std::move(message)));
-    newest_ = std::max(newest_, stamp);
+    hold(stamp, std::move(message));
     return ReorderVerdict::kHeld;
   }
+  /// Messages kept aside (kBehind) that the stream did not confirm, dropped since the last
+  /// call: the caller counts them as stale.
+  std::size_t takeStrays() { return std::exchange(strays_, 0); }
   /// The oldest message once one at least `window()` newer has arrived.
   std::optional<std::pair<double, Message>> popReady()
   {
@@ -82,16 +97,55 @@ public:
     std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
     return 2.0 * sorted[sorted.size() / 2];
   }
-  /// Forgets the order (a clock that jumped back: the next message starts a new stream).
-  void restart()
+  /// The end of the input (a bag's): every held message, oldest first; what is kept aside
+  /// was never confirmed, so it counts as strays.
+  template <class Release>
+  void flush(Release&& release)
   {
-    held_.clear();
-    intervals_.clear();
-    released_ = newest_ = last_arrival_ = -std::numeric_limits<double>::infinity();
+    while (auto m = popOldest())
+      release(m->first, m->second);
+    strays_ += behind_.size();
+    behind_.clear();
   }
 
 private:
   using Held = std::pair<double, Message>;
+
+  void hold(double stamp, Message message)
+  {
+    learnRate(stamp);
+    // After the messages of the same stamp: equal stamps keep their arrival order.
+    const auto at = std::upper_bound(held_.begin(), held_.end(), stamp,
+                                     [](double s, const Held& h) { return s < h.first; });
+    held_.insert(at, Held(stamp, std::move(message)));
+    newest_ = std::max(newest_, stamp);
+  }
+
+  template <class Release>
+  ReorderVerdict keepBehind(double stamp, Message message, Release& release)
+  {
+    // Messages of one new stream agree: each within the time jump of the newest kept aside.
+    if (!behind_.empty() && std::abs(stamp - behind_newest_) > time_jump_)
+    {
+      strays_ += behind_.size();
+      behind_.clear();
+    }
+    behind_newest_ = behind_.empty() ? stamp : std::max(behind_newest_, stamp);
+    behind_oldest_ = behind_.empty() ? stamp : std::min(behind_oldest_, stamp);
+    behind_.emplace_back(stamp, std::move(message));
+    if (behind_.size() < kJumpConfirmations || !(behind_newest_ > behind_oldest_))
+      return ReorderVerdict::kBehind;
+    while (auto m = popOldest())  // the old stream first; the pipeline then sees the jump back
+      release(m->first, m->second);
+    held_.clear();
+    intervals_.clear();
+    released_ = newest_ = last_arrival_ = -std::numeric_limits<double>::infinity();
+    std::deque<Held> first = std::move(behind_);
+    behind_.clear();
+    for (Held& h : first)
+      hold(h.first, std::move(h.second));
+    return ReorderVerdict::kNewStream;
+  }
 
   void learnRate(double stamp)
   {
@@ -107,7 +161,10 @@ private:
   }
 
   double fixed_window_, time_jump_;
-  std::deque<Held> held_;  // by stamp
+  std::deque<Held> held_;    // by stamp
+  std::deque<Held> behind_;  // kept aside, in arrival order: a stray or a new stream
+  double behind_oldest_ = 0.0, behind_newest_ = 0.0;
+  std::size_t strays_ = 0;
   std::deque<double> intervals_;
   double released_ = -std::numeric_limits<double>::infinity();
   double newest_ = -std::numeric_limits<double>::infinity();

@@ -20,6 +20,8 @@ public:
   PipelineCounters& counters() { return counters_; }
   const std::vector<AnchorStatistics>& anchors() const { return anchors_; }
   const std::vector<AnchorDrift>& drift() const { return drift_.anchors(); }
+  /// Restarts the drift monitor's window of `anchor` (DriftMonitor::restart).
+  void restartDrift(std::size_t anchor) { drift_.restart(anchor); }
 
   /// A message whose every range was rejected for one cause (its stamp): per cause, and
   /// per known anchor received and rejected.

@@ -73,9 +73,12 @@ private:
   void onInitialPose(const geometry_msgs::PoseWithCovarianceStamped::ConstPtr& msg);
   void onReconfigure(NoveltyEkfConfig& cfg, uint32_t level);
   bool onReloadModel(std_srvs::Trigger::Request& request, std_srvs::Trigger::Response& response);
-  /// Loads, checks and swaps in the model at `path` (resolveModelPath's rules); "" when it
-  /// is in force, else why not (the running model kept). Under reconfigure_mutex_.
-  std::string swapModel(const std::string& path);
+  /// Loads, checks and swaps in the model the user asked for (`requested`, a path by
+  /// resolveModelPath's rules); "" when it is in force, else why not (the running model
+  /// kept). A swap in force is the user's setting from then on: recorded as such, so that
+  /// the next start (a respawn) runs it and its sidecar, not the model of this start.
+  /// Under reconfigure_mutex_.
+  std::string swapModel(const std::string& requested);
   /// The values in force as the reconfigure server shows them (the parameters, the model).
   NoveltyEkfConfig reconfigureInForce() const;
   void onSilenceTimer();
@@ -90,6 +93,7 @@ private:
   ros::NodeHandle nh_, pnh_;
   Config config_;
   Config user_config_;       // as read, before any model's calibration: a new model's starts from it
+  XmlRpc::XmlRpcValue user_settings_;  // the user's parameters, as recordUserSettings keeps them for the next start
   std::string model_error_;  // why the configured model is not in use ("" = fine)
   std::unique_ptr<NoveltyPipeline> pipeline_;
   mutable std::mutex mutex_;  // pipeline, statistics, reconfiguration

@@ -89,7 +89,9 @@ constexpr ScalarParameter kScalarParameters[] = {
     {"max_range", 1e-3, 1e6, UWB_FIELD(max_range), "m", "longer ranges are rejected", kNotReconfigurable,
      kNotPaper, kFixed},
     {"time_jump_reset", 1e-6, 1e9, UWB_FIELD(time_jump_reset), "s",
-     "a stamp this much older than the previous one resets the filter", kNotReconfigurable, kNotPaper, kFixed},
+     "a stamp this much older than the previous one resets the filter; in the nodelet and replay_bag only once "
+     "the messages after it confirm the jump (5 in a row that agree), else it is a stray, dropped as stale",
+     kNotReconfigurable, kNotPaper, kFixed},
     {"init_window", 1e-6, 1e6, UWB_FIELD(init_window), "s",
      "ranges of different messages combined for the initial fix", kNotReconfigurable, kNotPaper, kFixed},
     {"init_velocity_stddev", 1e-6, 1e3, UWB_FIELD(init_velocity_stddev), "m/s", "initial velocity uncertainty",

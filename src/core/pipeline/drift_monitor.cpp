@@ -11,6 +11,13 @@ DriftMonitor::DriftMonitor(std::size_t anchor_count) : windows_(anchor_count), d
 {
 }
 
+void DriftMonitor::restart(std::size_t anchor)
+{
+  windows_[anchor] = Window{};
+  drift_[anchor].judged = drift_[anchor].drifting = false;
+  drift_[anchor].mean_innovation = drift_[anchor].mean_nis = 0.0;
+}
+
 void DriftMonitor::record(std::size_t anchor, double stamp, double innovation, double nis, const PipelineParams& params)
 {
   if (!(params.drift_threshold > 0.0) || !std::isfinite(stamp) || !std::isfinite(innovation) || !std::isfinite(nis))

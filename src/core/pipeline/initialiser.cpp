@@ -1,6 +1,7 @@
 #include "uwb_novelty_ekf/pipeline/initialiser.h"
 
 #include "uwb_novelty_ekf/geometry/trilateration.h"
+#include "uwb_novelty_ekf/pipeline/range_weighting.h"
 
 #include <algorithm>
 
@@ -34,11 +35,8 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
 {
   if (ambiguous)
     *ambiguous = false;
-  // Remove the bias the updates will remove from a nominal range: in novelty_full mode the
-  // bias at score 0 (walls and furniture bias even line-of-sight ranges).
-  const double nominal_bias = params.mode == FilterMode::kNoveltyFull ? biasFromScore(params.mapping, 0.0)
-                              : params.mode == FilterMode::kStatic    ? params.static_bias
-                                                                      : 0.0;
+  // Remove the bias the updates will remove from a nominal range.
+  const double nominal_bias = RangeWeighting::nominalModeBias(params);
   std::vector<Eigen::Vector3d> positions;
   std::vector<double> ranges, variances;
   Eigen::Vector2d centroid = Eigen::Vector2d::Zero();

@@ -18,6 +18,17 @@ AnchorSet requireThreeAnchors(AnchorSet anchors)
     throw ConfigError("anchors: at least 3 anchors are needed, got " + std::to_string(anchors.size()));
   return anchors;
 }
+
+/// Whether what every anchor's drift is measured against changed: the innovation is the
+/// range minus the prediction after the mode's bias, its limit a multiple of the nominal
+/// range sigma.
+bool driftReferenceChanged(const PipelineParams& a, const PipelineParams& b)
+{
+  const NoveltyMappingParams &m = a.mapping, &n = b.mapping;
+  return a.mode != b.mode || a.static_variance != b.static_variance || a.static_bias != b.static_bias ||
+         m.variance_min != n.variance_min || m.bias_slope != n.bias_slope || m.bias_offset != n.bias_offset ||
+         m.bias_max != n.bias_max || a.drift_threshold != b.drift_threshold;
+}
 }  // namespace
 
 NoveltyPipeline::NoveltyPipeline(AnchorSet anchors, const PipelineParams& params, std::optional<Autoencoder> model,
@@ -40,6 +51,12 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
   if (params.mode != FilterMode::kStatic && !scorer_.hasModel())
     throw ConfigError(std::string("mode: '") + toString(params.mode) +
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
+  // A changed calibration (a reconfigure, a model swap with its sidecar) restarts the drift
+  // windows it concerns: they measured the old one, and would keep its WARN for a window.
+  const bool every_anchor = driftReferenceChanged(params_, params);
+  for (std::size_t a = 0; a < anchors_.size(); ++a)
+    if (every_anchor || params_.anchorBias(a) != params.anchorBias(a) || params_.rangeScale(a) != params.rangeScale(a))
+      statistics_.restartDrift(a);
   params_ = params;
   motion_.setParams(params_.ekf, params_.odometry_noise);
   curvature_.configure(anchors_, params_.ekf.tag_height, params_.init_window);
@@ -55,7 +72,12 @@ void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& para
     throw ConfigError("anchors: a live swap keeps the anchors' ids and order (restart for other anchors)");
   scorer_.replaceModel(std::move(model), anchors_);
   if (anchors)
+  {
+    for (std::size_t a = 0; a < anchors_.size(); ++a)
+      if (anchors_[a].position != (*anchors)[a].position)
+        statistics_.restartDrift(a);  // re-surveyed: its ranges are measured against another place
     anchors_ = *anchors;
+  }
   setParams(params);  // min_anchor_height_ from the anchors in force
 }
 
@@ -287,7 +309,9 @@ void NoveltyPipeline::scoreRanges()
   if (params_.mode != FilterMode::kStatic && scorer_.hasModel())
     scorer_.score(
         anchors_, params_, intake_.rangeOfAnchor(), out_.ranges, out_.stamp,
-        [this](std::size_t a) { return motion_.predictedRange(anchors_[a].position); },
+        [this](std::size_t a) {
+          return RangeWeighting::nominalRange(params_, a, motion_.predictedRange(anchors_[a].position));
+        },
         [this]() -> Eigen::Vector2d { return motion_.tagState().head<2>(); });
   RangeWeighting::assign(params_, intake_.rangeOfAnchor(), out_.ranges);
 }

@@ -40,6 +40,18 @@ double RangeWeighting::nominalVariance(const PipelineParams& params)
   return params.mode == FilterMode::kStatic ? 0.0 : params.mapping.variance_min;
 }
 
+double RangeWeighting::nominalModeBias(const PipelineParams& params)
+{
+  return params.mode == FilterMode::kNoveltyFull ? biasFromScore(params.mapping, 0.0)
+         : params.mode == FilterMode::kStatic    ? params.static_bias
+                                                 : 0.0;
+}
+
+double RangeWeighting::nominalRange(const PipelineParams& params, std::size_t a, double distance)
+{
+  return params.rangeScale(a) * distance + params.anchorBias(a) + nominalModeBias(params);
+}
+
 InnovationMemory RangeWeighting::memories(std::size_t anchor, double stamp, const PipelineParams& params,
                                           double nominal_variance)
 {
