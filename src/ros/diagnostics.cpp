@@ -48,7 +48,7 @@ void addStream(diagnostic_updater::DiagnosticStatusWrapper& stat, const StreamSt
 {
   stat.add("refused range messages: zero stamp", s.zero_stamps);
   stat.add("refused range messages: stamped ahead of ROS time (max_stamp_ahead)", s.ahead_stamps);
-  stat.add("range messages later than the reorder window (dropped as stale)", s.late_messages);
+  stat.add("range messages dropped as stale (later than the reorder window, or strays far behind)", s.late_messages);
   stat.add("reorder window (s)", s.reorder_window);
   stat.add("refused odometry: stamp not advancing", s.odometry_refused);
   stat.add("odometry poses held", s.odometry_track);

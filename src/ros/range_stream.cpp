@@ -2,6 +2,8 @@
 
 #include <ros/console.h>
 
+#include <algorithm>
+
 namespace uwb_novelty_ekf
 {
 RangeStream::RangeStream(const Config& config, RobotFrames& frames, StreamStatus& status, Process process)
@@ -29,8 +31,9 @@ void RangeStream::accept(const std_msgs::Header& header, const std::vector<Range
   }
   const double stamp = header.stamp.toSec();
   last_arrival_ = ros::WallTime::now();
-  const ReorderVerdict verdict = reorder_.push(stamp, Message{header, ranges, last_arrival_},
-                                               [this](double, Message& m) { whenOdometryIsThere(std::move(m)); });
+  const ReorderVerdict verdict =
+      reorder_.push(stamp, last_arrival_.toSec(), Message{header, ranges, last_arrival_},
+                    [this](double, Message& m) { whenOdometryIsThere(std::move(m)); });
   if (const std::size_t strays = reorder_.takeStrays())
   {
     // Not given to the pipeline: older than its last message by more than time_jump_reset,
@@ -62,10 +65,12 @@ void RangeStream::release()
 void RangeStream::releaseInOrder(bool timer)
 {
   // By stamp, as replay_bag: a message waits for one stamped a window after it. The timer
-  // releases the rest only once the input has been silent for a window of wall time (the
-  // driver stopped, as a bag's end): a message stamped ahead stays held while the messages
-  // before it still arrive, instead of making them stale.
-  const bool silent = timer && (ros::WallTime::now() - last_arrival_).toSec() > reorder_.window();
+  // releases the rest only once the input has been silent (the driver stopped, as a bag's
+  // end) for a window and for two of its periods of wall time: a message stamped ahead stays
+  // held while the messages before it still arrive, instead of making them stale, even with
+  // a reorder_window shorter than the input's period.
+  const double silence = std::max(reorder_.window(), 2.0 * reorder_.medianInterval());
+  const bool silent = timer && (ros::WallTime::now() - last_arrival_).toSec() > silence;
   for (;;)
   {
     auto m = silent ? reorder_.popOldest() : reorder_.popReady();

@@ -294,7 +294,7 @@ public:
     std::vector<RangeInput> ranges(msg.ranges.size());
     for (std::size_t i = 0; i < ranges.size(); ++i)
       ranges[i] = {msg.ranges[i].anchor_id, msg.ranges[i].range};
-    const ReorderVerdict verdict = reorder_.push(stamp, ranges, replay);
+    const ReorderVerdict verdict = reorder_.push(stamp, record_time, ranges, replay);
     late_ += reorder_.takeStrays();  // far behind and not followed: never given to the pipeline
     if (verdict == ReorderVerdict::kTooLate)
     {

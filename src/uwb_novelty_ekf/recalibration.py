@@ -170,10 +170,17 @@ def drifted_anchors(bags, config_path, work, log=lambda *_: None):
     return flagged, silent
 
 
+def configured_mode(config_path):
+    """The filter mode the configuration runs (the core's default, novelty_full, when it sets
+    none): the paths and the biases recalibrate measures are the ones the filter has."""
+    return evaluation.config_value(config_path, "mode", None) or "novelty_full"
+
+
 def nominal_novelty_bias(bags, config_path, bias, ids, work):
     """The bias (m) the filter removes from a nominal range besides its anchor's
-    anchor_bias: its novelty bias (novelty_full: bias_offset + bias_slope x score, replay_bag's
-    per-range `bias` less the anchor_bias `bias` in force). 0 with a calibrated model (its
+    anchor_bias, in the configured mode: novelty_full's bias_offset + bias_slope x score,
+    static_bias in static mode, 0 in novelty_cov (replay_bag's per-range `bias` less the
+    anchor_bias `bias` in force). 0 with a calibrated model (its
     calibration sets bias_offset and bias_slope to 0, the offsets are in anchor_bias); the
     core's defaults without a calibration (0.115 m + 0.885 m per unit score), which the
     candidates' anchor_bias must not count again. The median over every anchor's ranges,
@@ -182,7 +189,7 @@ def nominal_novelty_bias(bags, config_path, bias, ids, work):
     index = {a: i for i, a in enumerate(ids)}
     values = []
     for k, bag in enumerate(bags):
-        _, novelty_csv, _ = evaluation.run_replay_bag(bag, config_path, "novelty_full", {},
+        _, novelty_csv, _ = evaluation.run_replay_bag(bag, config_path, configured_mode(config_path), {},
                                                       os.path.join(work, "novelty_%d" % k), novelty=True)
         rows = evaluation.read_ranges(novelty_csv)
         known = np.array([a in index for a in rows["anchor_id"]], bool)
@@ -218,7 +225,7 @@ def anchor_observations(bags, config_path, anchor, work, novelty_bias=0.0):
     obs = {"half": [], "range": [], "tag": []}
     for k, bag in enumerate(bags):
         trimmed = without_anchors(bag, {anchor}, os.path.join(work, "without_%s_%d.bag" % (anchor, k)))
-        est_csv, _, _ = evaluation.run_replay_bag(trimmed, config_path, "novelty_full", {},
+        est_csv, _, _ = evaluation.run_replay_bag(trimmed, config_path, configured_mode(config_path), {},
                                                   os.path.join(work, "path_%s_%d" % (anchor, k)))
         est = evaluation.read_estimates(est_csv)
         ok = np.isfinite(est["x"]) & np.isfinite(est["y"])
@@ -419,13 +426,14 @@ def recalibrate(bags, config_path, config_output, model_output=None, fine_tune_e
                          % "; ".join("%s: %s" % kv for kv in unjudged.items()))
     changed = list(result)
     log("changed: %s" % (", ".join("%s (%s)" % (a, r[0]) for a, r in result.items()) or "none"))
-    if "anchor_bias" in cfg:
-        # The configuration's own anchor_bias wins over the sidecar's: the new offsets go
-        # there too, or they would not be in force.
+    if "anchor_bias" in cfg or cfg.get("paper_defaults"):
+        # The configuration's own anchor_bias wins over the sidecar's, and paper_defaults
+        # ignores the sidecar's calibration: the new offsets go into the configuration too,
+        # or they would not be in force.
         out_cfg["anchor_bias"] = [float(v) for v in bias]
         if changed:
-            log("anchor_bias is set in %s itself (it wins over the model's): the new offsets are written there too"
-                % config_path)
+            log("%s in %s (the model's calibration is not in force over it): the new offsets are written there too"
+                % ("anchor_bias is set" if "anchor_bias" in cfg else "paper_defaults is true", config_path))
     new_sidecar = copy.deepcopy(sidecar)
     # The offsets go into the new model's calibration, a sidecar without one (format 1)
     # included: there they are all it calibrates (the rest stays the core's defaults).

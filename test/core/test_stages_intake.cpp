@@ -199,12 +199,12 @@ TEST(ReorderBuffer, PutsMessagesBackInStampOrderWithinTheWindow)
   for (const auto& [stamp, id] : std::vector<std::pair<double, int>>{
            {0.0, 0}, {0.1, 1}, {0.3, 3}, {0.2, 2}, {0.4, 4}, {0.5, 5}, {0.6, 6}, {0.7, 7}})
   {
-    EXPECT_EQ(buffer.push(stamp, id, keep), ReorderVerdict::kHeld);
+    EXPECT_EQ(buffer.push(stamp, stamp, id, keep), ReorderVerdict::kHeld);
     drain();
   }
   EXPECT_EQ(released, (std::vector<int>{0, 1, 2, 3, 4}));  // 0.5 waits for 0.75
   // 0.35 is older than 0.4, already released: too late.
-  EXPECT_EQ(buffer.push(0.35, 99, keep), ReorderVerdict::kTooLate);
+  EXPECT_EQ(buffer.push(0.35, 0.35, 99, keep), ReorderVerdict::kTooLate);
   EXPECT_EQ(buffer.size(), 3u);
   while (auto m = buffer.popOldest())
     released.push_back(m->second);
@@ -215,49 +215,103 @@ TEST(ReorderBuffer, AStrayFarBehindIsDroppedAndAJumpBackConfirmedByTheMessagesAf
 {
   ReorderBuffer<int> buffer(0.25, 1.0);
   std::vector<int> released;
+  double now = 100.0;  // s, the arrival clock: one message every 0.1 s unless said
   const auto keep = [&](double, int id) { released.push_back(id); };
-  const auto drain = [&] { drainReady(buffer, released); };
+  const auto push = [&](double stamp, int id, double dt = 0.1) {
+    now += dt;
+    const ReorderVerdict v = buffer.push(stamp, now, id, keep);
+    drainReady(buffer, released);
+    return v;
+  };
   int id = 0;
   for (; id < 30; ++id)  // 0.0 ... 2.9 s
-  {
-    buffer.push(0.1 * id, id, keep);
-    drain();
-  }
+    push(0.1 * id, id);
   // One message 3 s back (a driver replaying its buffer): kept aside, then dropped as a
   // stray once the stream goes on; nothing released early, nothing restarted.
-  EXPECT_EQ(buffer.push(-0.1, 1000, keep), ReorderVerdict::kBehind);
+  EXPECT_EQ(push(-0.1, 1000), ReorderVerdict::kBehind);
   EXPECT_EQ(buffer.takeStrays(), 0u);
-  EXPECT_EQ(buffer.push(3.0, id++, keep), ReorderVerdict::kHeld);
+  EXPECT_EQ(push(3.0, id++), ReorderVerdict::kHeld);
   EXPECT_EQ(buffer.takeStrays(), 1u);
-  drain();
   // A replayed epoch of a one-message-per-anchor driver, all of one stamp: strays too.
   for (int anchor = 0; anchor < 6; ++anchor)
-    EXPECT_EQ(buffer.push(0.5, 2000 + anchor, keep), ReorderVerdict::kBehind);
-  EXPECT_EQ(buffer.push(3.1, id++, keep), ReorderVerdict::kHeld);
+    EXPECT_EQ(push(0.5, 2000 + anchor, 0.001), ReorderVerdict::kBehind);
+  EXPECT_EQ(push(3.1, id++), ReorderVerdict::kHeld);
   EXPECT_EQ(buffer.takeStrays(), 6u);
-  drain();
+  // A replayed buffer of 2 s of stamps, sent within 10 ms: it agrees with itself but
+  // arrives far faster than its stamps advance: strays.
+  for (int k = 0; k < 20; ++k)
+    EXPECT_EQ(push(0.1 * k, 2100 + k, 0.0005), ReorderVerdict::kBehind);
+  EXPECT_EQ(push(3.2, id++), ReorderVerdict::kHeld);
+  EXPECT_EQ(buffer.takeStrays(), 20u);
   EXPECT_TRUE(std::none_of(released.begin(), released.end(), [](int i) { return i >= 1000; }));
   const std::size_t old_stream = released.size();
   // A looping bag: the messages after the jump agree with it. The old stream's held
   // messages are released first, then the new stream's from its first message.
-  for (int k = 0; k + 1 < static_cast<int>(ReorderBuffer<int>::kJumpConfirmations); ++k)
-    EXPECT_EQ(buffer.push(0.1 * k, 3000 + k, keep), ReorderVerdict::kBehind);
+  const int confirmations = static_cast<int>(ReorderBuffer<int>::kJumpConfirmations);
+  for (int k = 0; k + 1 < confirmations; ++k)
+    EXPECT_EQ(push(0.1 * k, 3000 + k), ReorderVerdict::kBehind);
   EXPECT_EQ(released.size(), old_stream);
-  const int last = 3000 + static_cast<int>(ReorderBuffer<int>::kJumpConfirmations) - 1;
-  EXPECT_EQ(buffer.push(0.1 * (last - 3000), last, keep), ReorderVerdict::kNewStream);
-  EXPECT_EQ(released.back(), id - 1);  // the old stream's newest, released by the jump
+  EXPECT_EQ(push(0.1 * (confirmations - 1), 3000 + confirmations - 1), ReorderVerdict::kNewStream);
+  EXPECT_EQ(released[old_stream + 2], id - 1);  // the old stream's newest, released by the jump
   for (int k = 0; k < 10; ++k)
-    EXPECT_EQ(buffer.push(0.1 * (last - 3000 + 1 + k), 4000 + k, keep), ReorderVerdict::kHeld);
+    EXPECT_EQ(push(0.1 * (confirmations + k), 4000 + k), ReorderVerdict::kHeld);
   buffer.flush(keep);
   EXPECT_EQ(buffer.takeStrays(), 0u);
   const std::vector<int> new_stream(std::find(released.begin(), released.end(), 3000), released.end());
-  ASSERT_EQ(new_stream.size(), ReorderBuffer<int>::kJumpConfirmations + 10);
-  for (std::size_t k = 0; k < ReorderBuffer<int>::kJumpConfirmations; ++k)
-    EXPECT_EQ(new_stream[k], 3000 + static_cast<int>(k));  // none of the confirming messages lost
+  ASSERT_EQ(new_stream.size(), static_cast<std::size_t>(confirmations) + 10);
+  for (int k = 0; k < confirmations; ++k)
+    EXPECT_EQ(new_stream[static_cast<std::size_t>(k)], 3000 + k);  // none of the confirming messages lost
   // Unconfirmed at the end of the input: strays.
-  EXPECT_EQ(buffer.push(-10.0, 5000, keep), ReorderVerdict::kBehind);
+  EXPECT_EQ(push(-10.0, 5000), ReorderVerdict::kBehind);
   buffer.flush(keep);
   EXPECT_EQ(buffer.takeStrays(), 1u);
+}
+
+TEST(ReorderBuffer, AJumpBackByLittleMoreThanTheTimeJumpIsConfirmedAndLosesNothing)
+{
+  // The new stream's second message is within the time jump of the old one (1.3 s back,
+  // time jump 1 s): too late on its own, but of the stream kept aside.
+  ReorderBuffer<int> buffer(-1.0, 1.0);
+  std::vector<int> released;
+  double now = 0.0;
+  const auto keep = [&](double, int id) { released.push_back(id); };
+  for (int k = 0; k < 50; ++k)
+  {
+    buffer.push(0.1 * k, now += 0.1, k, keep);
+    drainReady(buffer, released);
+  }
+  buffer.flush(keep);
+  const double back = 4.9 - 1.3;
+  std::vector<ReorderVerdict> verdicts;
+  for (int k = 0; k < 20; ++k)
+  {
+    verdicts.push_back(buffer.push(back + 0.1 * k, now += 0.1, 100 + k, keep));
+    drainReady(buffer, released);
+  }
+  buffer.flush(keep);
+  EXPECT_EQ(std::count(verdicts.begin(), verdicts.end(), ReorderVerdict::kNewStream), 1);
+  EXPECT_EQ(std::count(verdicts.begin(), verdicts.end(), ReorderVerdict::kTooLate), 0);
+  EXPECT_EQ(buffer.takeStrays(), 0u);
+  const std::vector<int> new_stream(std::find(released.begin(), released.end(), 100), released.end());
+  EXPECT_EQ(new_stream.size(), 20u);
+}
+
+TEST(ReorderBuffer, TheBufferAndThePipelineAgreeOnAStampExactlyOneTimeJumpBehind)
+{
+  // 2.2 s is not a binary fraction: both ask isFarBehind, so the buffer's "too late" is
+  // the pipeline's "stale", never its jump back.
+  const double time_jump = 2.2;
+  const double last = 1.6e9 + 0.1 * 37;
+  for (const double stamp : {last - time_jump, std::nextafter(last - time_jump, 0.0),
+                             std::nextafter(last - time_jump, 2e9)})
+  {
+    ReorderBuffer<int> buffer(0.0, time_jump);
+    buffer.push(last, last, 0, [](double, int) {});
+    ASSERT_TRUE(buffer.popReady());
+    const ReorderVerdict v = buffer.push(stamp, last + 0.1, 1, [](double, int) {});
+    EXPECT_EQ(v == ReorderVerdict::kTooLate, !isFarBehind(last, stamp, time_jump)) << stamp;
+    EXPECT_EQ(v == ReorderVerdict::kBehind, isFarBehind(last, stamp, time_jump)) << stamp;
+  }
 }
 
 TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTheMedianInterval)
@@ -267,7 +321,7 @@ TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTh
   int id = 0;
   for (int cycle = 0; cycle < 20; ++cycle)
     for (int anchor = 0; anchor < 3; ++anchor)  // one range per message, a cycle's anchors stamped alike
-      buffer.push(0.1 * cycle, id++, [](double, int) {});
+      buffer.push(0.1 * cycle, 0.1 * cycle, id++, [](double, int) {});
   EXPECT_NEAR(buffer.window(), 0.2, 1e-12);  // the positive intervals are the cycles' 0.1 s
   std::vector<int> released;
   while (auto m = buffer.popOldest())
@@ -275,7 +329,7 @@ TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTh
   for (int i = 0; i < id; ++i)
     EXPECT_EQ(released[static_cast<std::size_t>(i)], i);
   ReorderBuffer<int> off(0.0, 1.0);  // 0: arrival order, each message released at once
-  off.push(1.0, 1, [](double, int) {});
+  off.push(1.0, 1.0, 1, [](double, int) {});
   EXPECT_TRUE(off.popReady());
 }
 

@@ -158,7 +158,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         processUnlessRefused(p, stamp, msg, odom);
       else if (std::isfinite(stamp))  // through the drivers' reorder window
       {
-        reorder.push(stamp, msg, [&](double s, const std::vector<RangeInput>& m) { processUnlessRefused(p, s, m, odom); });
+        reorder.push(stamp, stamp, msg, [&](double s, const std::vector<RangeInput>& m) { processUnlessRefused(p, s, m, odom); });
         reorder.takeStrays();
         while (auto m = in.ConsumeBool() ? reorder.popReady() : reorder.popOldest())
           processUnlessRefused(p, m->first, m->second, odom);

@@ -51,6 +51,21 @@ def sidecar_bias(config):
         return yaml.safe_load(f)["calibration"]["anchor_bias"]
 
 
+def recalibrated_offset(folder, name, **settings):
+    """recalibrate (no fine-tuning) of A3's 0.4 m offset with the lab's configuration and
+    `settings` on top: (configuration, recent bag, output configuration, changed, log)."""
+    with open(CONFIG) as f:
+        cfg = dict(yaml.safe_load(f), model=os.path.join(REPO, "models", "lab_6_anchors.onnx"), **settings)
+    config = str(folder / (name + ".yaml"))
+    with open(config, "w") as f:
+        yaml.safe_dump(cfg, f)
+    recent = changed_run(folder, {"offset": 0.4}, "offset")
+    out = str(folder / "new" / "site.yaml")
+    lines = []
+    changed = recalibration.recalibrate([recent], config, out, fine_tune_epochs=0, log=lines.append)
+    return config, recent, out, changed, lines
+
+
 def test_an_offset_is_refitted_and_the_others_left_alone(tmp_path):
     recent = changed_run(tmp_path, {"offset": 0.4}, "offset")
     out = str(tmp_path / "new" / "site.yaml")
@@ -159,22 +174,14 @@ def test_an_anchor_that_stopped_ranging_is_judged_on_the_ranges_it_gave(tmp_path
 def test_with_the_drift_monitor_off_every_anchor_is_still_checked(tmp_path):
     # The configuration also sets anchor_bias itself (the calibration's): it wins over the
     # sidecar's, so the new offset must be written there too.
-    with open(CONFIG) as f:
-        cfg = dict(yaml.safe_load(f), model=os.path.join(REPO, "models", "lab_6_anchors.onnx"), drift_threshold=0,
-                   anchor_bias=sidecar_bias(CONFIG))
-    config = str(tmp_path / "monitor_off.yaml")
-    with open(config, "w") as f:
-        yaml.safe_dump(cfg, f)
-    recent = changed_run(tmp_path, {"offset": 0.4}, "offset")
-    out = str(tmp_path / "new" / "site.yaml")
-    lines = []
-    changed = recalibration.recalibrate([recent], config, out, fine_tune_epochs=0, log=lines.append)
+    config, recent, out, changed, lines = recalibrated_offset(tmp_path, "monitor_off", drift_threshold=0,
+                                                              anchor_bias=sidecar_bias(CONFIG))
     assert list(changed) == ["A3"] and changed["A3"][0] == "offset", "\n".join(lines)
     assert any("no verdict" in line and "drift_threshold 0" in line for line in lines)
     with open(out) as f:
         written = yaml.safe_load(f)["anchor_bias"]
     assert written == sidecar_bias(out)
-    assert written[3] - cfg["anchor_bias"][3] == pytest.approx(0.4, abs=0.05) and written[:3] == cfg["anchor_bias"][:3]
+    assert written[3] - sidecar_bias(CONFIG)[3] == pytest.approx(0.4, abs=0.05) and written[:3] == sidecar_bias(CONFIG)[:3]
 
 
 def test_an_anchor_it_cannot_judge_is_reported_and_only_nothing_judged_fails(tmp_path):
@@ -219,3 +226,37 @@ def test_the_help_says_which_anchors_are_checked_and_what_a_move_keeps():
     assert "(default: every anchor with four or more, else those the drift monitor flags)" in text
     # A move keeps the anchor's offset.
     assert "a new position and offset" not in text and "(its offset kept" in text
+
+
+def test_with_paper_defaults_the_new_offsets_go_where_they_are_in_force(tmp_path):
+    # paper_defaults ignores the sidecar's calibration: an offset written only there would
+    # be reported and never applied.
+    config, recent, out, changed, lines = recalibrated_offset(tmp_path, "paper", paper_defaults=True)
+    assert "A3" in changed, "\n".join(lines)
+    with open(out) as f:
+        written = yaml.safe_load(f)
+    assert written["anchor_bias"][3] == pytest.approx(changed["A3"][3], abs=1e-9)
+    assert "A3" in recalibration.drift_verdict(recent, config, str(tmp_path))[0]
+    assert "A3" not in recalibration.drift_verdict(recent, out, str(tmp_path))[0]
+
+
+def test_the_nominal_bias_taken_off_is_the_configured_modes(tmp_path):
+    # A never calibrated model: novelty_full removes its default novelty bias (bias_offset
+    # plus the slope's share of a nominal score) from every range, novelty_cov none, static
+    # mode static_bias. The candidates' offsets must not count again what the mode in use
+    # removes, nor miss what it does not.
+    config = format_1_model(str(tmp_path / "old"))
+    with open(config) as f:
+        cfg = yaml.safe_load(f)
+    recent = changed_run(tmp_path, None, "nominal")
+    ids = list(positions(CONFIG))
+    measured = {}
+    for mode, extra in (("novelty_full", {}), ("novelty_cov", {}), ("static", {"static_bias": 0.05})):
+        path = str(tmp_path / ("%s.yaml" % mode))
+        with open(path, "w") as f:
+            yaml.safe_dump(dict(cfg, mode=mode, model=os.path.join(str(tmp_path / "old"), "old.onnx"), **extra), f)
+        measured[mode] = recalibration.nominal_novelty_bias([recent], path, [0.0] * len(ids), ids, str(tmp_path))
+    nominal = evaluation.core_parameters()["bias_offset"]["default"]
+    assert measured["novelty_full"] == pytest.approx(nominal, abs=0.03)
+    assert measured["novelty_cov"] == pytest.approx(0.0, abs=1e-9)
+    assert measured["static"] == pytest.approx(0.05, abs=1e-9)

@@ -164,7 +164,7 @@ class StreamFaults(unittest.TestCase):
         self.wait_for(lambda: self.diagnostics("odo").get("motion (last estimate)") == "odometry", 40.0,
                       "/odo's odometry model")
         known_from = rospy.Time.now()
-        late_key = "range messages later than the reorder window (dropped as stale)"
+        late_key = "range messages dropped as stale (later than the reorder window, or strays far behind)"
         late_before = int(self.diagnostics("cv").get(late_key, 0))  # before the rate was known: arrival order
         rospy.sleep(5.0)
         odo = self.estimates_since("odo", known_from)

@@ -137,6 +137,10 @@ struct PipelineParams
   /// validate(), anchor_bias and anchor_scale each empty or one value per anchor, and
   /// range_model_uncertainty whole groups of two values per anchor.
   void validateFor(std::size_t anchor_count) const;
+  /// m^2, the variance of a nominal range in the mode: static_variance in static mode,
+  /// variance_min in the novelty modes (what the drift monitor's limit and the prediction's
+  /// linearisation test are measured in).
+  double nominalRangeVariance() const { return mode == FilterMode::kStatic ? static_variance : mapping.variance_min; }
   /// anchor_bias[a], 0 when anchor_bias is empty.
   double anchorBias(std::size_t a) const { return anchor_bias.empty() ? 0.0 : anchor_bias[a]; }
   /// 1 + anchor_scale[a]: what a range, its offsets taken off, is divided by to be a distance.

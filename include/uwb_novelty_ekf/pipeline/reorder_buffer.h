@@ -20,6 +20,11 @@
 
 namespace uwb_novelty_ekf
 {
+/// Whether `stamp` is more than `time_jump` (s) behind `newest`: a jump back, or a stray.
+/// The one test, so that the reorder buffer and the pipeline (RangeIntake) agree on every
+/// stamp, to the last bit.
+inline bool isFarBehind(double newest, double stamp, double time_jump) { return newest - stamp > time_jump; }
+
 /// What push() did with a message.
 enum class ReorderVerdict
 {
@@ -43,24 +48,31 @@ public:
   /// a new stream; a looping bag or a restarted clock goes on, so waiting for a few of its
   /// messages costs only their latency (they are kept, and released once confirmed).
   static constexpr std::size_t kJumpConfirmations = 5;
+  /// A new stream arrives about as fast as its stamps advance (a bag looped at up to 20x
+  /// real time still does); a driver replaying its buffer sends seconds of stamps within
+  /// milliseconds. Confirming messages must arrive over at least this share of their span.
+  static constexpr double kMinArrivalShare = 0.05;
 
-  /// `window` (s) >= 0: fixed; < 0: twice the median positive interval between consecutive
-  /// arrivals' stamps over the last kRateSamples (0 until kMinRateSamples are known).
+  /// `window` (s) >= 0: fixed; < 0: twice medianInterval().
   /// `time_jump` (s): a message this much older than the last released one is a clock that
   /// jumped back (a looping bag, a restarted robot), as PipelineParams::time_jump_reset.
   ReorderBuffer(double window, double time_jump) : fixed_window_(window), time_jump_(time_jump) {}
 
-  /// One message. `release(stamp, message)` receives the old stream's held messages, oldest
-  /// first, when this one confirms a jump back (kNewStream); nothing otherwise.
+  /// One message, arrived at `arrival` (s: wall time live, the record time in a bag).
+  /// `release(stamp, message)` receives the old stream's held messages, oldest first, when
+  /// this one confirms a jump back (kNewStream); nothing otherwise.
   template <class Release>
-  ReorderVerdict push(double stamp, Message message, Release&& release)
+  ReorderVerdict push(double stamp, double arrival, Message message, Release&& release)
   {
-    if (stamp < released_ - time_jump_)
-      return keepBehind(stamp, std::move(message), release);
-    strays_ += behind_.size();  // the old stream goes on: what was kept aside were strays
-    behind_.clear();
+    // Far behind, or too late but of the stream kept aside (a jump back by little more than
+    // the time jump: its next messages are within it of the old stream).
+    if (isFarBehind(released_, stamp, time_jump_) ||
+        (stamp < released_ && !behind_.empty() && std::abs(stamp - behind_newest_) <= time_jump_))
+      return keepBehind(stamp, arrival, std::move(message), release);
     if (stamp < released_)
       return ReorderVerdict::kTooLate;
+    strays_ += behind_.size();  // the old stream goes on: what was kept aside were strays
+    behind_.clear();
     hold(stamp, std::move(message));
     return ReorderVerdict::kHeld;
   }
@@ -87,15 +99,16 @@ public:
   const Message* oldest() const { return held_.empty() ? nullptr : &held_.front().second; }
   std::size_t size() const { return held_.size(); }
   /// s, the window in force.
-  double window() const
+  double window() const { return fixed_window_ >= 0.0 ? fixed_window_ : 2.0 * medianInterval(); }
+  /// s, the median positive interval between consecutive arrivals' stamps over the last
+  /// kRateSamples (0 until kMinRateSamples are known): the input's own period.
+  double medianInterval() const
   {
-    if (fixed_window_ >= 0.0)
-      return fixed_window_;
     if (intervals_.size() < kMinRateSamples)
       return 0.0;
     std::vector<double> sorted(intervals_.begin(), intervals_.end());
     std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
-    return 2.0 * sorted[sorted.size() / 2];
+    return sorted[sorted.size() / 2];
   }
   /// The end of the input (a bag's): every held message, oldest first; what is kept aside
   /// was never confirmed, so it counts as strays.
@@ -122,7 +135,7 @@ private:
   }
 
   template <class Release>
-  ReorderVerdict keepBehind(double stamp, Message message, Release& release)
+  ReorderVerdict keepBehind(double stamp, double arrival, Message message, Release& release)
   {
     // Messages of one new stream agree: each within the time jump of the newest kept aside.
     if (!behind_.empty() && std::abs(stamp - behind_newest_) > time_jump_)
@@ -130,10 +143,17 @@ private:
       strays_ += behind_.size();
       behind_.clear();
     }
-    behind_newest_ = behind_.empty() ? stamp : std::max(behind_newest_, stamp);
-    behind_oldest_ = behind_.empty() ? stamp : std::min(behind_oldest_, stamp);
+    if (behind_.empty())
+    {
+      behind_oldest_ = behind_newest_ = stamp;
+      behind_first_arrival_ = arrival;
+    }
+    behind_newest_ = std::max(behind_newest_, stamp);
+    behind_oldest_ = std::min(behind_oldest_, stamp);
     behind_.emplace_back(stamp, std::move(message));
-    if (behind_.size() < kJumpConfirmations || !(behind_newest_ > behind_oldest_))
+    const double span = behind_newest_ - behind_oldest_;
+    if (behind_.size() < kJumpConfirmations || !(span > 0.0) ||
+        !(arrival - behind_first_arrival_ >= kMinArrivalShare * span))
       return ReorderVerdict::kBehind;
     while (auto m = popOldest())  // the old stream first; the pipeline then sees the jump back
       release(m->first, m->second);
@@ -149,8 +169,6 @@ private:
 
   void learnRate(double stamp)
   {
-    if (fixed_window_ >= 0.0)
-      return;
     const double interval = stamp - last_arrival_;
     last_arrival_ = stamp;
     if (!(interval > 0.0) || !(interval < std::numeric_limits<double>::infinity()))
@@ -163,7 +181,7 @@ private:
   double fixed_window_, time_jump_;
   std::deque<Held> held_;    // by stamp
   std::deque<Held> behind_;  // kept aside, in arrival order: a stray or a new stream
-  double behind_oldest_ = 0.0, behind_newest_ = 0.0;
+  double behind_oldest_ = 0.0, behind_newest_ = 0.0, behind_first_arrival_ = 0.0;
   std::size_t strays_ = 0;
   std::deque<double> intervals_;
   double released_ = -std::numeric_limits<double>::infinity();

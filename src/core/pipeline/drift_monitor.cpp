@@ -46,9 +46,7 @@ void DriftMonitor::record(std::size_t anchor, double stamp, double innovation, d
   w.last = stamp;
   d.mean_innovation = w.innovation / w.weight;
   d.mean_nis = w.nis / w.weight;
-  const double nominal_variance =
-      params.mode == FilterMode::kStatic ? params.static_variance : params.mapping.variance_min;
-  d.limit = params.drift_threshold * std::sqrt(nominal_variance);
+  d.limit = params.drift_threshold * std::sqrt(params.nominalRangeVariance());
   d.judged = stamp - w.first >= 0.5 * params.drift_window;
   if (d.judged && std::abs(d.mean_innovation) > std::abs(d.largest))
     d.largest = d.mean_innovation;

@@ -20,14 +20,15 @@ AnchorSet requireThreeAnchors(AnchorSet anchors)
 }
 
 /// Whether what every anchor's drift is measured against changed: the innovation is the
-/// range minus the prediction after the mode's bias, its limit a multiple of the nominal
-/// range sigma.
+/// range minus the prediction after the mode's bias (in novelty_full a map of the score),
+/// its limit a multiple of the nominal range sigma.
 bool driftReferenceChanged(const PipelineParams& a, const PipelineParams& b)
 {
-  const NoveltyMappingParams &m = a.mapping, &n = b.mapping;
-  return a.mode != b.mode || a.static_variance != b.static_variance || a.static_bias != b.static_bias ||
-         m.variance_min != n.variance_min || m.bias_slope != n.bias_slope || m.bias_offset != n.bias_offset ||
-         m.bias_max != n.bias_max || a.drift_threshold != b.drift_threshold;
+  const bool score_bias = a.mode == FilterMode::kNoveltyFull &&
+                          (a.mapping.bias_slope != b.mapping.bias_slope || a.mapping.bias_max != b.mapping.bias_max);
+  return a.mode != b.mode || a.nominalRangeVariance() != b.nominalRangeVariance() ||
+         RangeWeighting::nominalModeBias(a) != RangeWeighting::nominalModeBias(b) || score_bias ||
+         a.drift_threshold != b.drift_threshold;
 }
 }  // namespace
 
@@ -355,9 +356,7 @@ bool NoveltyPipeline::predictionLinearisable() const
   // deviations: the chi-square quantile with 2 degrees of freedom), or the estimate lands
   // outside its own ellipse.
   constexpr double kNinetyNinePercent = 3.035;  // sqrt(9.21)
-  const double noise = kNinetyNinePercent * std::sqrt(params_.mode == FilterMode::kStatic
-                                                          ? params_.static_variance
-                                                          : params_.mapping.variance_min);
+  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance());
   // The variance across a line of sight is at most the position variance's trace: with it
   // the exact test (the full predicted covariance) runs only when the bound is not enough.
   const double trace = motion_.tagPositionVarianceTrace();

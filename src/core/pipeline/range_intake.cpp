@@ -1,5 +1,7 @@
 #include "uwb_novelty_ekf/pipeline/range_intake.h"
 
+#include "uwb_novelty_ekf/pipeline/reorder_buffer.h"
+
 #include <algorithm>
 #include <cmath>
 
@@ -42,7 +44,7 @@ StampVerdict RangeIntake::checkStamp(double stamp, bool empty, double time_jump_
   if (empty)
     return StampVerdict::kEmpty;
   if (has_last_stamp_ && stamp < last_stamp_)
-    return last_stamp_ - stamp <= time_jump_reset ? StampVerdict::kStale : StampVerdict::kTimeJump;
+    return isFarBehind(last_stamp_, stamp, time_jump_reset) ? StampVerdict::kTimeJump : StampVerdict::kStale;
   return StampVerdict::kAccepted;
 }
 
