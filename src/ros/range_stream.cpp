@@ -66,10 +66,13 @@ void RangeStream::releaseInOrder(bool timer)
 {
   // By stamp, as replay_bag: a message waits for one stamped a window after it. The timer
   // releases the rest only once the input has been silent (the driver stopped, as a bag's
-  // end) for a window and for two of its periods of wall time: a message stamped ahead stays
-  // held while the messages before it still arrive, instead of making them stale, even with
-  // a reorder_window shorter than the input's period.
-  const double silence = std::max(reorder_.window(), 2.0 * reorder_.medianInterval());
+  // end) for a window and for five of its periods of wall time: a message stamped ahead
+  // stays held while the messages before it still arrive, instead of making them stale,
+  // even with a reorder_window shorter than the input's period, and a driver's or a loaded
+  // machine's hiccup of a few periods is not silence. Only the last messages before a real
+  // silence wait that long.
+  constexpr double kSilentPeriods = 5.0;
+  const double silence = std::max(reorder_.window(), kSilentPeriods * reorder_.medianInterval());
   const bool silent = timer && (ros::WallTime::now() - last_arrival_).toSec() > silence;
   for (;;)
   {
