@@ -2,7 +2,6 @@
 
 #include <ros/console.h>
 
-#include <algorithm>
 
 namespace uwb_novelty_ekf
 {
@@ -30,9 +29,10 @@ void RangeStream::accept(const std_msgs::Header& header, const std::vector<Range
     return;
   }
   const double stamp = header.stamp.toSec();
-  last_arrival_ = ros::WallTime::now();
+  // The arrival clock is ROS time, as a bag's record time is (the bag's clock under
+  // rosbag play --clock): the buffer's silence and jump rules then decide as in replay_bag.
   const ReorderVerdict verdict =
-      reorder_.push(stamp, last_arrival_.toSec(), Message{header, ranges, last_arrival_},
+      reorder_.push(stamp, now.toSec(), Message{header, ranges, ros::WallTime::now()},
                     [this](double, Message& m) { whenOdometryIsThere(std::move(m)); });
   if (const std::size_t strays = reorder_.takeStrays())
   {
@@ -64,23 +64,13 @@ void RangeStream::release()
 
 void RangeStream::releaseInOrder(bool timer)
 {
-  // By stamp, as replay_bag: a message waits for one stamped a window after it. The timer
-  // releases the rest only once the input has been silent (the driver stopped, as a bag's
-  // end) for a window and for five of its periods of wall time: a message stamped ahead
-  // stays held while the messages before it still arrive, instead of making them stale,
-  // even with a reorder_window shorter than the input's period, and a driver's or a loaded
-  // machine's hiccup of a few periods is not silence. Only the last messages before a real
-  // silence wait that long.
-  constexpr double kSilentPeriods = 5.0;
-  const double silence = std::max(reorder_.window(), kSilentPeriods * reorder_.medianInterval());
-  const bool silent = timer && (ros::WallTime::now() - last_arrival_).toSec() > silence;
-  for (;;)
-  {
-    auto m = silent ? reorder_.popOldest() : reorder_.popReady();
-    if (!m)
-      return;
-    whenOdometryIsThere(std::move(m->second));
-  }
+  // By stamp, as replay_bag: a message waits for one stamped a window after it, or for the
+  // input's silence (ReorderBuffer::silence, on ROS time), which the timer checks.
+  const auto release = [this](double, Message& m) { whenOdometryIsThere(std::move(m)); };
+  if (timer)
+    reorder_.releaseIfSilent(ros::Time::now().toSec(), release);
+  while (auto m = reorder_.popReady())
+    release(m->first, m->second);
 }
 
 void RangeStream::whenOdometryIsThere(Message message)

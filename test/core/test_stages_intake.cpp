@@ -319,11 +319,11 @@ TEST(ReorderBuffer, EqualStampsKeepTheirArrivalOrderAndTheDerivedWindowIsTwiceTh
   ReorderBuffer<int> buffer(-1.0, 1.0);
   EXPECT_EQ(buffer.window(), 0.0);  // nothing known of the rate yet
   int id = 0;
+  std::vector<int> released;  // before the rate is known, the silence rule releases them at once
   for (int cycle = 0; cycle < 20; ++cycle)
     for (int anchor = 0; anchor < 3; ++anchor)  // one range per message, a cycle's anchors stamped alike
-      buffer.push(0.1 * cycle, 0.1 * cycle, id++, [](double, int) {});
+      buffer.push(0.1 * cycle, 0.1 * cycle, id++, [&](double, int i) { released.push_back(i); });
   EXPECT_NEAR(buffer.window(), 0.2, 1e-12);  // the positive intervals are the cycles' 0.1 s
-  std::vector<int> released;
   while (auto m = buffer.popOldest())
     released.push_back(m->second);
   for (int i = 0; i < id; ++i)
@@ -344,4 +344,33 @@ TEST(OdometryTrack, AStampThatDoesNotAdvanceIsRefusedAndCounted)
   EXPECT_FALSE(track.add(kNaN, Pose2D{}));
   EXPECT_TRUE(track.add(0.02, Pose2D{1.0, 0.0, 0.0}));
   EXPECT_EQ(track.size(), 2u);
+}
+
+TEST(ReorderBuffer, ASilenceOnTheArrivalClockReleasesTheHeldMessagesAtTheNextArrivalAsTheTimerDoes)
+{
+  // 10 Hz, the derived window: two messages held. Nothing arrives for 1 s (more than a
+  // window and five periods): the timer (releaseIfSilent) or the next arrival releases
+  // them first, so that a message after the silence is judged against the same stream
+  // live and in replay_bag.
+  for (const bool timer : {false, true})
+  {
+    SCOPED_TRACE(timer ? "the timer" : "the next arrival");
+    ReorderBuffer<int> buffer(-1.0, 1.0);
+    std::vector<int> released;
+    const auto keep = [&](double, int id) { released.push_back(id); };
+    for (int k = 0; k < 20; ++k)
+    {
+      buffer.push(0.1 * k, 0.1 * k, k, keep);
+      drainReady(buffer, released);
+    }
+    ASSERT_NEAR(buffer.silence(), 0.5, 1e-9);
+    ASSERT_EQ(buffer.size(), 2u);
+    buffer.releaseIfSilent(1.9 + 0.4, keep);  // not silent yet
+    EXPECT_EQ(buffer.size(), 2u);
+    if (timer)
+      buffer.releaseIfSilent(1.9 + 1.0, keep);
+    EXPECT_EQ(buffer.push(2.9, 1.9 + 1.0, 100, keep), ReorderVerdict::kHeld);
+    EXPECT_EQ(released.size(), 20u);  // 18 by their stamps, the last 2 by the silence
+    EXPECT_EQ(released.back(), 19);
+  }
 }

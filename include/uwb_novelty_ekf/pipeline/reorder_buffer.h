@@ -52,6 +52,14 @@ public:
   /// real time still does); a driver replaying its buffer sends seconds of stamps within
   /// milliseconds. Confirming messages must arrive over at least this share of their span.
   static constexpr double kMinArrivalShare = 0.05;
+  /// The input is silent (the driver stopped, as at a bag's end) once nothing has arrived
+  /// for a window and this many of its periods: then the held messages are released. A
+  /// hiccup of a few periods is not silence; only the last messages before a real silence
+  /// wait that long.
+  static constexpr double kSilentPeriods = 5.0;
+  /// At most this many messages kept aside (a memory bound: a stream that never confirms,
+  /// e.g. a bag looped faster than kMinArrivalShare allows); the oldest go as strays.
+  static constexpr std::size_t kMaxKeptAside = 10000;
 
   /// `window` (s) >= 0: fixed; < 0: twice medianInterval().
   /// `time_jump` (s): a message this much older than the last released one is a clock that
@@ -64,6 +72,8 @@ public:
   template <class Release>
   ReorderVerdict push(double stamp, double arrival, Message message, Release&& release)
   {
+    releaseIfSilent(arrival, release);  // what the input's silence released, before this message
+    last_arrival_time_ = arrival;
     // Far behind, or too late but of the stream kept aside (a jump back by little more than
     // the time jump: its next messages are within it of the old stream).
     if (isFarBehind(released_, stamp, time_jump_) ||
@@ -79,6 +89,29 @@ public:
   /// Messages kept aside (kBehind) that the stream did not confirm, dropped since the last
   /// call: the caller counts them as stale.
   std::size_t takeStrays() { return std::exchange(strays_, 0); }
+  /// If nothing has arrived since `now` - silence() (the arrival clock: ROS time live, the
+  /// record time in a bag), every held message, oldest first, to `release`; push() asks
+  /// the same at each arrival, so that the nodelet's timer and replay_bag decide alike.
+  template <class Release>
+  void releaseIfSilent(double now, Release&& release)
+  {
+    if (!(now - last_arrival_time_ > silence()))
+      return;
+    while (auto m = popOldest())
+      release(m->first, m->second);
+  }
+  /// s of arrival-clock time without a message after which the input is silent.
+  double silence() const
+  {
+    double period = 0.0;
+    if (!intervals_.empty())  // as soon as any is known, not only kMinRateSamples
+    {
+      std::vector<double> sorted(intervals_.begin(), intervals_.end());
+      std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() / 2), sorted.end());
+      period = sorted[sorted.size() / 2];
+    }
+    return std::max(window(), kSilentPeriods * period);
+  }
   /// The oldest message once one at least `window()` newer has arrived.
   std::optional<std::pair<double, Message>> popReady()
   {
@@ -151,15 +184,20 @@ private:
     behind_newest_ = std::max(behind_newest_, stamp);
     behind_oldest_ = std::min(behind_oldest_, stamp);
     behind_.emplace_back(stamp, std::move(message));
+    if (behind_.size() > kMaxKeptAside)
+    {
+      behind_.pop_front();
+      ++strays_;
+    }
     const double span = behind_newest_ - behind_oldest_;
     if (behind_.size() < kJumpConfirmations || !(span > 0.0) ||
         !(arrival - behind_first_arrival_ >= kMinArrivalShare * span))
       return ReorderVerdict::kBehind;
     while (auto m = popOldest())  // the old stream first; the pipeline then sees the jump back
       release(m->first, m->second);
+    // The new stream keeps the input's learned rate (the same driver).
     held_.clear();
-    intervals_.clear();
-    released_ = newest_ = last_arrival_ = -std::numeric_limits<double>::infinity();
+    released_ = newest_ = last_learned_stamp_ = -std::numeric_limits<double>::infinity();
     std::deque<Held> first = std::move(behind_);
     behind_.clear();
     for (Held& h : first)
@@ -169,8 +207,8 @@ private:
 
   void learnRate(double stamp)
   {
-    const double interval = stamp - last_arrival_;
-    last_arrival_ = stamp;
+    const double interval = stamp - last_learned_stamp_;
+    last_learned_stamp_ = stamp;
     if (!(interval > 0.0) || !(interval < std::numeric_limits<double>::infinity()))
       return;
     intervals_.push_back(interval);
@@ -186,6 +224,7 @@ private:
   std::deque<double> intervals_;
   double released_ = -std::numeric_limits<double>::infinity();
   double newest_ = -std::numeric_limits<double>::infinity();
-  double last_arrival_ = -std::numeric_limits<double>::infinity();
+  double last_learned_stamp_ = -std::numeric_limits<double>::infinity();
+  double last_arrival_time_ = std::numeric_limits<double>::infinity();  // none yet: never silent
 };
 }  // namespace uwb_novelty_ekf

@@ -34,8 +34,8 @@ public:
   void accept(const std_msgs::Header& header, const std::vector<RangeInput>& ranges);
   /// New odometry arrived: the messages that waited for it.
   void odometryArrived() { processWaiting(); }
-  /// The timer: the messages held while the input fell silent (no message for a window of
-  /// wall time), and those whose odometry is late.
+  /// The timer: the messages held while the input fell silent (ReorderBuffer::silence of
+  /// ROS time without a message), and those whose odometry is late.
   void release();
   double window() const { return reorder_.window(); }
 
@@ -55,7 +55,6 @@ private:
   StreamStatus& status_;
   Process process_;
   ReorderBuffer<Message> reorder_;
-  ros::WallTime last_arrival_;  // of the latest message given to the reorder buffer
   std::deque<Message> waiting_;  // motion_model odometry: released, waiting for the odometry at their stamp
 };
 }  // namespace uwb_novelty_ekf
