@@ -138,22 +138,29 @@ endif()
 # Tests (no ROS master needed for the gtests)
 # ---------------------------------------------------------------------------
 if(CATKIN_ENABLE_TESTING)
+  # The gtests' main(), compiled once for all of them; the tests' own code at -Og (the
+  # library they test is the Release build): about a third less compile time.
+  add_library(uwb_gtest_main STATIC EXCLUDE_FROM_ALL test/core/gtest_main.cpp)
+  target_link_libraries(uwb_gtest_main PUBLIC ${GTEST_LIBRARIES})
+  set_target_properties(uwb_gtest_main PROPERTIES ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
   set(UWB_CORE_TESTS
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
     test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream test_drift_monitor
     test_range_curvature)
   foreach(t ${UWB_CORE_TESTS})
-    catkin_add_gtest(${t} test/core/${t}.cpp test/core/gtest_main.cpp)
-    target_link_libraries(${t} uwb_novelty_ekf_core)
+    catkin_add_gtest(${t} test/core/${t}.cpp)
+    target_link_libraries(${t} uwb_gtest_main uwb_novelty_ekf_core)
+    target_compile_options(${t} PRIVATE -Og)
     target_compile_definitions(${t} PRIVATE UWB_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/test/data"
       UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   endforeach()
 
   # The ROS layer's parameter adapter and marker builder (no master needed).
   foreach(t parameters markers)
-    catkin_add_gtest(test_ros_${t} test/ros/test_${t}.cpp test/core/gtest_main.cpp)
-    target_link_libraries(test_ros_${t} uwb_novelty_ekf_ros)
+    catkin_add_gtest(test_ros_${t} test/ros/test_${t}.cpp)
+    target_link_libraries(test_ros_${t} uwb_gtest_main uwb_novelty_ekf_ros)
+    target_compile_options(test_ros_${t} PRIVATE -Og)
   endforeach()
 
   # rostests: real nodelet manager / node, bag playback, live bad input, reconfiguration.

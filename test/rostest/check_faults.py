@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
+from rostest_support import wait_until
 from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 TRUTH = np.array([2.0, 1.5])
@@ -36,7 +37,13 @@ class Faults(unittest.TestCase):
         rospy.Subscriber("/diagnostics", DiagnosticArray, cls.on_diagnostics)
         cls.driver = threading.Thread(target=cls.drive, daemon=True)
         cls.driver.start()
-        rospy.sleep(3.0)
+        # Started: the nodelet takes the driver's ranges, estimates, and reports its status.
+        wait_until(lambda: cls.pub.get_num_connections() > 0 and cls.first_output(), 30.0)
+
+    @classmethod
+    def first_output(cls):
+        with cls.lock:
+            return bool(cls.odom) and "fault/novelty_ekf: filter" in cls.status
 
     @classmethod
     def store(cls, where, msg):

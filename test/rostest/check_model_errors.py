@@ -14,7 +14,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
 from rosgraph_msgs.msg import Log
-from rostest_support import RosoutLog, load_nodelet
+from rostest_support import RosoutLog, load_nodelet, wait_for_outbound_connection, wait_until
 from uwb_novelty_ekf.msg import AnchorRange, NoveltyScores, UwbRanges
 
 
@@ -73,7 +73,8 @@ class ModelErrors(unittest.TestCase):
 
     def test_refusals_log_a_fatal_naming_the_reason(self):
         rosout = RosoutLog()
-        rospy.sleep(1.0)  # connected to every node's /rosout before the nodelets start
+        # Connected to the manager's /rosout (the nodelets log there) before they start.
+        wait_for_outbound_connection(self, "/manager", "/rosout", to=rospy.get_name())
         cfg = yaml.safe_load(open(rospy.get_param("~config")))
         models, data = rospy.get_param("~models"), rospy.get_param("~test_data")
         cases = {
@@ -118,7 +119,9 @@ class ModelErrors(unittest.TestCase):
         try:
             self.wait_for_mode(ns, "novelty_full")
             sidecar = yaml.safe_load(open(models + "/lab_6_anchors.yaml"))["calibration"]
-            rospy.sleep(1.0)
+            # The reconfigure server writes the keys back after the start.
+            wait_until(lambda: abs(rospy.get_param(name + "/variance_min", float("nan")) - sidecar["variance_min"])
+                       <= 1e-12, 10.0)
             self.assertAlmostEqual(rospy.get_param(name + "/variance_min"), sidecar["variance_min"], delta=1e-12)
         finally:
             subprocess.run(["rosrun", "nodelet", "nodelet", "unload", name, "/manager"], env=env, timeout=30)

@@ -72,7 +72,6 @@ class Parameters(unittest.TestCase):
         before = client.get_configuration()["accel_noise_density"]
         after = client.update_configuration({"accel_noise_density": 2e6})
         self.assertEqual(after["accel_noise_density"], before, "an out-of-range value was applied or clamped")
-        rospy.sleep(0.5)
         self.rosout.wait_for(self, Log.ERROR, "reconfiguration refused", "accel_noise_density")
         # A request is refused as a whole: nothing of it changes.
         after = client.update_configuration({"gate_threshold": 9.0, "variance_max": -1.0})

@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Range
 
-from rostest_support import Recorder, Site, wait_for_connection
+from rostest_support import Recorder, Site, wait_for_connection, wait_until
 from uwb_novelty_ekf.msg import NoveltyScores
 
 NS = "/single"
@@ -53,8 +53,14 @@ class RangeInput(unittest.TestCase, Recorder):
             rate.sleep()
         last_good = rospy.Time.now()
         # Outside [min_range, max_range]: not a measurement.
-        self.pub.publish(self.message(anchors[0][0], 45.0))
-        rospy.sleep(1.5)
+        beyond = self.message(anchors[0][0], 45.0)
+        self.pub.publish(beyond)
+        # Until its NoveltyScores and a status counting it are in.
+        def counted():
+            with self.lock:
+                return any(n.header.stamp == beyond.header.stamp for n in self.novelty[-5:]) and \
+                    int(self.filter.get("ranges outside [min_range, max_range]", 0)) >= 1
+        wait_until(counted, 10.0)
         with self.lock:
             odom, novelty, status = list(self.odom), list(self.novelty), dict(self.filter)
         self.assertGreater(len(novelty), 250)

@@ -64,11 +64,12 @@ def wait_for_connection(test, endpoint, seconds=20.0):
     test.assertGreater(endpoint.get_num_connections(), 0, "nothing connected to " + endpoint.name)
 
 
-def wait_for_outbound_connection(test, node, topic, seconds=20.0):
+def wait_for_outbound_connection(test, node, topic, seconds=20.0, to=None):
     """Waits until `node` (another process) sends `topic` over an established connection,
     as its XML-RPC getBusInfo reports: a chain publisher -> node -> subscriber is only
     complete once the second hop is connected, which the test cannot see from its own
-    publishers and which takes longer the more loaded the machine."""
+    publishers and which takes longer the more loaded the machine. With `to` (a node name,
+    e.g. rospy.get_name()), a connection to that subscriber."""
     master = rosgraph.Master(rospy.get_name())
     deadline = rospy.Time.now() + rospy.Duration(seconds)
     while rospy.Time.now() < deadline:
@@ -77,10 +78,19 @@ def wait_for_outbound_connection(test, node, topic, seconds=20.0):
         except (rosgraph.MasterError, OSError):
             connections = []
         # [id, destination, direction, transport, topic, connected, ...]
-        if any(c[2] == "o" and c[4] == topic and c[5] for c in connections):
+        if any(c[2] == "o" and c[4] == topic and c[5] and (to is None or c[1] == to) for c in connections):
             return
         rospy.sleep(0.1)
-    test.fail("%s has no connection sending %s" % (node, topic))
+    test.fail("%s has no connection sending %s%s" % (node, topic, "" if to is None else " to " + to))
+
+
+def wait_until(condition, seconds):
+    """Waits (ROS time) until `condition()` is true, at most `seconds`; returns it. Instead
+    of a fixed sleep before assertions: they decide, as they did after the sleep."""
+    deadline = rospy.Time.now() + rospy.Duration(seconds)
+    while not condition() and rospy.Time.now() < deadline and not rospy.is_shutdown():
+        rospy.sleep(0.05)
+    return condition()
 
 
 class RosoutLog:
