@@ -31,6 +31,8 @@ file(GLOB_RECURSE CORE_SOURCES ${REPO}/src/core/*.cpp)
 
 add_library(core_sanitized STATIC ${CORE_SOURCES})
 target_include_directories(core_sanitized PUBLIC ${REPO}/include)
+# Two translation units, as the catkin target (the templates instantiated once per half).
+set_target_properties(core_sanitized PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 14)
 target_link_libraries(core_sanitized PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn ${YAML_CPP_LIBRARIES})
 target_compile_options(core_sanitized PUBLIC ${SANITIZE})
 target_link_options(core_sanitized PUBLIC ${SANITIZE})

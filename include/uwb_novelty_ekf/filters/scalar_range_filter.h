@@ -109,6 +109,10 @@ struct EkfParams
 /// scaling's mean (CovarianceScaler) likewise.
 constexpr double kNisClip = 25.0;
 
+/// Ranges closer than this (m, 3D) to an anchor have no usable direction: the filters'
+/// range Jacobians divide by at least this.
+constexpr double kMinRangeForJacobian = 1e-6;
+
 /// An anchor's memories of its recent innovations, kept by the caller (RangeWeighting):
 /// each is moved towards this range's value by its weight (0..1) and then read. nullptr:
 /// no memory (this range alone for the agreement; no consistency check).

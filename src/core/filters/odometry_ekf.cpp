@@ -9,12 +9,6 @@
 
 namespace uwb_novelty_ekf
 {
-namespace
-{
-// Ranges closer than this (m, 3D) to an anchor have no usable direction.
-constexpr double kMinRangeForJacobian = 1e-6;
-}  // namespace
-
 OdometryIncrement odometryIncrement(double x0, double y0, double yaw0, double x1, double y1, double yaw1)
 {
   const double c = std::cos(yaw0), s = std::sin(yaw0), dx = x1 - x0, dy = y1 - y0;

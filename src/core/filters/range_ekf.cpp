@@ -10,9 +10,6 @@ namespace uwb_novelty_ekf
 {
 namespace
 {
-// Ranges closer than this (m, 3D) to an anchor have no usable direction.
-constexpr double kMinRangeForJacobian = 1e-6;
-
 RangeEkf::Matrix4 transition(double dt)
 {
   RangeEkf::Matrix4 F = RangeEkf::Matrix4::Identity();
