@@ -46,12 +46,25 @@ add_library(gtest_main_sanitized STATIC ${REPO}/test/core/gtest_main.cpp)
 target_link_libraries(gtest_main_sanitized PUBLIC core_sanitized GTest::gtest Threads::Threads)
 
 file(GLOB CORE_TESTS ${REPO}/test/core/test_*.cpp)
+set(first_test "")
 foreach(src ${CORE_TESTS})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_link_libraries(${name} gtest_main_sanitized)
   target_compile_options(${name} PRIVATE -O0)
   target_compile_definitions(${name} PRIVATE UWB_TEST_DATA_DIR="${REPO}/test/data" UWB_MODELS_DIR="${REPO}/models")
+  # The headers every gtest parses (gtest, Eigen, the pipeline with MRPT's filter) and
+  # their templates, compiled once for all of them (CMake >= 3.16).
+  if(COMMAND target_precompile_headers)
+    if(first_test)
+      target_precompile_headers(${name} REUSE_FROM ${first_test})
+    else()
+      set(first_test ${name})
+      target_precompile_headers(${name} PRIVATE <gtest/gtest.h> <Eigen/Dense>
+        ${REPO}/include/uwb_novelty_ekf/pipeline/pipeline.h)
+      target_compile_options(${name} PRIVATE -fpch-instantiate-templates)
+    endif()
+  endif()
 endforeach()
 
 if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
