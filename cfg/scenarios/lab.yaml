@@ -32,6 +32,10 @@ range_model:
   outlier_rate: 0.003          # per range, gross first-path detection errors
   outlier_range: [0.8, 6.0]    # m, added to the range by a gross outlier
   ground_truth_rate: 100.0     # Hz
+  # Optional, absent in the paper's lab: each anchor's slowly varying range error over the
+  # tag's place (multipath and antenna patterns), a Gaussian process drawn per site and
+  # anchor (uwb_novelty_ekf/error_field.py), e.g.
+  # error_field: {sigma: 0.1, length_scale: 2.0, seed: 1}   # m, m; scaled with the site
 materials:
   # excess: how the first path is delayed. "dielectric": (sqrt(eps_r) - 1) * thickness
   # crossed; "metal": no penetration, the first path diffracts around the obstacle.

@@ -274,3 +274,36 @@ def test_anchor_changes_offset_and_move_one_anchor_from_their_time_on():
     assert all(moved[t] > base[t] for t in base if t >= 10.0 and t in moved)
     with pytest.raises(ValueError, match="unknown anchor"):
         a3([{"anchor": "A9", "at": 1.0, "offset": 0.1}])
+
+
+def test_the_range_error_field_is_a_seeded_smooth_field_added_to_the_same_draws():
+    s = _scenario("s1_line.yaml")
+    _, plain = simulator.simulate(s)
+    off = copy.deepcopy(s)
+    off["lab"]["range_model"]["error_field"] = {"sigma": 0.0, "length_scale": 2.0, "seed": 3}
+    assert simulator.simulate(off)[1] == plain  # sigma 0: no field, the same random draws
+    on = copy.deepcopy(s)
+    on["lab"]["range_model"]["error_field"] = {"sigma": 0.1, "length_scale": 2.0, "seed": 3}
+    gt, field_epochs = simulator.simulate(on)
+    field = simulator.RangeErrorField(on["lab"]["range_model"]["error_field"], [a["id"] for a in s["lab"]["anchors"]])
+    # The ranges are today's plus the field at the tag's place (the other draws unchanged).
+    for (t, with_field), (_, without) in zip(field_epochs[::50], plain[::50]):
+        xy = [np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])]
+        for (anchor, r1), (_, r0) in zip(with_field, without):
+            if r0 > 0.01 and r1 > 0.01:
+                assert r1 - r0 == pytest.approx(float(field(anchor, xy)), abs=1e-9)
+    # Its statistics over a large area: sd sigma, correlated within a fraction of the length
+    # scale, not over several; another anchor or another seed gives another field.
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-50.0, 50.0, size=(4000, 2))
+    values = field("A0", p)
+    assert np.std(values) == pytest.approx(0.1, rel=0.25)
+    near = field("A0", p + [0.4, 0.0])  # 0.2 length scales away
+    far = field("A0", p + [6.0, 0.0])  # 3 length scales away
+    assert np.corrcoef(values, near)[0, 1] > 0.85
+    assert abs(np.corrcoef(values, far)[0, 1]) < 0.2
+    assert abs(np.corrcoef(values, field("A1", p))[0, 1]) < 0.2
+    other_seed = simulator.RangeErrorField({"sigma": 0.1, "length_scale": 2.0, "seed": 4}, ["A0"])
+    assert abs(np.corrcoef(values, other_seed("A0", p))[0, 1]) < 0.2
+    with pytest.raises(ValueError, match="length_scale"):
+        simulator.RangeErrorField({"sigma": 0.1, "length_scale": 0.0}, ["A0"])

@@ -1,0 +1,59 @@
+"""Wheel odometry of the simulated differential-drive robot (simulate --odometry)."""
+import math
+
+import numpy as np
+
+
+ODOMETRY_SEED_STREAM = 7  # odometry draws from its own stream: the ranges do not change with it
+
+
+def simulate_odometry(gt, lab, seed, errors=True):
+    """Wheel odometry of a differential-drive robot along the ground truth (t, x, y, yaw,
+    vx, vy): [N x 6: t, x, y, yaw, v, w] in the odom frame, which starts at the robot's
+    first pose (x forward, as a driver does at start-up), at lab["odometry"]["rate"].
+    Each step's true travel (forward distance ds, turn dyaw) is split into the two wheels'
+    travels with the true wheelbase; they are measured with the run's radius and
+    diameter-ratio errors, wheel noise and slip, and integrated with the nominal wheelbase
+    (see lab.yaml's `odometry`). errors=False: perfect odometry (for tests). The random
+    draws come from their own stream (seed, ODOMETRY_SEED_STREAM). With `vehicle_seed` in
+    the lab's `odometry` the systematic errors (radius, diameter ratio, wheelbase) are the
+    vehicle's, the same in every run (drawn from that seed), and only the noise and the
+    slip are the run's: one robot driven on several days; without it each run draws its own
+    (the lab's runs: a stricter test, every run a differently calibrated robot)."""
+    p = lab["odometry"]
+    rng = np.random.default_rng([int(seed), ODOMETRY_SEED_STREAM])
+    t = np.arange(gt[0, 0], gt[-1, 0], 1.0 / p["rate"])
+    x, y = np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+    yaw = np.interp(t, gt[:, 0], np.unwrap(gt[:, 3]))
+    b_nominal = float(p["wheelbase"])
+    on = 1.0 if errors else 0.0
+    vehicle = np.random.default_rng([int(p["vehicle_seed"]), ODOMETRY_SEED_STREAM]) if "vehicle_seed" in p else rng
+    radius = 1.0 + on * vehicle.normal(0.0, p["wheel_radius_sigma"])
+    ratio = on * vehicle.normal(0.0, p["wheel_ratio_sigma"])
+    scale_right, scale_left = radius * (1.0 + ratio / 2), radius * (1.0 - ratio / 2)
+    b_true = b_nominal * (1.0 + on * vehicle.normal(0.0, p["wheelbase_sigma"]))
+    # Slip episodes: start times (Poisson), durations, which wheel, how much it loses.
+    slip = np.zeros((len(t), 2))
+    if errors and p["slip_rate"] > 0:
+        start = t[0] + np.cumsum(rng.exponential(1.0 / p["slip_rate"], size=int(3 * p["slip_rate"] * (t[-1] - t[0])) + 2))
+        for t0 in start[start < t[-1]]:
+            length, wheel, loss = rng.uniform(*p["slip_duration"]), rng.integers(2), rng.uniform(*p["slip_loss"])
+            slip[(t >= t0) & (t < t0 + length), wheel] = loss
+    noise = rng.standard_normal((len(t), 2)) * on
+    out = np.zeros((len(t), 6))
+    out[:, 0] = t
+    ox = oy = oyaw = 0.0
+    for k in range(1, len(t)):
+        dx, dy = x[k] - x[k - 1], y[k] - y[k - 1]
+        ds = math.cos(yaw[k - 1]) * dx + math.sin(yaw[k - 1]) * dy
+        dyaw = yaw[k] - yaw[k - 1]
+        travel = np.array([ds + b_true / 2 * dyaw, ds - b_true / 2 * dyaw])  # right, left
+        measured = travel * np.array([scale_right, scale_left]) * (1.0 - slip[k])
+        measured += p["wheel_noise"] * np.sqrt(np.abs(travel)) * noise[k]
+        m_ds, m_dyaw = measured.mean(), (measured[0] - measured[1]) / b_nominal
+        ox += m_ds * math.cos(oyaw + m_dyaw / 2)
+        oy += m_ds * math.sin(oyaw + m_dyaw / 2)
+        oyaw += m_dyaw
+        dt = t[k] - t[k - 1]
+        out[k, 1:] = ox, oy, oyaw, m_ds / dt, m_dyaw / dt
+    return out
