@@ -33,4 +33,32 @@ inline std::vector<RangeInput> rangesAt(const Config& cfg, const Eigen::Vector2d
   }
   return out;
 }
+/// The range filters' tests: six anchors around a 6 m x 4 m area, the tag at 0.3 m.
+inline const std::vector<Eigen::Vector3d> kFilterTestAnchors = {{0, 0, 1.5}, {3, -1, 2.0}, {6, 0, 1.6},
+                                                                {6, 3, 1.5}, {3, 4, 2.1},  {0, 3, 1.7}};
+/// Their parameters: q = 0.5, the gate and the Huber weighting as given (0: off).
+inline EkfParams filterTestParams(double gate = 0.0, double robust = 0.0)
+{
+  EkfParams p;
+  p.tag_height = 0.3;
+  p.accel_noise_density = 0.5;
+  p.gate_threshold = gate;
+  p.robust_threshold = robust;
+  return p;
+}
+/// A correlated covariance of [x, y, vx, vy] to start the filters' batch comparisons from.
+inline Eigen::Matrix4d filterTestCovariance()
+{
+  Eigen::Matrix4d P;
+  P << 0.20, 0.03, 0.01, 0.00,  //
+      0.03, 0.15, 0.00, 0.02,   //
+      0.01, 0.00, 0.30, 0.05,   //
+      0.00, 0.02, 0.05, 0.25;
+  return P;
+}
+/// The range from the tag at p (height 0.3 m) to anchor a.
+inline double trueRange(const Eigen::Vector2d& p, const Eigen::Vector3d& a)
+{
+  return (Eigen::Vector3d(p.x(), p.y(), 0.3) - a).norm();
+}
 }  // namespace uwb_novelty_ekf::test

@@ -14,23 +14,9 @@ using namespace uwb_novelty_ekf;
 
 namespace
 {
-const std::vector<Eigen::Vector3d> kAnchors = {{0, 0, 1.5}, {3, -1, 2.0}, {6, 0, 1.6},
-                                               {6, 3, 1.5}, {3, 4, 2.1},  {0, 3, 1.7}};
-
-EkfParams params(double gate = 0.0, double robust = 0.0)
-{
-  EkfParams p;
-  p.tag_height = 0.3;
-  p.accel_noise_density = 0.5;
-  p.gate_threshold = gate;
-  p.robust_threshold = robust;
-  return p;
-}
-
-double trueRange(const Eigen::Vector2d& p, const Eigen::Vector3d& a)
-{
-  return (Eigen::Vector3d(p.x(), p.y(), 0.3) - a).norm();
-}
+const std::vector<Eigen::Vector3d>& kAnchors = test::kFilterTestAnchors;
+EkfParams params(double gate = 0.0, double robust = 0.0) { return test::filterTestParams(gate, robust); }
+using test::trueRange;
 }  // namespace
 
 // 60 s of a figure-8 at 10 Hz, 6 anchors, 5 cm Gaussian range noise, starting 1 m off.
@@ -100,11 +86,7 @@ TEST(RangeEkf, SequentialUpdatesEqualOneBatchUpdate)
 {
   const EkfParams p = params();
   const Eigen::Vector4d x0(2.3, 1.1, 0.4, -0.2);
-  Eigen::Matrix4d P0;
-  P0 << 0.20, 0.03, 0.01, 0.00,  //
-      0.03, 0.15, 0.00, 0.02,    //
-      0.01, 0.00, 0.30, 0.05,    //
-      0.00, 0.02, 0.05, 0.25;
+  const Eigen::Matrix4d P0 = test::filterTestCovariance();
   const double dt = 0.1;
   const std::vector<double> z = {2.95, 2.35, 3.80, 4.35, 3.10, 2.70};
   const std::vector<double> var = {0.001, 0.01, 0.05, 0.002, 0.1, 0.02};

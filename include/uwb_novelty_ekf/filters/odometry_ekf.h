@@ -45,15 +45,19 @@ struct OdometryNoise
 /// range (MRPT's scalar method, as RangeEkf); the first range of an epoch carries the
 /// prediction by the epoch's odometry increment, and all ranges of an epoch are linearised
 /// at the epoch's predicted state. The tag is at base + R(yaw) * tag_offset, at tag_height.
-class OdometryEkf : public ScalarRangeFilter<3, 3>
+/// FEAT = 1 (OdometryErrorEkf): each anchor's range error is a state too (ScalarRangeFilter).
+template <int FEAT>
+class OdometryEkfT : public ScalarRangeFilter<3, 3, FEAT>
 {
+  using Filter = ScalarRangeFilter<3, 3, FEAT>;
+
 public:
   using Vector3 = Eigen::Matrix<double, 3, 1>;
   using Matrix3 = Eigen::Matrix<double, 3, 3>;
 
   /// `range`: tag height and the range weighting (its accel_noise_density is not used).
   /// Throws ConfigError for invalid noise terms.
-  OdometryEkf(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset);
+  OdometryEkfT(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset);
 
   /// Replaces the range weighting and the noise (validated by the caller) and the lever
   /// arm; they apply from the next epoch.
@@ -64,17 +68,20 @@ public:
   Eigen::Vector2d tagPositionYawDerivative(const Vector3& base) const;
 
   /// Sets state and covariance (the covariance is symmetrised and repaired if not PD; the
-  /// heading wrapped).
+  /// heading wrapped). Range error states keep their means and covariance, not their
+  /// covariance with the state.
   void reset(const Vector3& x, const Matrix3& P);
 
-  /// Starts an epoch: the robot moved by `increment` (its odometry) since the last one.
-  /// The prediction is applied by the epoch's first update(), or by predictOnly().
-  void beginEpoch(const OdometryIncrement& increment);
+  /// Starts an epoch `dt` s after the last one: the robot moved by `increment` (its
+  /// odometry) since then. The prediction is applied by the epoch's first update(), or by
+  /// predictOnly(); `dt` ages the range error states (FEAT = 1).
+  void beginEpoch(const OdometryIncrement& increment, double dt = 0.0);
   /// Applies the epoch's pending prediction without a range.
   void predictOnly();
   /// One range, as RangeEkf::update().
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                     double nominal_variance = 0.0, const InnovationMemory& memory = {});
+                     double nominal_variance = 0.0, const InnovationMemory& memory = {},
+                     std::size_t anchor_index = 0);
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector3 state() const;
@@ -84,7 +91,17 @@ public:
   /// Predicted range to `anchor` from the predicted state of the current epoch.
   double predictedRange(const Eigen::Vector3d& anchor) const;
 
+  /// The range error states (FEAT = 1) with their covariance with the tag's position, for
+  /// the constant-velocity filter to take over, and taking over its.
+  RangeErrorStates errorStates() const;
+  void adoptErrorStates(const RangeErrorStates& errors);
+  using Filter::clearErrorStates;
+
 protected:
+  using typename Filter::KFArray_ACT;
+  using typename Filter::KFArray_VEH;
+  using typename Filter::KFMatrix_VxV;
+
   void OnGetAction(KFArray_ACT& out_u) const override;
   void OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const override;
   void OnTransitionJacobian(KFMatrix_VxV& out_F) const override;
@@ -106,4 +123,9 @@ private:
   OdometryIncrement pending_;
   bool has_pending_ = false;  // an increment not yet applied in this epoch
 };
+
+using OdometryEkf = OdometryEkfT<0>;
+using OdometryErrorEkf = OdometryEkfT<1>;
+extern template class OdometryEkfT<0>;
+extern template class OdometryEkfT<1>;
 }  // namespace uwb_novelty_ekf

@@ -12,18 +12,23 @@ namespace uwb_novelty_ekf
 /// of an epoch carries the prediction over dt, the others use dt = 0 (no prediction).
 /// All ranges of an epoch are linearised at the epoch's predicted state, which makes the
 /// sequence of scalar updates exactly equal to one batch EKF update with a diagonal R.
-class RangeEkf : public ScalarRangeFilter<4, 1>
+/// FEAT = 1 (RangeErrorEkf): each anchor's range error is a state too (ScalarRangeFilter).
+template <int FEAT>
+class RangeEkfT : public ScalarRangeFilter<4, 1, FEAT>
 {
+  using Filter = ScalarRangeFilter<4, 1, FEAT>;
+
 public:
   using Vector4 = Eigen::Matrix<double, 4, 1>;
   using Matrix4 = Eigen::Matrix<double, 4, 4>;
 
-  explicit RangeEkf(const EkfParams& params);
+  explicit RangeEkfT(const EkfParams& params);
 
   /// Replaces the parameters (validated by the caller); applies from the next iteration.
   void setParams(const EkfParams& params) { params_ = params; }
 
-  /// Sets state and covariance (covariance is symmetrised and repaired if not PD).
+  /// Sets state and covariance (covariance is symmetrised and repaired if not PD). Range
+  /// error states keep their means and covariance, not their covariance with the state.
   void reset(const Vector4& x, const Matrix4& P);
 
   /// Starts an epoch dt seconds after the previous one. The prediction itself is applied
@@ -37,8 +42,10 @@ public:
   /// `memory`: the anchor's memories of its recent innovations (InnovationMemory): the
   /// innovation agreement compares the raised variance with the excess memory instead of
   /// this innovation alone; the consistency check reads the NIS memory.
+  /// `anchor_index`: whose range error state the range observes (FEAT = 1).
   RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                     double nominal_variance = 0.0, const InnovationMemory& memory = {});
+                     double nominal_variance = 0.0, const InnovationMemory& memory = {},
+                     std::size_t anchor_index = 0);
 
   /// State and covariance as they would be after the pending prediction of this epoch.
   Vector4 state() const;
@@ -49,7 +56,17 @@ public:
   /// Predicted range to `anchor` from the predicted state of the current epoch.
   double predictedRange(const Eigen::Vector3d& anchor) const;
 
+  /// The range error states (FEAT = 1), for the odometry filter to take over, and taking
+  /// over the odometry filter's (their covariance with the tag's position kept).
+  RangeErrorStates errorStates() const;
+  void adoptErrorStates(const RangeErrorStates& errors);
+  using Filter::clearErrorStates;
+
 protected:
+  using typename Filter::KFArray_ACT;
+  using typename Filter::KFArray_VEH;
+  using typename Filter::KFMatrix_VxV;
+
   void OnGetAction(KFArray_ACT& out_u) const override;
   void OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const override;
   void OnTransitionJacobian(KFMatrix_VxV& out_F) const override;
@@ -62,4 +79,9 @@ private:
   EkfParams params_;
   double pending_dt_ = 0.0;  // prediction not yet applied in this epoch
 };
+
+using RangeEkf = RangeEkfT<0>;
+using RangeErrorEkf = RangeEkfT<1>;
+extern template class RangeEkfT<0>;
+extern template class RangeEkfT<1>;
 }  // namespace uwb_novelty_ekf

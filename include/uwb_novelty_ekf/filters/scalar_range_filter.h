@@ -6,15 +6,18 @@
 #include <mrpt/math/CMatrixFixed.h>
 #include <mrpt/math/MatrixVectorBase.h>
 
-// libmrpt-math ships no instantiation of the 1x1 in-place subtraction, yet the base
-// class's default OnSubstractObservationVectors references it when OBS_SIZE = 1. Declare
-// the specialization here (before the KF header instantiates it); it is defined once in
+// libmrpt-math ships no instantiation of the 1x1 in-place subtraction and addition, yet
+// the base class's default OnSubstractObservationVectors references the first when
+// OBS_SIZE = 1, and its innovation matrix with features (S += R) the second. Declare the
+// specializations here (before the KF header instantiates them); they are defined once in
 // src/core/filters/mrpt_1x1_instantiation.cpp.
 namespace mrpt::math
 {
 template <>
 void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfsubs(
     const CMatrixFixed<double, 1, 1>& m2);
+template <>
+void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfadd(const CMatrixFixed<double, 1, 1>& m2);
 }  // namespace mrpt::math
 
 // MRPT 2.5's runOneKalmanIteration() ends with MRPT_LOG_DEBUG(mrpt::format(...)), which
@@ -37,6 +40,7 @@ void MatrixVectorBase<double, CMatrixFixed<double, 1, 1>>::impl_op_selfsubs(
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 
+#include <cmath>
 #include <vector>
 
 namespace uwb_novelty_ekf
@@ -99,7 +103,20 @@ struct EkfParams
   /// of about 20 NIS values (PipelineParams::consistency_window) exceeds 3 with a
   /// probability of 1e-5.
   double consistency_threshold = 3.0;
+  /// m: the standard deviation of each anchor's persistent range error (multipath,
+  /// antenna pattern, a lasting NLoS path: errors that change slowly with the robot's
+  /// place), modelled as a state of the filter, a first-order Gauss-Markov process on top
+  /// of the calibrated anchor_bias / anchor_scale: e' = phi e + w, phi = exp(-dt / tau),
+  /// var(w) = sigma^2 (1 - phi^2), so that its variance stays sigma^2. The range's own
+  /// variance then holds only its white part. 0: not modelled (the paper's filter, and the
+  /// default: every range independent).
+  double range_error_sigma = 0.0;
+  /// s: the Gauss-Markov time constant tau of range_error_sigma's process; 0: a constant
+  /// per anchor (never forgotten, as a calibration estimated online).
+  double range_error_time_constant = 0.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
+
+  bool rangeErrorStates() const { return range_error_sigma > 0.0; }
 };
 
 /// The largest NIS a running mean of NIS values takes from one range (5 sigma), so that a
@@ -145,19 +162,63 @@ struct RangeUpdate
 /// anchor's memories (ScalarRangeFilter::weighAndRun): what the update applies.
 RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, double variance,
                        double nominal_variance, const InnovationMemory& memory);
+/// Range error states (EkfParams::range_error_sigma) as one filter hands them to another
+/// (MotionModels' engage and fall back): per state its anchor, the means, their covariance
+/// and their covariance with the tag's position.
+struct RangeErrorStates
+{
+  std::vector<std::size_t> anchors;
+  Eigen::VectorXd mean;
+  Eigen::MatrixXd covariance;
+  Eigen::Matrix<double, 2, Eigen::Dynamic> position_cross;
+};
+
+/// An anchor's estimated range error: m, and its variance (m^2).
+struct RangeErrorEstimate
+{
+  bool estimated = false;  ///< the anchor has a state (it has been heard since error states were on)
+  double error = 0.0;
+  double variance = 0.0;
+};
 
 /// The observation side of a scalar range filter on MRPT (VEH states, ACT action
 /// components): the derived filter sets the range's linearisation (h0_, H0_ at
 /// linearisation_point_) and calls weighAndRun(); the MRPT callbacks here feed MRPT that one
 /// range with its variance, as a linear model around the linearisation point (so that the
 /// scalar updates of an epoch equal one batch update with a diagonal R).
-template <int VEH, int ACT>
-class ScalarRangeFilter : public mrpt::bayes::CKalmanFilterCapable<VEH, 1, 0, ACT>
+///
+/// FEAT = 1: each anchor's persistent range error is a state (EkfParams::range_error_sigma),
+/// one of MRPT's features of size 1 beside the vehicle's state, added with its prior
+/// N(0, sigma^2) when the anchor is first heard; a range observes the vehicle through H0_
+/// and its anchor's error with dh/de = 1 (MRPT's data association names the feature). MRPT
+/// holds features as static landmarks: their Gauss-Markov decay, the block of F and Q MRPT
+/// does not know, is applied here when an epoch begins (propagateErrorStates: the vehicle's
+/// block and the errors' commute, so doing it before MRPT's vehicle prediction is exact).
+/// FEAT = 0: no features, today's filter (MRPT's non-SLAM path, which needs no association).
+template <int VEH, int ACT, int FEAT = 0>
+class ScalarRangeFilter : public mrpt::bayes::CKalmanFilterCapable<VEH, 1, FEAT, ACT>
 {
+  static_assert(FEAT == 0 || FEAT == 1, "a range error state is one scalar per anchor");
+
 public:
-  using Base = mrpt::bayes::CKalmanFilterCapable<VEH, 1, 0, ACT>;
+  using Base = mrpt::bayes::CKalmanFilterCapable<VEH, 1, FEAT, ACT>;
   using StateVector = Eigen::Matrix<double, VEH, 1>;
   using StateMatrix = Eigen::Matrix<double, VEH, VEH>;
+  static constexpr bool kErrorStates = FEAT == 1;
+
+  /// Anchor `anchor`'s range error state as of the epoch's prediction.
+  RangeErrorEstimate rangeError(std::size_t anchor) const
+  {
+    RangeErrorEstimate e;
+    const int f = featureOf(anchor);
+    if (f < 0)
+      return e;
+    e.estimated = true;
+    e.error = this->m_xkk[VEH + f];
+    e.variance = this->m_pkk(VEH + f, VEH + f);
+    return e;
+  }
+  std::size_t errorStateCount() const { return feature_anchor_.size(); }
 
 protected:
   ScalarRangeFilter()
@@ -173,12 +234,28 @@ protected:
 
   /// One range, after the derived filter has linearised it (h0_, H0_): its innovation at
   /// `predicted` (the epoch's state so far), weighed (weighRange) with H P_pred H^T =
-  /// `hph`, then one MRPT iteration, with the range or, gated, the pending prediction only.
+  /// `hph` (of the vehicle's states; the anchor's error state adds its own terms here),
+  /// then one MRPT iteration, with the range or, gated, the pending prediction only.
+  /// `anchor`: whose error state the range observes (FEAT = 1); `fth` = F^T H0^T, as the
+  /// vehicle's predicted covariance with the error states is F times the stored one.
   RangeUpdate weighAndRun(const EkfParams& params, const StateVector& predicted, double hph, double corrected_range,
-                          double variance, double nominal_variance, const InnovationMemory& memory)
+                          double variance, double nominal_variance, const InnovationMemory& memory,
+                          std::size_t anchor = 0, const StateVector& fth = StateVector::Zero())
   {
-    const double innovation = corrected_range - (h0_ + H0_.dot(offsetFromLinearisation(predicted)));
-    const RangeUpdate u = weighRange(params, innovation, hph, variance, nominal_variance, memory);
+    double predicted_range = h0_ + H0_.dot(offsetFromLinearisation(predicted));
+    if constexpr (kErrorStates)
+    {
+      // H = [H0, 1]: the anchor's error adds to the predicted range and its terms to S.
+      // The range keeps its own (novelty) variance: an error state that the novelty's
+      // excess lets jump (the range then at its nominal variance) was measured and lost
+      // on every bag of the lab with the error field (doc/results.md).
+      current_feature_ = errorStateFor(anchor, params);
+      const int f = current_feature_;
+      predicted_range += this->m_xkk[VEH + f];
+      const auto& P = this->m_pkk.asEigen();
+      hph += 2.0 * fth.dot(P.col(VEH + f).template head<VEH>()) + P(VEH + f, VEH + f);
+    }
+    const RangeUpdate u = weighRange(params, corrected_range - predicted_range, hph, variance, nominal_variance, memory);
     obs_range_ = corrected_range;
     obs_variance_ = u.variance;
     has_observation_ = u.applied;
@@ -199,15 +276,125 @@ protected:
       x[i] = this->m_xkk[i];
     return x;
   }
+  /// The vehicle's covariance as MRPT holds it.
+  StateMatrix storedCovariance() const
+  {
+    return this->m_pkk.asEigen().template topLeftCorner<VEH, VEH>();
+  }
+  /// Sets the vehicle's state and covariance; error states keep their means and their
+  /// covariance, their covariance with the vehicle is zeroed (a new vehicle estimate).
+  void setVehicle(const StateVector& x, const StateMatrix& P)
+  {
+    for (int i = 0; i < VEH; ++i)
+      this->m_xkk[i] = x[i];
+    auto Pkk = this->m_pkk.asEigen();
+    Pkk.template topLeftCorner<VEH, VEH>() = P;
+    const int n = static_cast<int>(feature_anchor_.size());
+    if (n > 0)
+    {
+      Pkk.block(0, VEH, VEH, n).setZero();
+      Pkk.block(VEH, 0, n, VEH).setZero();
+    }
+  }
   /// x minus the linearisation point (a state with an angle wraps it).
   virtual StateVector offsetFromLinearisation(const StateVector& x) const { return x - linearisation_point_; }
 
   void keepCovarianceSymmetricPositiveDefinite()
   {
-    this->m_pkk.asEigen() = symmetricPositiveDefinite<VEH>(this->m_pkk.asEigen());
+    if (feature_anchor_.empty())
+    {
+      this->m_pkk.asEigen() = symmetricPositiveDefinite<VEH>(storedCovariance());
+      return;
+    }
+    const Eigen::MatrixXd P = this->m_pkk.asEigen();
+    this->m_pkk.asEigen() = symmetricPositiveDefinite<Eigen::Dynamic>(P);
+  }
+
+  /// The error states' Gauss-Markov prediction over dt (s); a non-finite error state
+  /// (after a divergence) restarts them all at their prior.
+  void propagateErrorStates(double dt, const EkfParams& params)
+  {
+    const int n = static_cast<int>(feature_anchor_.size());
+    if (n == 0 || dt <= 0.0)
+      return;
+    auto P = this->m_pkk.asEigen();
+    if (!P.allFinite())
+    {
+      clearErrorStates();
+      return;
+    }
+    const double tau = params.range_error_time_constant;
+    const double phi = tau > 0.0 ? std::exp(-dt / tau) : 1.0;
+    const double q = params.range_error_sigma * params.range_error_sigma * (1.0 - phi * phi);
+    for (int i = 0; i < n; ++i)
+      this->m_xkk[VEH + i] *= phi;
+    P.block(0, VEH, VEH, n) *= phi;
+    P.block(VEH, 0, n, VEH) *= phi;
+    P.block(VEH, VEH, n, n) *= phi * phi;
+    P.block(VEH, VEH, n, n).diagonal().array() += q;
+  }
+
+  /// The error states with their covariance with the tag's position, d tag / d vehicle =
+  /// `tag_jacobian` (for another filter to adopt).
+  RangeErrorStates exportErrorStates(const Eigen::Matrix<double, 2, VEH>& tag_jacobian) const
+  {
+    RangeErrorStates e;
+    const int n = static_cast<int>(feature_anchor_.size());
+    e.anchors = feature_anchor_;
+    const auto P = this->m_pkk.asEigen();
+    e.mean.resize(n);
+    for (int i = 0; i < n; ++i)
+      e.mean[i] = this->m_xkk[VEH + i];
+    e.covariance = P.block(VEH, VEH, n, n);
+    e.position_cross = tag_jacobian * P.block(0, VEH, VEH, n);
+    return e;
+  }
+  /// Takes over `errors` (replacing this filter's own), their covariance with the
+  /// vehicle's states being `vehicle_cross` (VEH x n); repaired if not positive definite.
+  void adoptErrorStates(const RangeErrorStates& errors, const Eigen::Matrix<double, VEH, Eigen::Dynamic>& vehicle_cross)
+  {
+    if constexpr (kErrorStates)
+    {
+      const int n = static_cast<int>(errors.anchors.size());
+      const StateVector x = storedState();
+      const StateMatrix Pv = storedCovariance();
+      this->m_xkk.resize(VEH + n);
+      this->m_pkk.setSize(VEH + n, VEH + n);
+      auto P = this->m_pkk.asEigen();
+      P.template topLeftCorner<VEH, VEH>() = Pv;
+      for (int i = 0; i < VEH; ++i)
+        this->m_xkk[i] = x[i];
+      for (int i = 0; i < n; ++i)
+        this->m_xkk[VEH + i] = errors.mean[i];
+      P.block(VEH, VEH, n, n) = errors.covariance;
+      P.block(0, VEH, VEH, n) = vehicle_cross;
+      P.block(VEH, 0, n, VEH) = vehicle_cross.transpose();
+      feature_anchor_ = errors.anchors;
+      feature_of_anchor_.clear();
+      for (int i = 0; i < n; ++i)
+        featureSlot(errors.anchors[i]) = i;
+      keepCovarianceSymmetricPositiveDefinite();
+    }
+  }
+  /// Forgets every error state (a changed range error model: they measured the old one).
+  void clearErrorStates()
+  {
+    this->m_xkk.resize(VEH);  // keeps the vehicle's state and covariance
+    this->m_pkk.setSize(VEH, VEH);
+    feature_anchor_.clear();
+    feature_of_anchor_.clear();
   }
 
   void OnGetObservationNoise(typename Base::KFMatrix_OxO& out_R) const override { out_R(0, 0) = obs_variance_; }
+
+  void OnPreComputingPredictions(const typename Base::vector_KFArray_OBS& /*in_all_prediction_means*/,
+                                 std::vector<size_t>& out_LM_indices_to_predict) const override
+  {
+    // Only the range's own anchor: MRPT then builds the Jacobians of that one.
+    out_LM_indices_to_predict.clear();
+    if (kErrorStates && current_feature_ >= 0)
+      out_LM_indices_to_predict.push_back(static_cast<size_t>(current_feature_));
+  }
 
   void OnGetObservationsAndDataAssociation(typename Base::vector_KFArray_OBS& out_z,
                                            std::vector<int>& out_data_association,
@@ -223,20 +410,36 @@ protected:
     typename Base::KFArray_OBS z;
     z[0] = obs_range_;
     out_z.push_back(z);
+    if (kErrorStates)
+      out_data_association.push_back(current_feature_);
   }
 
-  void OnObservationModel(const std::vector<size_t>& /*idx_landmarks_to_predict*/,
+  void OnObservationModel(const std::vector<size_t>& idx_landmarks_to_predict,
                           typename Base::vector_KFArray_OBS& out_predictions) const override
   {
-    // Linear model around the epoch's linearisation point: h0 + H0 (x - x0).
-    out_predictions.resize(1);
-    out_predictions[0][0] = h0_ + H0_.dot(offsetFromLinearisation(storedState()));
+    // Linear model around the epoch's linearisation point: h0 + H0 (x - x0) (+ the
+    // anchor's error). MRPT asks for every feature first (unused: the range is the
+    // current feature's) and then for the associated one.
+    const double h = h0_ + H0_.dot(offsetFromLinearisation(storedState()));
+    if constexpr (kErrorStates)
+    {
+      out_predictions.resize(idx_landmarks_to_predict.size());
+      for (std::size_t i = 0; i < idx_landmarks_to_predict.size(); ++i)
+        out_predictions[i][0] = h + this->m_xkk[VEH + idx_landmarks_to_predict[i]];
+    }
+    else
+    {
+      out_predictions.resize(1);
+      out_predictions[0][0] = h;
+    }
   }
 
   void OnObservationJacobians(size_t /*idx_landmark_to_predict*/, typename Base::KFMatrix_OxV& Hx,
-                              typename Base::KFMatrix_OxF& /*Hy*/) const override
+                              typename Base::KFMatrix_OxF& Hy) const override
   {
     Hx.asEigen() = H0_;
+    if constexpr (kErrorStates)
+      Hy(0, 0) = 1.0;  // a range is its distance plus its anchor's error
   }
 
   void OnPostIteration() override
@@ -244,7 +447,8 @@ protected:
     // MRPT's scalar update (kfEKFAlaDavison) writes P - S K K^T into both triangles, so P
     // stays symmetric, and with R > 0 positive definite in exact arithmetic. Per range only
     // the necessary condition is checked; a non-positive diagonal is repaired at once.
-    for (int i = 0; i < VEH; ++i)
+    const int n = VEH + static_cast<int>(feature_anchor_.size());
+    for (int i = 0; i < n; ++i)
       if (!(this->m_pkk(i, i) > 0.0))
       {
         keepCovarianceSymmetricPositiveDefinite();
@@ -257,9 +461,40 @@ protected:
   Eigen::Matrix<double, 1, VEH> H0_ = Eigen::Matrix<double, 1, VEH>::Zero();
 
 private:
+  int featureOf(std::size_t anchor) const
+  {
+    return anchor < feature_of_anchor_.size() ? feature_of_anchor_[anchor] : -1;
+  }
+  int& featureSlot(std::size_t anchor)
+  {
+    if (anchor >= feature_of_anchor_.size())
+      feature_of_anchor_.resize(anchor + 1, -1);
+    return feature_of_anchor_[anchor];
+  }
+  /// The feature of `anchor`, added with its prior N(0, sigma^2) (no covariance with the
+  /// rest) when the anchor is heard for the first time.
+  int errorStateFor(std::size_t anchor, const EkfParams& params)
+  {
+    int& f = featureSlot(anchor);
+    if (f >= 0)
+      return f;
+    const int n = VEH + static_cast<int>(feature_anchor_.size());
+    this->m_xkk.resize(n + 1);  // keeps the values
+    this->m_pkk.setSize(n + 1, n + 1, /*zeroNewElements=*/true);
+    this->m_xkk[n] = 0.0;
+    this->m_pkk(n, n) = params.range_error_sigma * params.range_error_sigma;
+    f = n - VEH;
+    feature_anchor_.push_back(anchor);
+    return f;
+  }
+
   // Inputs of the current iteration, read by the MRPT callbacks.
   double obs_range_ = 0.0;
   double obs_variance_ = 1.0;  // after the robust weighting
   bool has_observation_ = false;
+  int current_feature_ = -1;  // the range's anchor's error state (FEAT = 1)
+  // FEAT = 1: the anchor of each feature, and the feature of each anchor index (-1: none).
+  std::vector<std::size_t> feature_anchor_;
+  std::vector<int> feature_of_anchor_;
 };
 }  // namespace uwb_novelty_ekf

@@ -2,7 +2,9 @@
 // RangeEkf (the tag's [x, y, vx, vy], constant velocity) always exists; with
 // motion_model odometry, OdometryEkf (the base's [x, y, yaw], driven by the wheels) takes
 // over once the ranges have fixed the heading (engage), and hands back to the
-// constant-velocity filter for as long as an epoch has no odometry (fallBack).
+// constant-velocity filter for as long as an epoch has no odometry (fallBack). With
+// range_error_sigma > 0 both are their variants with range error states (RangeErrorEkf,
+// OdometryErrorEkf), which hand the error states to each other as they hand over.
 #pragma once
 
 #include "uwb_novelty_ekf/configuration/parameters.h"
@@ -12,7 +14,9 @@
 
 #include <Eigen/Core>
 
+#include <memory>
 #include <optional>
+#include <utility>
 
 namespace uwb_novelty_ekf
 {
@@ -52,9 +56,14 @@ public:
   /// velocity filter (after falling back, when the odometry model was engaged).
   EpochStart beginEpoch(double dt, const std::optional<OdometryPose>& odom, const PipelineParams& params,
                         PipelineCounters& counters);
-  /// One range through the model that predicts the epoch (ScalarRangeFilter::weighAndRun).
-  RangeUpdate update(const Eigen::Vector3d& anchor, double corrected_range, double variance, double nominal_variance,
-                     const InnovationMemory& memory);
+  /// One range of anchor `anchor_index` at `anchor` through the model that predicts the
+  /// epoch (ScalarRangeFilter::weighAndRun).
+  RangeUpdate update(std::size_t anchor_index, const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                     double nominal_variance, const InnovationMemory& memory);
+  /// Anchor `a`'s estimated range error (none without range error states).
+  RangeErrorEstimate rangeError(std::size_t a) const;
+  /// Forgets the range error states (the range error model they were measured against changed).
+  void restartRangeErrors();
   /// Applies the epoch's pending prediction without a range.
   void predictOnly();
   /// The state predicted `dt` after the last epoch (or, with the odometry model, by the
@@ -87,8 +96,58 @@ public:
                             const std::optional<OdometryPose>& filter_odom) const;
 
 private:
-  RangeEkf ekf_;
-  OdometryEkf odometry_ekf_;
+  /// The two filters of one variant (FEAT = 1: with range error states).
+  template <int FEAT>
+  struct Filters
+  {
+    Filters(const EkfParams& ekf, const Eigen::Vector2d& tag_offset) : cv(ekf), odometry(ekf, OdometryNoise{}, tag_offset) {}
+    RangeEkfT<FEAT> cv;
+    OdometryEkfT<FEAT> odometry;
+  };
+  /// A value on the heap that copies with its owner (the pipeline's predictTo previews on a
+  /// copy of MotionModels). MRPT's filters are large (each holds a CTimeLogger's hash map,
+  /// about 380 kB), so the variant with error states exists only once it is switched on.
+  template <class T>
+  class HeapValue
+  {
+  public:
+    HeapValue() = default;
+    HeapValue(const HeapValue& other) : value_(other.value_ ? std::make_unique<T>(*other.value_) : nullptr) {}
+    HeapValue& operator=(const HeapValue& other)
+    {
+      value_ = other.value_ ? std::make_unique<T>(*other.value_) : nullptr;
+      return *this;
+    }
+    HeapValue(HeapValue&&) noexcept = default;
+    HeapValue& operator=(HeapValue&&) noexcept = default;
+    template <class... Args>
+    void emplace(Args&&... args)
+    {
+      value_ = std::make_unique<T>(std::forward<Args>(args)...);
+    }
+    explicit operator bool() const { return value_ != nullptr; }
+    T& operator*() const { return *value_; }
+    T* operator->() const { return value_.get(); }
+
+  private:
+    std::unique_ptr<T> value_;
+  };
+
+  /// fn(the variant in use).
+  template <class Fn>
+  decltype(auto) withFilters(Fn&& fn)
+  {
+    return error_states_ ? fn(*with_errors_) : fn(plain_);
+  }
+  template <class Fn>
+  decltype(auto) withFilters(Fn&& fn) const
+  {
+    return error_states_ ? fn(static_cast<const Filters<1>&>(*with_errors_)) : fn(plain_);
+  }
+
+  Filters<0> plain_;
+  HeapValue<Filters<1>> with_errors_;  // once range_error_sigma > 0 (EkfParams::rangeErrorStates)
+  bool error_states_ = false;  // EkfParams::rangeErrorStates()
   bool odometry_active_ = false;
   // The odometry of the odometry model's last epoch, and the base's velocity it implied
   // (base frame), its turn rate and the velocity's variance.

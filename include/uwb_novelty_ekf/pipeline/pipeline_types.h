@@ -105,6 +105,9 @@ struct PipelineOutput
   /// to process(), lever arm, world -> odom); with the odometry model, once it is engaged,
   /// the filter's own pose and heading (covariance times covariance_scale).
   BaseEstimate base;
+  /// With range error states (range_error_sigma > 0): each anchor's estimated range error
+  /// and its variance (the filter's, not scaled), in the anchors' order; empty without.
+  std::vector<RangeErrorEstimate> range_errors;
 };
 
 /// What the drift monitor (DriftMonitor) says about one anchor: its ranges against the

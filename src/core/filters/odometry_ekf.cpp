@@ -27,7 +27,8 @@ void OdometryNoise::validate() const
       throw ConfigError(std::string("odometry noise '") + name + "' must be finite and >= 0");
 }
 
-OdometryEkf::OdometryEkf(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset)
+template <int FEAT>
+OdometryEkfT<FEAT>::OdometryEkfT(const EkfParams& range, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset)
   : range_(range), noise_(noise), tag_offset_(tag_offset)
 {
   noise_.validate();
@@ -36,86 +37,99 @@ OdometryEkf::OdometryEkf(const EkfParams& range, const OdometryNoise& noise, con
   reset(Vector3::Zero(), Matrix3::Identity());
 }
 
-void OdometryEkf::reset(const Vector3& x, const Matrix3& P)
+template <int FEAT>
+void OdometryEkfT<FEAT>::reset(const Vector3& x, const Matrix3& P)
 {
-  m_xkk[0] = x[0];
-  m_xkk[1] = x[1];
-  m_xkk[2] = wrapAngle(x[2]);
-  m_pkk.asEigen() = P;
-  keepCovarianceSymmetricPositiveDefinite();
+  this->setVehicle(Vector3(x[0], x[1], wrapAngle(x[2])), P);
+  this->keepCovarianceSymmetricPositiveDefinite();
   has_pending_ = false;
-  linearisation_point_ = state();
+  this->linearisation_point_ = state();
 }
 
-void OdometryEkf::beginEpoch(const OdometryIncrement& increment)
+template <int FEAT>
+void OdometryEkfT<FEAT>::beginEpoch(const OdometryIncrement& increment, double dt)
 {
-  keepCovarianceSymmetricPositiveDefinite();
+  this->keepCovarianceSymmetricPositiveDefinite();
+  if constexpr (Filter::kErrorStates)
+    this->propagateErrorStates(dt, range_);
   pending_ = increment;
   has_pending_ = true;
-  linearisation_point_ = state();
+  this->linearisation_point_ = state();
 }
 
-void OdometryEkf::predictOnly()
+template <int FEAT>
+void OdometryEkfT<FEAT>::predictOnly()
 {
   if (!has_pending_)
     return;
-  runPredictionOnly();
+  this->runPredictionOnly();
   has_pending_ = false;
 }
 
-RangeUpdate OdometryEkf::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                                double nominal_variance, const InnovationMemory& memory)
+template <int FEAT>
+RangeUpdate OdometryEkfT<FEAT>::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
+                                      double nominal_variance, const InnovationMemory& memory, std::size_t anchor_index)
 {
-  h0_ = rangeAndJacobian(linearisation_point_, anchor, H0_);
+  this->h0_ = rangeAndJacobian(this->linearisation_point_, anchor, this->H0_);
   const Vector3 x = state();
-  const Vector3 ht = H0_.transpose();
+  const Vector3 ht = this->H0_.transpose();
   const double hph = ht.dot(covariance() * ht);
-  const RangeUpdate u = weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, memory);
+  // The vehicle's predicted covariance with the error states is F times the stored one.
+  const Vector3 fth = has_pending_ ? Vector3(moveJacobian(this->storedState(), pending_).transpose() * ht) : ht;
+  const RangeUpdate u =
+      this->weighAndRun(range_, x, hph, corrected_range, variance, nominal_variance, memory, anchor_index, fth);
   has_pending_ = false;
   return u;
 }
 
-OdometryEkf::Vector3 OdometryEkf::state() const
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Vector3 OdometryEkfT<FEAT>::state() const
 {
-  const Vector3 x = storedState();
+  const Vector3 x = this->storedState();
   return has_pending_ ? move(x, pending_) : x;
 }
 
-OdometryEkf::Matrix3 OdometryEkf::covariance() const
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Matrix3 OdometryEkfT<FEAT>::covariance() const
 {
-  const Matrix3 P = m_pkk.asEigen();
+  const Matrix3 P = this->storedCovariance();
   if (!has_pending_)
     return P;
-  const Vector3 x = storedState();
+  const Vector3 x = this->storedState();
   const Matrix3 F = moveJacobian(x, pending_);
   return F * P * F.transpose() + moveNoise(x, pending_);
 }
 
-Eigen::Vector2d OdometryEkf::tagPosition(const Vector3& base) const
+template <int FEAT>
+Eigen::Vector2d OdometryEkfT<FEAT>::tagPosition(const Vector3& base) const
 {
   const double c = std::cos(base[2]), s = std::sin(base[2]);
   return {base[0] + c * tag_offset_.x() - s * tag_offset_.y(), base[1] + s * tag_offset_.x() + c * tag_offset_.y()};
 }
 
-Eigen::Vector2d OdometryEkf::tagPositionYawDerivative(const Vector3& base) const
+template <int FEAT>
+Eigen::Vector2d OdometryEkfT<FEAT>::tagPositionYawDerivative(const Vector3& base) const
 {
   const double c = std::cos(base[2]), s = std::sin(base[2]);
   return {-s * tag_offset_.x() - c * tag_offset_.y(), c * tag_offset_.x() - s * tag_offset_.y()};
 }
 
-double OdometryEkf::predictedRange(const Eigen::Vector3d& anchor) const
+template <int FEAT>
+double OdometryEkfT<FEAT>::predictedRange(const Eigen::Vector3d& anchor) const
 {
-  const Eigen::Vector2d tag = tagPosition(linearisation_point_);
+  const Eigen::Vector2d tag = tagPosition(this->linearisation_point_);
   return (Eigen::Vector3d(tag.x(), tag.y(), range_.tag_height) - anchor).norm();
 }
 
-OdometryEkf::Vector3 OdometryEkf::move(const Vector3& x, const OdometryIncrement& u)
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Vector3 OdometryEkfT<FEAT>::move(const Vector3& x, const OdometryIncrement& u)
 {
   const double c = std::cos(x[2]), s = std::sin(x[2]);
   return {x[0] + c * u.dx - s * u.dy, x[1] + s * u.dx + c * u.dy, wrapAngle(x[2] + u.dyaw)};
 }
 
-OdometryEkf::Matrix3 OdometryEkf::moveJacobian(const Vector3& x, const OdometryIncrement& u)
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Matrix3 OdometryEkfT<FEAT>::moveJacobian(const Vector3& x, const OdometryIncrement& u)
 {
   const double c = std::cos(x[2]), s = std::sin(x[2]);
   Matrix3 F = Matrix3::Identity();
@@ -124,7 +138,8 @@ OdometryEkf::Matrix3 OdometryEkf::moveJacobian(const Vector3& x, const OdometryI
   return F;
 }
 
-OdometryEkf::Matrix3 OdometryEkf::moveNoise(const Vector3& x, const OdometryIncrement& u) const
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Matrix3 OdometryEkfT<FEAT>::moveNoise(const Vector3& x, const OdometryIncrement& u) const
 {
   // In the base frame of the increment's start (along, across, heading), rotated into the
   // world frame: an error along the travel stays along it whichever way the robot faces.
@@ -139,7 +154,8 @@ OdometryEkf::Matrix3 OdometryEkf::moveNoise(const Vector3& x, const OdometryIncr
   return Q;
 }
 
-double OdometryEkf::rangeAndJacobian(const Vector3& x, const Eigen::Vector3d& anchor,
+template <int FEAT>
+double OdometryEkfT<FEAT>::rangeAndJacobian(const Vector3& x, const Eigen::Vector3d& anchor,
                                      Eigen::Matrix<double, 1, 3>& H) const
 {
   const Eigen::Vector2d tag = tagPosition(x);
@@ -151,14 +167,16 @@ double OdometryEkf::rangeAndJacobian(const Vector3& x, const Eigen::Vector3d& an
   return h;
 }
 
-void OdometryEkf::OnGetAction(KFArray_ACT& out_u) const
+template <int FEAT>
+void OdometryEkfT<FEAT>::OnGetAction(KFArray_ACT& out_u) const
 {
   out_u[0] = pending_.dx;
   out_u[1] = pending_.dy;
   out_u[2] = pending_.dyaw;
 }
 
-void OdometryEkf::OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const
+template <int FEAT>
+void OdometryEkfT<FEAT>::OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_x, bool& out_skip) const
 {
   out_skip = !has_pending_;  // later ranges of an epoch: the covariance must not change
   if (out_skip)
@@ -168,27 +186,56 @@ void OdometryEkf::OnTransitionModel(const KFArray_ACT& in_u, KFArray_VEH& inout_
     inout_x[i] = x[i];
 }
 
-void OdometryEkf::OnTransitionJacobian(KFMatrix_VxV& out_F) const
+template <int FEAT>
+void OdometryEkfT<FEAT>::OnTransitionJacobian(KFMatrix_VxV& out_F) const
 {
-  out_F.asEigen() = moveJacobian(storedState(), pending_);
+  out_F.asEigen() = moveJacobian(this->storedState(), pending_);
 }
 
-void OdometryEkf::OnTransitionNoise(KFMatrix_VxV& out_Q) const
+template <int FEAT>
+void OdometryEkfT<FEAT>::OnTransitionNoise(KFMatrix_VxV& out_Q) const
 {
-  out_Q.asEigen() = moveNoise(storedState(), pending_);
+  out_Q.asEigen() = moveNoise(this->storedState(), pending_);
 }
 
-void OdometryEkf::OnPostIteration()
+template <int FEAT>
+void OdometryEkfT<FEAT>::OnPostIteration()
 {
-  m_xkk[2] = wrapAngle(m_xkk[2]);
-  ScalarRangeFilter::OnPostIteration();
+  this->m_xkk[2] = wrapAngle(this->m_xkk[2]);
+  Filter::OnPostIteration();
 }
 
-OdometryEkf::Vector3 OdometryEkf::offsetFromLinearisation(const Vector3& x) const
+template <int FEAT>
+typename OdometryEkfT<FEAT>::Vector3 OdometryEkfT<FEAT>::offsetFromLinearisation(const Vector3& x) const
 {
   // The heading difference wrapped, so that a state just across +-pi is not 2 pi away.
-  Vector3 dx = x - linearisation_point_;
+  Vector3 dx = x - this->linearisation_point_;
   dx[2] = wrapAngle(dx[2]);
   return dx;
 }
+template <int FEAT>
+RangeErrorStates OdometryEkfT<FEAT>::errorStates() const
+{
+  // The tag's position is base + R(yaw) offset, predicted by the pending increment.
+  const Vector3 x = state();
+  Eigen::Matrix<double, 2, 3> J;
+  J << 1.0, 0.0, 0.0, 0.0, 1.0, 0.0;
+  J.col(2) = tagPositionYawDerivative(x);
+  if (has_pending_)
+    J = J * moveJacobian(this->storedState(), pending_);
+  return this->exportErrorStates(J);
+}
+
+template <int FEAT>
+void OdometryEkfT<FEAT>::adoptErrorStates(const RangeErrorStates& errors)
+{
+  // The base is the tag minus the lever arm at an independent heading (engage): its
+  // position's covariance with the errors is the tag's, the heading's none.
+  Eigen::Matrix<double, 3, Eigen::Dynamic> cross = Eigen::Matrix<double, 3, Eigen::Dynamic>::Zero(3, errors.mean.size());
+  cross.topRows(2) = errors.position_cross;
+  Filter::adoptErrorStates(errors, cross);
+}
+
+template class OdometryEkfT<0>;
+template class OdometryEkfT<1>;
 }  // namespace uwb_novelty_ekf

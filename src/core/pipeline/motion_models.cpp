@@ -22,15 +22,37 @@ std::optional<OdometryIncrement> plausibleIncrement(const OdometryPose& from, co
 }
 }  // namespace
 
-MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset)
-  : ekf_(ekf), odometry_ekf_(ekf, OdometryNoise{}, tag_offset)
+MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset) : plain_(ekf, tag_offset)
 {
 }
 
 void MotionModels::setParams(const EkfParams& ekf, const OdometryNoise& odometry_noise)
 {
-  ekf_.setParams(ekf);
-  odometry_ekf_.setParams(ekf, odometry_noise);
+  if (ekf.rangeErrorStates() && !with_errors_)
+    with_errors_.emplace(ekf, plain_.odometry.tagOffset());
+  plain_.cv.setParams(ekf);
+  plain_.odometry.setParams(ekf, odometry_noise);
+  if (with_errors_)
+  {
+    with_errors_->cv.setParams(ekf);
+    with_errors_->odometry.setParams(ekf, odometry_noise);
+  }
+  if (ekf.rangeErrorStates() != error_states_)
+  {
+    // Range error states switched on or off: the other variant takes over the state (its
+    // error states start afresh as the anchors are heard).
+    const Eigen::Vector4d tag = tagState();
+    const Eigen::Matrix4d tag_covariance = tagCovariance();
+    const OdometryEkf::Vector3 base = withFilters([](auto& f) { return f.odometry.state(); });
+    const OdometryEkf::Matrix3 base_covariance = withFilters([](auto& f) { return f.odometry.covariance(); });
+    error_states_ = ekf.rangeErrorStates();
+    withFilters([&](auto& f) {
+      f.cv.clearErrorStates();
+      f.odometry.clearErrorStates();
+      f.cv.reset(tag, tag_covariance);
+      f.odometry.reset(base, base_covariance);
+    });
+  }
 }
 
 void MotionModels::setTagOffset(const Eigen::Vector2d& tag_offset, double init_velocity_stddev,
@@ -38,13 +60,27 @@ void MotionModels::setTagOffset(const Eigen::Vector2d& tag_offset, double init_v
 {
   if (odometry_active_)
     fallBack(init_velocity_stddev, counters);
-  odometry_ekf_.setTagOffset(tag_offset);
+  plain_.odometry.setTagOffset(tag_offset);
+  if (with_errors_)
+    with_errors_->odometry.setTagOffset(tag_offset);
 }
 
 void MotionModels::reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance)
 {
-  ekf_.reset(tag_state, covariance);
+  withFilters([&](auto& f) {
+    if (odometry_active_)
+      f.cv.adoptErrorStates(f.odometry.errorStates());  // the error states go on
+    f.cv.reset(tag_state, covariance);
+  });
   odometry_active_ = false;
+}
+
+void MotionModels::restartRangeErrors()
+{
+  if (!with_errors_)
+    return;
+  with_errors_->cv.clearErrorStates();
+  with_errors_->odometry.clearErrorStates();
 }
 
 EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>& odom, const PipelineParams& params,
@@ -69,7 +105,7 @@ EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>
             (params.odometry_noise.along * travel + params.odometry_noise.floor) / (odom_dt * odom_dt);
       }
       last_odom_ = *odom;
-      odometry_ekf_.beginEpoch(u);
+      withFilters([&](auto& f) { f.odometry.beginEpoch(u, dt); });
       ++counters.odometry_epochs;
       start.motion = MotionModel::kOdometry;
       return start;
@@ -78,23 +114,33 @@ EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>
   }
   if (odometry_active_)
     fallBack(params.init_velocity_stddev, counters);
-  ekf_.beginEpoch(dt);
+  withFilters([&](auto& f) { f.cv.beginEpoch(dt); });
   return start;
 }
 
-RangeUpdate MotionModels::update(const Eigen::Vector3d& anchor, double corrected_range, double variance,
-                                 double nominal_variance, const InnovationMemory& memory)
+RangeUpdate MotionModels::update(std::size_t anchor_index, const Eigen::Vector3d& anchor, double corrected_range,
+                                 double variance, double nominal_variance, const InnovationMemory& memory)
 {
-  return odometry_active_ ? odometry_ekf_.update(anchor, corrected_range, variance, nominal_variance, memory)
-                          : ekf_.update(anchor, corrected_range, variance, nominal_variance, memory);
+  return withFilters([&](auto& f) {
+    return odometry_active_
+               ? f.odometry.update(anchor, corrected_range, variance, nominal_variance, memory, anchor_index)
+               : f.cv.update(anchor, corrected_range, variance, nominal_variance, memory, anchor_index);
+  });
+}
+
+RangeErrorEstimate MotionModels::rangeError(std::size_t a) const
+{
+  return withFilters([&](const auto& f) { return odometry_active_ ? f.odometry.rangeError(a) : f.cv.rangeError(a); });
 }
 
 void MotionModels::predictOnly()
 {
-  if (odometry_active_)
-    odometry_ekf_.predictOnly();
-  else
-    ekf_.predictOnly();
+  withFilters([&](auto& f) {
+    if (odometry_active_)
+      f.odometry.predictOnly();
+    else
+      f.cv.predictOnly();
+  });
 }
 
 bool MotionModels::predictAhead(double dt, const std::optional<OdometryPose>& odom)
@@ -103,39 +149,43 @@ bool MotionModels::predictAhead(double dt, const std::optional<OdometryPose>& od
   // estimate stays where it was).
   if (!odometry_active_)
   {
-    ekf_.beginEpoch(dt);
+    withFilters([&](auto& f) { f.cv.beginEpoch(dt); });
     return false;
   }
   double travel = 0.0;
   const std::optional<OdometryIncrement> increment =
       odom && odom->stamp >= last_odom_.stamp ? plausibleIncrement(last_odom_, *odom, travel) : std::nullopt;
   if (increment)
-    odometry_ekf_.beginEpoch(*increment);
+    withFilters([&](auto& f) { f.odometry.beginEpoch(*increment, dt); });
   return increment.has_value();
 }
 
 void MotionModels::engage(double yaw, double yaw_variance, const OdometryPose& odom, double stamp,
                           PipelineCounters& counters)
 {
-  // The base at the odometry's instant (the estimate is the ranges'), with the heading of
-  // the fit (or the one kept through a recovery); the covariance is the filter's own
-  // (unscaled) with the heading's share, the base's position correlated with its heading
-  // through the lever arm.
-  const Eigen::Vector2d arm = rotate(yaw, odometry_ekf_.tagOffset());
-  const Eigen::Vector2d d_base(arm.y(), -arm.x());  // d base / d yaw
-  const Eigen::Vector4d tag = ekf_.state();
-  const Eigen::Vector2d position = tag.head<2>() + tag.tail<2>() * (odom.stamp - stamp) - arm;
-  OdometryEkf::Matrix3 P = OdometryEkf::Matrix3::Zero();
-  P.topLeftCorner<2, 2>() = ekf_.covariance().topLeftCorner<2, 2>() + d_base * d_base.transpose() * yaw_variance;
-  P.block<2, 1>(0, 2) = d_base * yaw_variance;
-  P.block<1, 2>(2, 0) = (d_base * yaw_variance).transpose();
-  P(2, 2) = yaw_variance;
-  odometry_ekf_.reset(OdometryEkf::Vector3(position.x(), position.y(), yaw), P);
+  withFilters([&](auto& f) {
+    // The base at the odometry's instant (the estimate is the ranges'), with the heading of
+    // the fit (or the one kept through a recovery); the covariance is the filter's own
+    // (unscaled) with the heading's share, the base's position correlated with its heading
+    // through the lever arm.
+    const Eigen::Vector2d arm = rotate(yaw, f.odometry.tagOffset());
+    const Eigen::Vector2d d_base(arm.y(), -arm.x());  // d base / d yaw
+    const Eigen::Vector4d tag = f.cv.state();
+    const Eigen::Matrix4d tag_covariance = f.cv.covariance();
+    const Eigen::Vector2d position = tag.head<2>() + tag.tail<2>() * (odom.stamp - stamp) - arm;
+    OdometryEkf::Matrix3 P = OdometryEkf::Matrix3::Zero();
+    P.topLeftCorner<2, 2>() = tag_covariance.topLeftCorner<2, 2>() + d_base * d_base.transpose() * yaw_variance;
+    P.block<2, 1>(0, 2) = d_base * yaw_variance;
+    P.block<1, 2>(2, 0) = (d_base * yaw_variance).transpose();
+    P(2, 2) = yaw_variance;
+    f.odometry.reset(OdometryEkf::Vector3(position.x(), position.y(), yaw), P);
+    f.odometry.adoptErrorStates(f.cv.errorStates());
+    // The base's velocity in its own frame, until the first increment measures it.
+    odom_velocity_ = rotate(-yaw, tag.tail<2>());
+    odom_velocity_variance_ = tag_covariance(2, 2);
+  });
   last_odom_ = odom;
-  // The base's velocity in its own frame, until the first increment measures it.
-  odom_velocity_ = rotate(-yaw, tag.tail<2>());
   odom_yaw_rate_ = 0.0;
-  odom_velocity_variance_ = ekf_.covariance()(2, 2);
   odometry_active_ = true;
   ++counters.odometry_engagements;
 }
@@ -147,58 +197,70 @@ void MotionModels::fallBack(double init_velocity_stddev, PipelineCounters& count
   const Eigen::Vector4d tag = tagState();
   Eigen::Matrix4d P = tagCovariance();
   P.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * init_velocity_stddev * init_velocity_stddev;
-  ekf_.reset(tag, P);
+  withFilters([&](auto& f) {
+    f.cv.reset(tag, P);
+    f.cv.adoptErrorStates(f.odometry.errorStates());
+  });
   odometry_active_ = false;
   ++counters.odometry_fallbacks;
 }
 
 std::pair<double, double> MotionModels::heading() const
 {
-  return {odometry_ekf_.state()[2], odometry_ekf_.covariance()(2, 2)};
+  return withFilters([](const auto& f) { return std::make_pair(f.odometry.state()[2], f.odometry.covariance()(2, 2)); });
 }
 
 Eigen::Vector4d MotionModels::tagState() const
 {
-  if (!odometry_active_)
-    return ekf_.state();
-  const OdometryEkf::Vector3 x = odometry_ekf_.state();
-  const Eigen::Vector2d tag = odometry_ekf_.tagPosition(x);
-  // v_tag = v_base + omega x arm, the base's velocity from the odometry (base frame).
-  const Eigen::Vector2d arm = tag - x.head<2>();
-  const Eigen::Vector2d v = rotate(x[2], odom_velocity_) + odom_yaw_rate_ * Eigen::Vector2d(-arm.y(), arm.x());
-  return Eigen::Vector4d(tag.x(), tag.y(), v.x(), v.y());
+  return withFilters([&](const auto& f) -> Eigen::Vector4d {
+    if (!odometry_active_)
+      return f.cv.state();
+    const OdometryEkf::Vector3 x = f.odometry.state();
+    const Eigen::Vector2d tag = f.odometry.tagPosition(x);
+    // v_tag = v_base + omega x arm, the base's velocity from the odometry (base frame).
+    const Eigen::Vector2d arm = tag - x.head<2>();
+    const Eigen::Vector2d v = rotate(x[2], odom_velocity_) + odom_yaw_rate_ * Eigen::Vector2d(-arm.y(), arm.x());
+    return Eigen::Vector4d(tag.x(), tag.y(), v.x(), v.y());
+  });
 }
 
 Eigen::Matrix4d MotionModels::tagCovariance() const
 {
-  if (!odometry_active_)
-    return ekf_.covariance();
-  const OdometryEkf::Vector3 x = odometry_ekf_.state();
-  const OdometryEkf::Matrix3 P = odometry_ekf_.covariance();
-  Eigen::Matrix<double, 2, 3> J;
-  J << 1.0, 0.0, 0.0, 0.0, 1.0, 0.0;
-  J.col(2) = odometry_ekf_.tagPositionYawDerivative(x);
-  Eigen::Matrix4d C = Eigen::Matrix4d::Zero();
-  C.topLeftCorner<2, 2>() = J * P * J.transpose();
-  C.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * odom_velocity_variance_;
-  return C;
+  return withFilters([&](const auto& f) -> Eigen::Matrix4d {
+    if (!odometry_active_)
+      return f.cv.covariance();
+    const OdometryEkf::Vector3 x = f.odometry.state();
+    const OdometryEkf::Matrix3 P = f.odometry.covariance();
+    Eigen::Matrix<double, 2, 3> J;
+    J << 1.0, 0.0, 0.0, 0.0, 1.0, 0.0;
+    J.col(2) = f.odometry.tagPositionYawDerivative(x);
+    Eigen::Matrix4d C = Eigen::Matrix4d::Zero();
+    C.topLeftCorner<2, 2>() = J * P * J.transpose();
+    C.bottomRightCorner<2, 2>() = Eigen::Matrix2d::Identity() * odom_velocity_variance_;
+    return C;
+  });
 }
 
 double MotionModels::tagPositionVarianceTrace() const
 {
-  return odometry_active_ ? tagCovariance().topLeftCorner<2, 2>().trace() : ekf_.positionVarianceTrace();
+  if (odometry_active_)
+    return tagCovariance().topLeftCorner<2, 2>().trace();
+  return withFilters([](const auto& f) { return f.cv.positionVarianceTrace(); });
 }
 
 double MotionModels::predictedRange(const Eigen::Vector3d& anchor) const
 {
-  return odometry_active_ ? odometry_ekf_.predictedRange(anchor) : ekf_.predictedRange(anchor);
+  return withFilters([&](const auto& f) {
+    return odometry_active_ ? f.odometry.predictedRange(anchor) : f.cv.predictedRange(anchor);
+  });
 }
 
 BaseEstimate MotionModels::odometryBase(double covariance_scale, const Eigen::Matrix4d& tag_covariance,
                                         const std::optional<OdometryPose>& filter_odom) const
 {
-  const OdometryEkf::Vector3 x = odometry_ekf_.state();
-  const OdometryEkf::Matrix3 P = odometry_ekf_.covariance() * covariance_scale;
+  const OdometryEkf::Vector3 x = withFilters([](const auto& f) { return f.odometry.state(); });
+  const OdometryEkf::Matrix3 P = withFilters([](const auto& f) { return f.odometry.covariance(); }) * covariance_scale;
+  const Eigen::Vector2d tag_offset = withFilters([](const auto& f) { return f.odometry.tagOffset(); });
   BaseEstimate b;
   b.position = x.head<2>();
   b.velocity = rotate(x[2], odom_velocity_);
@@ -208,7 +270,7 @@ BaseEstimate MotionModels::odometryBase(double covariance_scale, const Eigen::Ma
   b.yaw = x[2];
   b.yaw_variance = P(2, 2);
   b.yaw_rate = odom_yaw_rate_;
-  b.lever_arm_applied = odometry_ekf_.tagOffset().squaredNorm() > 0.0;
+  b.lever_arm_applied = tag_offset.squaredNorm() > 0.0;
   b.has_odom = filter_odom.has_value();
   if (filter_odom)
   {

@@ -54,10 +54,17 @@ void NoveltyPipeline::setParams(const PipelineParams& params)
                       "' needs an autoencoder model, and none is loaded (set 'model' or use mode 'static')");
   // A changed calibration (a reconfigure, a model swap with its sidecar) restarts the drift
   // windows it concerns: they measured the old one, and would keep its WARN for a window.
+  // So do the range error states (they are measured against the range error model).
   const bool every_anchor = driftReferenceChanged(params_, params);
+  bool range_model_changed = false;
   for (std::size_t a = 0; a < anchors_.size(); ++a)
     if (every_anchor || params_.anchorBias(a) != params.anchorBias(a) || params_.rangeScale(a) != params.rangeScale(a))
+    {
       statistics_.restartDrift(a);
+      range_model_changed = true;
+    }
+  if (range_model_changed)
+    motion_.restartRangeErrors();
   params_ = params;
   motion_.setParams(params_.ekf, params_.odometry_noise);
   curvature_.configure(anchors_, params_.ekf.tag_height, params_.init_window);
@@ -76,7 +83,10 @@ void NoveltyPipeline::replaceModel(Autoencoder model, const PipelineParams& para
   {
     for (std::size_t a = 0; a < anchors_.size(); ++a)
       if (anchors_[a].position != (*anchors)[a].position)
+      {
         statistics_.restartDrift(a);  // re-surveyed: its ranges are measured against another place
+        motion_.restartRangeErrors();
+      }
     anchors_ = *anchors;
   }
   setParams(params);  // min_anchor_height_ from the anchors in force
@@ -332,7 +342,7 @@ void NoveltyPipeline::updateFilter()
     // The filter measures distances: the range through the anchor's error model, its
     // variances with it; innovation and variance are reported in the range's own units.
     const double k = params_.rangeScale(a);
-    const RangeUpdate u = motion_.update(anchors_[a].position, params_.correctedRange(a, r.range, r.bias),
+    const RangeUpdate u = motion_.update(a, anchors_[a].position, params_.correctedRange(a, r.range, r.bias),
                                          params_.correctedVariance(a, r.variance),
                                          params_.correctedVariance(a, nominal), memory);
     any = true;
@@ -426,6 +436,10 @@ void NoveltyPipeline::publishEstimate()
   out_.state = motion_.tagState();
   out_.covariance_scale = scaler_.scale();
   out_.covariance = motion_.tagCovariance() * scaler_.scale();
+  out_.range_errors.clear();
+  if (params_.ekf.rangeErrorStates())
+    for (std::size_t a = 0; a < anchors_.size(); ++a)
+      out_.range_errors.push_back(motion_.rangeError(a));
 }
 
 void NoveltyPipeline::reportLeftOutCovariance(bool base_too)

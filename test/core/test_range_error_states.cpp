@@ -1,0 +1,263 @@
+// Range error states (EkfParams::range_error_sigma): each anchor's persistent range error as
+// an MRPT feature of the range filters, against a dense EKF over the augmented state, and
+// through MotionModels' hand-overs.
+#include "uwb_novelty_ekf/filters/odometry_ekf.h"
+#include "uwb_novelty_ekf/filters/range_ekf.h"
+#include "uwb_novelty_ekf/pipeline/motion_models.h"
+
+#include "test_helpers.h"
+
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+
+using namespace uwb_novelty_ekf;
+
+namespace
+{
+const std::vector<Eigen::Vector3d>& kAnchors = test::kFilterTestAnchors;
+
+EkfParams params(double sigma, double tau)
+{
+  EkfParams p = test::filterTestParams();  // every range applied: the reference is a plain EKF
+  p.innovation_agreement = 0.0;
+  p.consistency_threshold = 0.0;
+  p.range_error_sigma = sigma;
+  p.range_error_time_constant = tau;
+  return p;
+}
+
+double distance(const Eigen::Vector2d& p, const Eigen::Vector3d& a) { return test::trueRange(p, a); }
+
+/// A dense EKF over [x, y, vx, vy, e_0 .. e_5]: the reference the feature filter must equal.
+struct DenseReference
+{
+  Eigen::VectorXd x;
+  Eigen::MatrixXd P;
+
+  void predict(double dt, const EkfParams& p)
+  {
+    const int n = static_cast<int>(x.size());
+    Eigen::MatrixXd F = Eigen::MatrixXd::Identity(n, n), Q = Eigen::MatrixXd::Zero(n, n);
+    F(0, 2) = F(1, 3) = dt;
+    const double q = p.accel_noise_density;
+    for (int axis = 0; axis < 2; ++axis)
+    {
+      Q(axis, axis) = q * dt * dt * dt / 3;
+      Q(axis, axis + 2) = Q(axis + 2, axis) = q * dt * dt / 2;
+      Q(axis + 2, axis + 2) = q * dt;
+    }
+    const double phi = std::exp(-dt / p.range_error_time_constant);
+    for (int i = 4; i < n; ++i)
+    {
+      F(i, i) = phi;
+      Q(i, i) = p.range_error_sigma * p.range_error_sigma * (1 - phi * phi);
+    }
+    x = F * x;
+    P = F * P * F.transpose() + Q;
+  }
+  /// The batch update of one epoch's ranges, each linearised at the predicted state.
+  void update(const std::vector<double>& z, const std::vector<double>& variance, const EkfParams& p)
+  {
+    const int m = static_cast<int>(z.size()), n = static_cast<int>(x.size());
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(m, n), R = Eigen::MatrixXd::Zero(m, m);
+    Eigen::VectorXd y(m);
+    for (int i = 0; i < m; ++i)
+    {
+      const Eigen::Vector3d d(x[0] - kAnchors[i].x(), x[1] - kAnchors[i].y(), p.tag_height - kAnchors[i].z());
+      H(i, 0) = d.x() / d.norm();
+      H(i, 1) = d.y() / d.norm();
+      H(i, 4 + i) = 1.0;
+      y(i) = z[i] - (d.norm() + x[4 + i]);
+      R(i, i) = variance[i];
+    }
+    const Eigen::MatrixXd S = H * P * H.transpose() + R;
+    const Eigen::MatrixXd K = P * H.transpose() * S.inverse();
+    x += K * y;
+    P = (Eigen::MatrixXd::Identity(n, n) - K * H) * P;
+    P = (0.5 * (P + P.transpose())).eval();
+  }
+};
+}  // namespace
+
+// Three epochs: the errors added at their first ranges (prior sigma^2), Gauss-Markov
+// predictions, ranges of different variances (novel ones raised).
+TEST(RangeErrorStates, TheFeatureFilterEqualsADenseEkfOverTheAugmentedState)
+{
+  const EkfParams p = params(0.2, 5.0);
+  const Eigen::Vector4d x0(2.3, 1.1, 0.4, -0.2);
+  const Eigen::Matrix4d P0 = test::filterTestCovariance();
+  RangeErrorEkf ekf(p);
+  ekf.reset(x0, P0);
+  DenseReference ref;
+  ref.x = Eigen::VectorXd::Zero(10);
+  ref.x.head<4>() = x0;
+  ref.P = Eigen::MatrixXd::Zero(10, 10);
+  ref.P.topLeftCorner<4, 4>() = P0;
+  ref.P.bottomRightCorner<6, 6>() = Eigen::MatrixXd::Identity(6, 6) * p.range_error_sigma * p.range_error_sigma;
+
+  const double nominal = 0.002;
+  const std::vector<std::vector<double>> z = {{2.95, 2.35, 3.80, 4.35, 3.10, 2.70}, {3.05, 2.30, 3.70, 4.45, 3.00, 2.80},
+                                              {3.20, 2.25, 3.60, 4.60, 2.95, 2.90}};
+  const std::vector<std::vector<double>> raised = {{nominal, nominal, nominal, nominal, nominal, nominal},
+                                                   {nominal, nominal, nominal, nominal, nominal, nominal},
+                                                   {nominal, 0.05, nominal, nominal, 0.3, nominal}};
+  const double dt[] = {0.1, 0.2, 0.1};
+  for (int epoch = 0; epoch < 3; ++epoch)
+  {
+    ekf.beginEpoch(dt[epoch]);
+    ref.predict(dt[epoch], p);
+    for (std::size_t i = 0; i < kAnchors.size(); ++i)
+      ASSERT_TRUE(ekf.update(kAnchors[i], z[epoch][i], raised[epoch][i], nominal, {}, i).applied);
+    ref.update(z[epoch], raised[epoch], p);
+    EXPECT_LT((ekf.state() - ref.x.head<4>()).cwiseAbs().maxCoeff(), 1e-9) << "epoch " << epoch;
+    EXPECT_LT((ekf.covariance() - ref.P.topLeftCorner<4, 4>()).cwiseAbs().maxCoeff(), 1e-9) << "epoch " << epoch;
+    for (std::size_t i = 0; i < kAnchors.size(); ++i)
+    {
+      const RangeErrorEstimate e = ekf.rangeError(i);
+      ASSERT_TRUE(e.estimated);
+      EXPECT_NEAR(e.error, ref.x[4 + i], 1e-9) << "epoch " << epoch << " anchor " << i;
+      EXPECT_NEAR(e.variance, ref.P(4 + i, 4 + i), 1e-9) << "epoch " << epoch << " anchor " << i;
+    }
+  }
+  // Not vacuous: the errors moved.
+  EXPECT_GT(ref.x.tail<6>().cwiseAbs().maxCoeff(), 0.02);
+  EXPECT_FALSE(ekf.rangeError(6).estimated);
+}
+
+// Without ranges an error forgets what the ranges said: its mean decays by exp(-t / tau)
+// and its variance returns to sigma^2; with tau = 0 it is a constant (no decay, no noise).
+TEST(RangeErrorStates, GaussMarkovPredictionReturnsToThePrior)
+{
+  RangeErrorEkf ekf(params(0.1, 2.0));
+  ekf.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 1e-4);
+  ekf.beginEpoch(0.1);
+  ekf.update(kAnchors[0], distance({3.0, 1.0}, kAnchors[0]) + 0.08, 1e-4, 0.0, {}, 0);
+  const RangeErrorEstimate after = ekf.rangeError(0);
+  ASSERT_GT(after.error, 0.03);
+  ASSERT_LT(after.variance, 0.5 * 0.01);
+  for (int k = 0; k < 20; ++k)  // 2 s = tau
+  {
+    ekf.beginEpoch(0.1);
+    ekf.predictOnly();
+  }
+  EXPECT_NEAR(ekf.rangeError(0).error, after.error * std::exp(-1.0), 1e-12);
+  EXPECT_NEAR(ekf.rangeError(0).variance, 0.01 + (after.variance - 0.01) * std::exp(-2.0), 1e-12);
+
+  RangeErrorEkf constant(params(0.1, 0.0));
+  constant.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 1e-4);
+  constant.beginEpoch(0.1);
+  constant.update(kAnchors[0], distance({3.0, 1.0}, kAnchors[0]) + 0.08, 1e-4, 0.0, {}, 0);
+  const RangeErrorEstimate c = constant.rangeError(0);
+  constant.beginEpoch(100.0);
+  constant.predictOnly();
+  EXPECT_EQ(constant.rangeError(0).error, c.error);
+  EXPECT_EQ(constant.rangeError(0).variance, c.variance);
+}
+
+// A tag driving a circle, one anchor 0.3 m long: the error state of that anchor finds the
+// offset, the others stay near 0, and the position is better than without error states.
+TEST(RangeErrorStates, APersistentOffsetOfOneAnchorIsEstimatedAndStopsBiasingThePosition)
+{
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.03);
+  EkfParams with = params(0.5, 0.0), without = params(0.0, 0.0);
+  RangeErrorEkf ekf(with);
+  RangeEkf plain(without);
+  const auto truth = [](double t) {
+    return Eigen::Vector4d(3 + 1.5 * std::cos(0.3 * t), 1.5 + 1.5 * std::sin(0.3 * t), -0.45 * std::sin(0.3 * t),
+                           0.45 * std::cos(0.3 * t));
+  };
+  ekf.reset(truth(0), Eigen::Matrix4d::Identity() * 0.01);
+  plain.reset(truth(0), Eigen::Matrix4d::Identity() * 0.01);
+  double se_with = 0, se_without = 0;
+  int n = 0;
+  for (int k = 1; k <= 600; ++k)  // 60 s at 10 Hz
+  {
+    const double t = 0.1 * k;
+    const Eigen::Vector4d x = truth(t);
+    ekf.beginEpoch(0.1);
+    plain.beginEpoch(0.1);
+    for (std::size_t i = 0; i < kAnchors.size(); ++i)
+    {
+      const double z = distance(x.head<2>(), kAnchors[i]) + (i == 2 ? 0.3 : 0.0) + noise(rng);
+      ekf.update(kAnchors[i], z, 0.03 * 0.03, 0.0, {}, i);
+      plain.update(kAnchors[i], z, 0.03 * 0.03, 0.0, {}, i);
+    }
+    if (t > 30)
+    {
+      se_with += (ekf.state().head<2>() - x.head<2>()).squaredNorm();
+      se_without += (plain.state().head<2>() - x.head<2>()).squaredNorm();
+      ++n;
+    }
+  }
+  EXPECT_NEAR(ekf.rangeError(2).error, 0.3, 0.05);
+  for (std::size_t i : {0u, 1u, 3u, 4u, 5u})
+    EXPECT_LT(std::abs(ekf.rangeError(i).error), 0.06) << "anchor " << i;
+  const double rmse_with = std::sqrt(se_with / n), rmse_without = std::sqrt(se_without / n);
+  EXPECT_LT(rmse_with, 0.7 * rmse_without) << rmse_with << " vs " << rmse_without;
+}
+
+// The constant-velocity and odometry filters hand the error states to each other (engage,
+// fall back, re-initialisation); a changed range error model forgets them; with the keys
+// at 0 there are none.
+TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
+{
+  PipelineParams pp;
+  pp.ekf = params(0.2, 0.0);
+  pp.motion_model = MotionModel::kOdometry;
+  PipelineCounters counters;
+  MotionModels motion(pp.ekf, Eigen::Vector2d(0.1, 0.0));
+  motion.setParams(pp.ekf, pp.odometry_noise);
+  motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  motion.beginEpoch(0.1, std::nullopt, pp, counters);
+  for (std::size_t i = 0; i < kAnchors.size(); ++i)
+    motion.update(i, kAnchors[i], distance({3.0, 1.0}, kAnchors[i]) + (i == 1 ? 0.1 : 0.0), 1e-3, 0.0, {});
+  const RangeErrorEstimate before = motion.rangeError(1);
+  ASSERT_TRUE(before.estimated);
+  ASSERT_GT(before.error, 0.01);
+
+  OdometryPose odom;
+  odom.stamp = 0.1;
+  motion.engage(0.0, 0.01, odom, 0.1, counters);
+  ASSERT_TRUE(motion.odometryActive());
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).variance, before.variance);
+  motion.fallBack(1.0, counters);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
+  motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
+  motion.restartRangeErrors();
+  EXPECT_FALSE(motion.rangeError(1).estimated);
+
+  // Switched off at run time: no error states, the estimate kept.
+  const Eigen::Vector4d tag = motion.tagState();
+  EkfParams off = pp.ekf;
+  off.range_error_sigma = 0.0;
+  motion.setParams(off, pp.odometry_noise);
+  EXPECT_FALSE(motion.rangeError(1).estimated);
+  EXPECT_EQ(motion.tagState(), tag);
+}
+
+// A NaN or infinite range is gated and leaves the error states as they were.
+TEST(RangeErrorStates, BadRangesDoNotCorruptTheErrorStates)
+{
+  EkfParams p = params(0.2, 10.0);
+  p.gate_threshold = 25.0;
+  RangeErrorEkf ekf(p);
+  ekf.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  ekf.beginEpoch(0.1);
+  ekf.update(kAnchors[0], distance({3.0, 1.0}, kAnchors[0]), 1e-3, 1e-3, {}, 0);
+  const RangeErrorEstimate e = ekf.rangeError(0);
+  for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()})
+  {
+    const RangeUpdate u = ekf.update(kAnchors[0], bad, 1e-3, 1e-3, {}, 0);
+    EXPECT_FALSE(u.applied);
+    EXPECT_EQ(ekf.rangeError(0).error, e.error);
+    EXPECT_TRUE(std::isfinite(ekf.rangeError(0).variance));
+    EXPECT_TRUE(ekf.state().allFinite());
+  }
+}
