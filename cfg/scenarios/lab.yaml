@@ -63,3 +63,6 @@ odometry:
   slip_rate: 0.02              # slip episodes per second
   slip_duration: [0.3, 1.0]    # s, uniform
   slip_loss: [0.02, 0.08]      # fraction of one wheel's travel lost, uniform
+  # Optional, absent in the paper's lab: a heading drift drawn per run (a yaw-rate bias, as a
+  # gyro-aided base or a drifting IMU gives; always the run's, also with vehicle_seed), e.g.
+  # heading_drift_sigma: 0.1   # deg/s, 1 sigma; each run's true errors: RUN.truth.yaml beside its bag

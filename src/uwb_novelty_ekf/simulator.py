@@ -59,6 +59,30 @@ def load_yaml(path):
         return yaml.safe_load(f)
 
 
+def load_site(path):
+    """A site file. With `base: OTHER.yaml` (a path relative to it) the other site, with
+    this file's keys on top: a section (a mapping) is merged key by key, anything else
+    replaced, and a key set to null removes the base's (the persistent-errors sites are
+    the paper's lab, the 60 m site and the compact array with their error processes)."""
+    site = load_yaml(path)
+    base = site.pop("base", None)
+    if base is None:
+        return site
+    return _merged(load_site(os.path.join(os.path.dirname(os.path.abspath(path)), base)), site)
+
+
+def _merged(base, over):
+    out = dict(base)
+    for key, value in over.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 def scale_scenario(scenario, lab, factor):
     """The same scenario in a site `factor` times larger in x and y: walls, area, anchors
     (heights kept), obstacles (footprints, plate distances) and trajectories; the robot
@@ -93,7 +117,7 @@ def load_scenario(path, scale=1.0):
     scenario in a larger (or smaller) site (scale_scenario)."""
     scenario = load_yaml(path)
     lab_path = os.path.join(os.path.dirname(os.path.abspath(path)), scenario["lab"])
-    scenario["lab"] = load_yaml(lab_path)
+    scenario["lab"] = load_site(lab_path)
     scenario["lab_path"] = lab_path
     if scale != 1.0:
         scale_scenario(scenario, scenario["lab"], scale)

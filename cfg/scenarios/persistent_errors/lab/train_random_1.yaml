@@ -1,0 +1,7 @@
+# Persistent errors, lab: nominal training run 1, random waypoints over the area, no obstacle.
+name: pe_lab_train_random_1
+lab: site.yaml
+nlos_level: none
+trajectory: {type: random, duration: 60.0, speed: 0.7, waypoint_seed: 931}
+obstacles: []
+seed: 231

@@ -1,0 +1,191 @@
+"""The simulator's persistent errors (issue 30): a heading drift drawn per run, the truth
+sidecar beside each bag (its definitions checked against the odometry it describes), the
+sites built on a base site, and shipped scenarios unchanged by the new keys."""
+import hashlib
+import math
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from uwb_novelty_ekf import simulated_odometry, simulation_truth, simulator
+
+SCENARIOS = os.path.join(REPO, "cfg", "scenarios")
+PE_LAB = os.path.join(SCENARIOS, "persistent_errors", "lab", "site.yaml")
+
+
+def _lab(**odometry):
+    lab = simulator.load_site(PE_LAB)
+    lab["odometry"].update(odometry)
+    return lab
+
+
+def _straight(duration=60.0, speed=0.5, rate=100.0):
+    """Ground truth of a straight drive along x at constant speed (t, x, y, yaw, vx, vy)."""
+    t = np.arange(0.0, duration, 1.0 / rate)
+    return np.column_stack([t, speed * t, np.zeros_like(t), np.zeros_like(t), np.full_like(t, speed), np.zeros_like(t)])
+
+
+def _true_increments(gt, odom):
+    """The true forward travel and turn summed over the odometry's span."""
+    t = odom[:, 0]
+    x, y = np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])
+    yaw = np.interp(t, gt[:, 0], np.unwrap(gt[:, 3]))
+    return float(np.sum(np.hypot(np.diff(x), np.diff(y)))), float(yaw[-1] - yaw[0])
+
+
+def test_the_heading_drift_is_drawn_per_run_even_for_one_vehicle():
+    p = _lab()["odometry"]
+    drifts = np.degrees([simulated_odometry.draw_errors(p, seed)[0]["drift"] for seed in range(400)])
+    assert len(set(drifts)) == 400
+    assert np.std(drifts) == pytest.approx(0.1, rel=0.12) and abs(np.mean(drifts)) < 0.02
+    vehicle = dict(p, vehicle_seed=5)
+    draws = [simulated_odometry.draw_errors(vehicle, seed)[0] for seed in (1, 2)]
+    assert all(draws[0][k] == draws[1][k] for k in ("radius", "ratio", "wheelbase"))
+    assert draws[0]["drift"] != draws[1]["drift"]
+    for off in (dict(p, heading_drift_sigma=0.0), {k: v for k, v in p.items() if k != "heading_drift_sigma"}):
+        assert simulated_odometry.draw_errors(off, 3)[0]["drift"] == 0.0
+    assert simulated_odometry.draw_errors(p, 3, errors=False)[0]["drift"] == 0.0
+    with pytest.raises(ValueError, match="heading_drift_sigma"):
+        simulated_odometry.draw_errors(dict(p, heading_drift_sigma=-0.1), 3)
+
+
+def test_the_drift_adds_to_the_same_run_slip_episodes_included():
+    s = simulator.load_scenario(os.path.join(SCENARIOS, "persistent_errors", "lab", "p3_random_cabinet.yaml"))
+    gt = simulator.trajectory(s["trajectory"], s["lab"]["area"], s["lab"]["robot"], 100.0)
+    lab = _lab(slip_rate=0.2)  # many slip episodes
+    with_drift = simulator.simulate_odometry(gt, lab, seed=9)
+    without = simulator.simulate_odometry(gt, _lab(slip_rate=0.2, heading_drift_sigma=0.0), seed=9)
+    drift = math.radians(simulation_truth.odometry_truth(lab, 9)["heading_drift_deg_per_s"])
+    assert abs(drift) > 1e-4
+    # The wheels measure the same travel (the same noise and slip), the heading turns by the drift.
+    assert np.array_equal(with_drift[:, 4], without[:, 4])
+    assert np.allclose(with_drift[1:, 5] - without[1:, 5], drift, atol=1e-9)
+    assert np.allclose(with_drift[:, 3] - without[:, 3], drift * (with_drift[:, 0] - with_drift[0, 0]), atol=1e-9)
+    # ... and the slips happened, the drift with them: without the wheel noise, the
+    # measured travel differs from the slip-free run's in the episodes only.
+    quiet = simulator.simulate_odometry(gt, _lab(slip_rate=0.2, wheel_noise=0.0), seed=9)
+    no_slip = simulator.simulate_odometry(gt, _lab(slip_rate=0.0, wheel_noise=0.0), seed=9)
+    slipped = np.abs(quiet[:, 4] - no_slip[:, 4]) > 1e-9
+    assert 0.05 < slipped.mean() < 0.5
+    assert np.allclose(quiet[1:, 5][~slipped[1:]], no_slip[1:, 5][~slipped[1:]], atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_the_integrated_heading_error_of_a_straight_run_is_the_truths_drift(seed):
+    gt = _straight()
+    exact = _lab(wheel_noise=0.0, slip_rate=0.0)
+    truth = simulation_truth.odometry_truth(exact, seed)
+    odom = simulator.simulate_odometry(gt, exact, seed)
+    travel = np.concatenate([[0.0], np.cumsum(odom[1:, 4] * np.diff(odom[:, 0]))])  # the odometry's own
+    expected = math.radians(truth["heading_drift_deg_per_s"]) * (odom[:, 0] - odom[0, 0]) + \
+        math.radians(truth["heading_drift_deg_per_m"]) * travel
+    assert np.allclose(odom[:, 3], expected, atol=1e-9)  # a straight run: no turn to scale
+    assert abs(odom[-1, 3]) > math.radians(0.2)
+    # With the wheel noise: within four of its sds (its variance grows with the travel).
+    noisy = _lab(slip_rate=0.0)
+    odom = simulator.simulate_odometry(gt, noisy, seed)
+    sd = math.sqrt(2.0) * noisy["odometry"]["wheel_noise"] * math.sqrt(travel[-1]) / noisy["odometry"]["wheelbase"]
+    assert abs(odom[-1, 3] - expected[-1]) < 4 * sd
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_the_truths_distance_and_turn_scales_are_the_odometrys(seed):
+    s = simulator.load_scenario(os.path.join(SCENARIOS, "persistent_errors", "lab", "p1_rectangle.yaml"))
+    gt = simulator.trajectory(s["trajectory"], s["lab"]["area"], s["lab"]["robot"], 100.0)
+    for lab, tolerance in ((_lab(wheel_noise=0.0, slip_rate=0.0), 2e-4), (s["lab"], 2e-3)):
+        truth = simulation_truth.odometry_truth(lab, seed)
+        odom = simulator.simulate_odometry(gt, lab, seed)
+        travel, turn = _true_increments(gt, odom)
+        measured = float(np.sum(odom[1:, 4] * np.diff(odom[:, 0])))
+        assert measured / travel - 1.0 == pytest.approx(truth["distance_scale"], abs=tolerance)
+        assert measured * truth["distance_factor"] == pytest.approx(travel, rel=tolerance)
+        if lab is s["lab"]:  # with the noise and the slips: the distance only
+            continue
+        assert abs(truth["distance_scale"]) > 5 * tolerance and abs(truth["turn_scale"]) > 5 * tolerance
+        # The heading: the truth's model of m_dyaw summed over the run, and the factor undoes it.
+        drift = math.radians(truth["heading_drift_deg_per_m"]) * measured + \
+            math.radians(truth["heading_drift_deg_per_s"]) * (odom[-1, 0] - odom[0, 0])
+        assert odom[-1, 3] == pytest.approx((1 + truth["turn_scale"]) * turn + drift, abs=1e-6)
+        assert truth["turn_factor"] * (odom[-1, 3] - drift) == pytest.approx(turn, abs=1e-6)
+
+
+def _md5(path):
+    with open(path, "rb") as f:
+        return hashlib.md5(f.read()).hexdigest()
+
+
+def _simulate(tmp_path, scenario, name, *extra):
+    out = str(tmp_path / name)
+    subprocess.run(["/usr/bin/python3", os.path.join(REPO, "scripts", "simulate"), "--scenario", scenario,
+                    "--output", out] + list(extra), check=True, capture_output=True)
+    return out
+
+
+# Bags of shipped scenarios simulated before the persistent-error keys (605e2a4): every new
+# key is opt-in, so they stay byte-identical (a deliberate change of the simulator's draws
+# updates these digests).
+SHIPPED = [("s5_rectangle_plate_a2.yaml", ["--odometry", "--duration", "30"], "868622b7820a74ed40cf1a35f056d650"),
+           ("compact_array/c1_start_still.yaml", ["--anchors", "4", "--odometry", "--duration", "30"],
+            "02d0cb43613949b92a27074f7a9eb2de")]
+
+
+@pytest.mark.parametrize("scenario, extra, digest", SHIPPED)
+def test_absent_or_zero_keys_simulate_todays_bags(tmp_path, scenario, extra, digest):
+    path = os.path.join(SCENARIOS, scenario)
+    assert _md5(_simulate(tmp_path, path, "absent.bag", *extra)) == digest
+    # The same site through `base` with the new keys at 0: the same bytes.
+    s = simulator.load_yaml(path)
+    site = tmp_path / "site.yaml"
+    site.write_text("base: %s\nrange_model: {error_field: {sigma: 0.0, length_scale: 2.0}}\n"
+                    "odometry: {heading_drift_sigma: 0.0}\n" % os.path.join(os.path.dirname(path), s["lab"]))
+    copy_of = tmp_path / "scenario.yaml"
+    copy_of.write_text(open(path).read().replace("lab: %s" % s["lab"], "lab: site.yaml"))
+    assert _md5(_simulate(tmp_path, str(copy_of), "zero.bag", *extra)) == digest
+
+
+def test_simulate_writes_the_runs_truth_beside_its_bag(tmp_path):
+    scenario = os.path.join(SCENARIOS, "persistent_errors", "large", "p1_rectangle.yaml")
+    bag = _simulate(tmp_path, scenario, "large_1.bag", "--anchors", "4", "--odometry", "--duration", "20")
+    path = simulation_truth.truth_path(bag)
+    assert path == str(tmp_path / "large_1.truth.yaml")
+    text = open(path).read()
+    assert text.startswith(simulation_truth.HEADER)
+    truth = simulation_truth.read_truth(path)
+    s = simulator.load_scenario(scenario)
+    run = truth["run"]
+    assert (run["scenario"], run["seed"]) == ("pe_large_1", s["seed"])
+    assert run["mean_speed_mps"] == pytest.approx(run["distance_m"] / run["duration_s"])
+    assert list(truth["range"]["anchors"]) == s["lab"]["anchor_sets"][4]
+    field = s["lab"]["range_model"]["error_field"]
+    for anchor in s["lab"]["anchors"]:
+        row = truth["range"]["anchors"][anchor["id"]]
+        assert (row["bias"], row["scale"], row["field_sigma"]) == (anchor["bias"], anchor["scale"], field["sigma"])
+        assert row["field_time_constant_s"] == pytest.approx(field["length_scale"] / run["mean_speed_mps"])
+        assert 0.0 < row["field_sd_m"] < 3 * field["sigma"]
+    assert truth["odometry"] == simulation_truth.odometry_truth(s["lab"], s["seed"])  # floats round-trip
+    assert truth["odometry"]["drawn_per"] == "run" and truth["odometry"]["heading_drift_deg_per_s_sd"] == 0.1
+    # Without odometry or a field the sidecar says so.
+    plain = simulation_truth.read_truth(simulation_truth.truth_path(
+        _simulate(tmp_path, os.path.join(SCENARIOS, "s1_line.yaml"), "s1.bag", "--duration", "5")))
+    assert "odometry" not in plain
+    assert all(a["field_sigma"] == 0.0 and a["field_time_constant_s"] == 0.0 for a in plain["range"]["anchors"].values())
+
+
+def test_a_site_on_a_base_merges_its_sections_and_null_removes_a_key(tmp_path):
+    lab = simulator.load_yaml(os.path.join(SCENARIOS, "lab.yaml"))
+    site = simulator.load_site(PE_LAB)
+    assert site["anchors"] == lab["anchors"] and site["walls"] == lab["walls"]
+    assert site["range_model"] == dict(lab["range_model"], error_field=site["range_model"]["error_field"])
+    assert site["odometry"]["wheel_radius_sigma"] == 0.02 and site["odometry"]["rate"] == lab["odometry"]["rate"]
+    large = simulator.load_site(os.path.join(SCENARIOS, "persistent_errors", "large", "site.yaml"))
+    assert "vehicle_seed" not in large["odometry"] and "base" not in large
+    assert simulator.load_site(os.path.join(SCENARIOS, "lab.yaml")) == lab
+    nested = tmp_path / "nested.yaml"
+    nested.write_text("base: %s\nname: nested\nodometry: {heading_drift_sigma: null}\n" % PE_LAB)
+    twice = simulator.load_site(str(nested))
+    assert twice["name"] == "nested" and "heading_drift_sigma" not in twice["odometry"]
+    assert twice["range_model"]["error_field"] == site["range_model"]["error_field"]
+
