@@ -15,12 +15,16 @@ LABELS = {ORACLE: "static EKF, true range error model (oracle)", "static_calibra
           ODOMETRY: "Nov-EKF + odometry"}
 
 
-def _by(path):
+def _results(path):
+    """The result rows of an `evaluate` results.json (--bag's list, or --grid's "results")."""
     with open(path) as f:
         doc = json.load(f)
-    results = doc["results"] if isinstance(doc, dict) and "results" in doc else doc
+    return doc["results"] if isinstance(doc, dict) and "results" in doc else doc
+
+
+def _by(path):
     by = {}
-    for r in results:
+    for r in _results(path):
         by.setdefault(r["method"], {})[r["label"]] = r["metrics"]
     return by
 

@@ -189,3 +189,43 @@ def test_a_site_on_a_base_merges_its_sections_and_null_removes_a_key(tmp_path):
     assert twice["name"] == "nested" and "heading_drift_sigma" not in twice["odometry"]
     assert twice["range_model"]["error_field"] == site["range_model"]["error_field"]
 
+
+def test_the_errors_report_tables_rmse_nees_and_inside_per_bag_with_the_runs_truth(tmp_path):
+    import json
+
+    from uwb_novelty_ekf import errors_report
+
+    s = simulator.load_scenario(os.path.join(SCENARIOS, "persistent_errors", "lab", "p1_rectangle.yaml"))
+    s["trajectory"]["duration"] = 5.0
+    gt = simulator.trajectory(s["trajectory"], s["lab"]["area"], s["lab"]["robot"], 100.0)
+    bags = [str(tmp_path / ("run_%d.bag" % i)) for i in (1, 2)]
+    truth = simulation_truth.run_truth(s, s["lab"]["anchor_sets"][6], gt, 8, odometry=True)
+    simulation_truth.write_truth(simulation_truth.truth_path(bags[0]), truth)
+
+    def results(path, rows):
+        with open(path, "w") as f:
+            json.dump([{"label": "run_%d" % i, "bag": bags[i - 1], "method": m,
+                        "metrics": {"rmse_tot": r, "mean_nees": n, "inside_95": p}}
+                       for (m, i), (r, n, p) in rows.items()], f)
+        return path
+
+    gt_rows = {("static_oracle", 1): (5.0, 2.0, 0.95), ("static_oracle", 2): (7.0, 2.2, 0.93),
+               ("novelty_full", 1): (6.0, 1.2, 0.94), ("novelty_full", 2): (8.0, 2.0, 0.92),
+               ("novelty_full_odometry", 1): (3.0, 2.0, 0.95), ("novelty_full_odometry", 2): (4.0, 1.5, 0.91),
+               ("a_future_oracle", 1): (2.0, 2.0, 0.95), ("a_future_oracle", 2): (2.0, 2.0, 0.95)}
+    ng_rows = {k: v for k, v in gt_rows.items() if k[0] != "static_oracle"}
+    pair = (results(str(tmp_path / "gt.json"), gt_rows), results(str(tmp_path / "ng.json"), ng_rows))
+    errors_report.report([pair], str(tmp_path))
+    text = open(tmp_path / "persistent_errors.md").read()
+    assert text.startswith("#### pe_lab_sim:")
+    assert "| Nov-EKF (default, constant velocity) | ground truth | 6.0 / 1.20 / 94 % | 8.0 / 2.00 / 92 % | " \
+           "7.0 / 1.60 / 93 % |" in text
+    assert text.count("true model") == 1 and text.count("a_future_oracle") == 2  # unknown methods follow
+    assert text.index("static EKF, true range error model") < text.index("Nov-EKF (default")
+    o = truth["odometry"]
+    assert "| run_1 | %+.2f %% | %+.2f %% |" % (100 * o["distance_scale"], 100 * o["turn_scale"]) in text
+    assert "run_2 |" not in text.split("true errors")[1].split("| target")[0]  # no sidecar, no row
+    # Odometry 0.5x constant velocity meets the 0.55x target; a mean NEES of 1.2 is not tight.
+    assert "| odometry <= 0.55x constant velocity (Nov-EKF, calibration: ground truth) | 0.50x | yes |" in text
+    assert "Nov-EKF (default, constant velocity) (calibration: ground truth) | NEES 1.20-2.00, 92-94 % | **no** |" in text
+    assert "Nov-EKF + odometry (calibration: ground truth) | NEES 1.50-2.00, 91-95 % | yes |" in text

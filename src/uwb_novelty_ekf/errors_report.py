@@ -1,0 +1,121 @@
+"""The persistent-errors set's tables (evaluate --errors-report, issue 30): per site, two
+`evaluate --bag` results of the same test bags (the trainer calibrated with ground truth
+and without), each with the oracle row (--oracle-site); per bag RMSE_tot, mean NEES and
+the share inside the 95 % ellipse, the run's true errors from the truth sidecars beside
+the bags (simulation_truth.py), and issue 30's targets as measured."""
+import os
+
+import numpy as np
+
+from . import evaluation, simulation_truth
+from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, _results
+
+# Issue 30: the oracle given the simulator's true error processes (range_error_sigma,
+# range_error_time_constant, odometry_scale_sigma, odometry_turn_scale_sigma,
+# odometry_drift_sigma from each bag's truth sidecar) goes here, once the C++ filter has
+# the error states: its method name in this list and in run_evaluation's pe_error_oracle.
+ERROR_ORACLE_ROWS = []
+# The rows in order (a method of the results not listed follows them).
+ROWS = [ORACLE] + ERROR_ORACLE_ROWS + [STATIC, DEFAULT, "least_squares", "static_robust_odometry", ODOMETRY]
+TIGHT_NEES, TIGHT_INSIDE = (1.3, 3.0), (0.90, 0.98)
+
+
+def _label(method):
+    return LABELS.get(method) or evaluation.METHODS.get(method, (None, None, method))[2]
+
+
+def _bags(by):
+    return sorted({b for rows in by.values() for b in rows})
+
+
+def _truth(paths):
+    """{bag label: truth document} of the bags that have a sidecar."""
+    out = {}
+    for label, path in paths.items():
+        sidecar = simulation_truth.truth_path(path)
+        if os.path.exists(sidecar):
+            out[label] = simulation_truth.read_truth(sidecar)
+    return out
+
+
+def truth_table(truth):
+    lines = ["| bag | distance scale | turn scale | heading drift (yaw-rate bias) | heading drift per metre (wheel "
+             "ratio) | range error field: sd along the run (mean of the anchors) / time constant |",
+             "|---|---|---|---|---|---|"]
+    for bag, doc in sorted(truth.items()):
+        o = doc.get("odometry")
+        anchors = list(doc["range"]["anchors"].values())
+        field = "%.3f m / %.1f s" % (np.mean([a["field_sd_m"] for a in anchors]), anchors[0]["field_time_constant_s"]) \
+            if anchors and anchors[0]["field_sigma"] > 0 else "none"
+        odometry = ["%+.2f %%" % (100 * o["distance_scale"]), "%+.2f %%" % (100 * o["turn_scale"]),
+                    "%+.3f deg/s" % o["heading_drift_deg_per_s"], "%+.3f deg/m" % o["heading_drift_deg_per_m"]] \
+            if o else ["-"] * 4
+        lines.append("| %s | %s | %s |" % (bag, " | ".join(odometry), field))
+    return lines
+
+
+def site_table(gt, ng, bags):
+    """RMSE_tot (cm) / mean NEES / inside the 95 % ellipse per bag, both calibrations."""
+    lines = ["| method | calibration | " + " | ".join(bags) + " | average |", "|---|---|" + "---|" * (len(bags) + 1)]
+    methods = ROWS + sorted(m for m in set(gt) | set(ng) if m not in ROWS)
+    cell = lambda m: "%.1f / %.2f / %.0f %%" % (m["rmse_tot"], m["mean_nees"], 100 * m["inside_95"]) if m else "-"
+    for label, by in (("ground truth", gt), ("none (self-calibration)", ng)):
+        for method in methods:
+            if method not in by or (method == ORACLE and by is ng):
+                continue
+            average = {k: _mean(by, method, k) for k in ("rmse_tot", "mean_nees", "inside_95")}
+            lines.append("| %s | %s | %s | %s |" % (_label(method), "true model" if method == ORACLE else label,
+                                                    " | ".join(cell(by[method].get(b)) for b in bags), cell(average)))
+    return lines
+
+
+def targets(gt, ng):
+    """Issue 30's targets for this site, today's figures."""
+    rows = []
+
+    def target(text, value, ok):
+        rows.append("| %s | %s | %s |" % (text, value, "yes" if ok else "**no**"))
+
+    for label, by in (("ground truth", gt), ("none", ng)):
+        for method in (DEFAULT, ODOMETRY):
+            if method not in by:
+                continue
+            runs = [m for m in by[method].values() if m]
+            nees = [m["mean_nees"] for m in runs]
+            inside = [m["inside_95"] for m in runs]
+            ok = all(TIGHT_NEES[0] <= n <= TIGHT_NEES[1] for n in nees) and \
+                all(TIGHT_INSIDE[0] <= i <= TIGHT_INSIDE[1] for i in inside)
+            target("tight and honest in every bag (mean NEES 1.3-3.0, 90-98 %% inside): %s (calibration: %s)"
+                   % (_label(method), label), "NEES %.2f-%.2f, %.0f-%.0f %%" % (
+                       min(nees), max(nees), 100 * min(inside), 100 * max(inside)), ok)
+        if DEFAULT in by and ODOMETRY in by:
+            r = _mean(by, ODOMETRY, "rmse_tot") / _mean(by, DEFAULT, "rmse_tot")
+            target("odometry <= 0.55x constant velocity (Nov-EKF, calibration: %s)" % label, "%.2fx" % r, r <= 0.55)
+    return rows
+
+
+def report(pairs, output_dir):
+    """pairs: [(with-ground-truth results.json, without results.json), ...], one per site."""
+    text = []
+    for with_gt, without_gt in pairs:
+        gt, ng = _by(with_gt), _by(without_gt)
+        paths = {r["label"]: r["bag"] for r in _results(with_gt)}
+        truth = _truth(paths)
+        site = next(iter(truth.values()))["run"]["site"] if truth else os.path.basename(os.path.dirname(with_gt))
+        bags = _bags(gt)
+        text += ["#### %s: RMSE_tot (cm) / mean NEES (ideal 2) / inside the 95 %% ellipse, trainer-calibrated" % site, ""]
+        text += site_table(gt, ng, bags) + [""]
+        if truth:
+            text += ["The runs' true errors (RUN.truth.yaml):", ""] + truth_table(truth) + [""]
+        rows = targets(gt, ng)
+        if ORACLE in gt and DEFAULT in gt:  # not the issue's oracle: that one is given the error processes
+            r = _mean(gt, DEFAULT, "rmse_tot") / _mean(gt, ORACLE, "rmse_tot")
+            rows.append("| (for reference) default, constant velocity / the static oracle (true bias and scale, no "
+                        "field, no multipath) | %.2fx | - |" % r)
+        text += ["| target (issue 30) | measured | met |", "|---|---|---|"] + rows + [""]
+    out = "\n".join(text)
+    os.makedirs(output_dir, exist_ok=True)
+    with open(os.path.join(output_dir, "persistent_errors.md"), "w") as f:
+        f.write(out)
+    print(out)
+    return 0
