@@ -151,7 +151,7 @@ if(CATKIN_ENABLE_TESTING)
     test_anchors test_novelty_mapping test_trilateration test_range_ekf test_odometry_ekf
     test_autoencoder test_pipeline test_pipeline_odometry test_config_file test_base_frame
     test_stages_intake test_stages_novelty test_stages_filter test_pipeline_stream test_drift_monitor
-    test_range_curvature test_range_error_states)
+    test_range_curvature test_range_error_states test_odometry_error_states)
   foreach(t ${UWB_CORE_TESTS})
     catkin_add_gtest(${t} test/core/${t}.cpp)
     target_link_libraries(${t} uwb_gtest_main uwb_novelty_ekf_core)

@@ -3,8 +3,9 @@
 // motion_model odometry, OdometryEkf (the base's [x, y, yaw], driven by the wheels) takes
 // over once the ranges have fixed the heading (engage), and hands back to the
 // constant-velocity filter for as long as an epoch has no odometry (fallBack). With
-// range_error_sigma > 0 both are their variants with range error states (RangeErrorEkf,
-// OdometryErrorEkf), which hand the error states to each other as they hand over.
+// range_error_sigma > 0 both are their variants with range error states (FEAT = 1), which
+// hand the error states to each other as they hand over; with odometry error states
+// (OdometryNoise::errorStates) the odometry filter's state holds the odometry's errors.
 #pragma once
 
 #include "uwb_novelty_ekf/configuration/parameters.h"
@@ -62,6 +63,8 @@ public:
                      double nominal_variance, const InnovationMemory& memory);
   /// Anchor `a`'s estimated range error (none without range error states).
   RangeErrorEstimate rangeError(std::size_t a) const;
+  /// The odometry's estimated errors (none without odometry error states).
+  OdometryErrorEstimate odometryErrors() const;
   /// Forgets the range error states (the range error model they were measured against changed).
   void restartRangeErrors();
   /// Applies the epoch's pending prediction without a range.
@@ -96,13 +99,17 @@ public:
                             const std::optional<OdometryPose>& filter_odom) const;
 
 private:
-  /// The two filters of one variant (FEAT = 1: with range error states).
-  template <int FEAT>
+  /// The two filters of one variant (FEAT = 1: with range error states; ODO: with the
+  /// odometry's error states).
+  template <int FEAT, bool ODO>
   struct Filters
   {
-    Filters(const EkfParams& ekf, const Eigen::Vector2d& tag_offset) : cv(ekf), odometry(ekf, OdometryNoise{}, tag_offset) {}
+    Filters(const EkfParams& ekf, const OdometryNoise& noise, const Eigen::Vector2d& tag_offset)
+      : cv(ekf), odometry(ekf, noise, tag_offset)
+    {
+    }
     RangeEkfT<FEAT> cv;
-    OdometryEkfT<FEAT> odometry;
+    OdometryEkfT<FEAT, ODO> odometry;
   };
   /// A value on the heap that copies with its owner (the pipeline's predictTo previews on a
   /// copy of MotionModels). MRPT's filters are large (each holds a CTimeLogger's hash map,
@@ -137,17 +144,37 @@ private:
   template <class Fn>
   decltype(auto) withFilters(Fn&& fn)
   {
-    return error_states_ ? fn(*with_errors_) : fn(plain_);
+    if (odometry_states_)
+      return range_states_ ? fn(*both_) : fn(*odometry_errors_);
+    return range_states_ ? fn(*range_errors_) : fn(plain_);
   }
   template <class Fn>
   decltype(auto) withFilters(Fn&& fn) const
   {
-    return error_states_ ? fn(static_cast<const Filters<1>&>(*with_errors_)) : fn(plain_);
+    if (odometry_states_)
+      return range_states_ ? fn(std::as_const(*both_)) : fn(std::as_const(*odometry_errors_));
+    return range_states_ ? fn(std::as_const(*range_errors_)) : fn(plain_);
+  }
+  /// fn(every variant that exists).
+  template <class Fn>
+  void forEachVariant(Fn&& fn)
+  {
+    fn(plain_);
+    if (range_errors_)
+      fn(*range_errors_);
+    if (odometry_errors_)
+      fn(*odometry_errors_);
+    if (both_)
+      fn(*both_);
   }
 
-  Filters<0> plain_;
-  HeapValue<Filters<1>> with_errors_;  // once range_error_sigma > 0 (EkfParams::rangeErrorStates)
-  bool error_states_ = false;  // EkfParams::rangeErrorStates()
+  Filters<0, false> plain_;
+  // The variants with error states, once their keys are > 0.
+  HeapValue<Filters<1, false>> range_errors_;
+  HeapValue<Filters<0, true>> odometry_errors_;
+  HeapValue<Filters<1, true>> both_;
+  bool range_states_ = false;     // EkfParams::rangeErrorStates()
+  bool odometry_states_ = false;  // OdometryNoise::errorStates()
   bool odometry_active_ = false;
   // The odometry of the odometry model's last epoch, and the base's velocity it implied
   // (base frame), its turn rate and the velocity's variance.

@@ -79,18 +79,6 @@ enum class MessageOutcome
 };
 const char* toString(MessageOutcome outcome);
 
-/// The odometry's own errors as the odometry model estimates them (odometry_scale_sigma,
-/// odometry_turn_scale_sigma, odometry_drift_sigma > 0), each with its variance: the
-/// odometry's travel is (1 + distance_scale) x the true travel, its turn (1 + turn_scale)
-/// x the true turn + heading_drift x dt (rad/s).
-struct OdometryErrorEstimate
-{
-  bool estimated = false;  ///< the odometry model is engaged and models at least one of them
-  double distance_scale = 0.0, distance_scale_variance = 0.0;
-  double turn_scale = 0.0, turn_scale_variance = 0.0;
-  double heading_drift = 0.0, heading_drift_variance = 0.0;
-};
-
 struct PipelineOutput
 {
   double stamp = 0.0;

@@ -22,30 +22,35 @@ std::optional<OdometryIncrement> plausibleIncrement(const OdometryPose& from, co
 }
 }  // namespace
 
-MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset) : plain_(ekf, tag_offset)
+MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset)
+  : plain_(ekf, OdometryNoise{}, tag_offset)
 {
 }
 
 void MotionModels::setParams(const EkfParams& ekf, const OdometryNoise& odometry_noise)
 {
-  if (ekf.rangeErrorStates() && !with_errors_)
-    with_errors_.emplace(ekf, plain_.odometry.tagOffset());
-  plain_.cv.setParams(ekf);
-  plain_.odometry.setParams(ekf, odometry_noise);
-  if (with_errors_)
+  const Eigen::Vector2d tag_offset = plain_.odometry.tagOffset();
+  const bool range_states = ekf.rangeErrorStates(), odometry_states = odometry_noise.errorStates();
+  if (range_states && !odometry_states && !range_errors_)
+    range_errors_.emplace(ekf, odometry_noise, tag_offset);
+  if (odometry_states && !range_states && !odometry_errors_)
+    odometry_errors_.emplace(ekf, odometry_noise, tag_offset);
+  if (odometry_states && range_states && !both_)
+    both_.emplace(ekf, odometry_noise, tag_offset);
+  forEachVariant([&](auto& f) {
+    f.cv.setParams(ekf);
+    f.odometry.setParams(ekf, odometry_noise);
+  });
+  if (range_states != range_states_ || odometry_states != odometry_states_)
   {
-    with_errors_->cv.setParams(ekf);
-    with_errors_->odometry.setParams(ekf, odometry_noise);
-  }
-  if (ekf.rangeErrorStates() != error_states_)
-  {
-    // Range error states switched on or off: the other variant takes over the state (its
-    // error states start afresh as the anchors are heard).
+    // Error states switched on or off: the other variant takes over the estimate (its
+    // range error states start afresh as the anchors are heard).
     const Eigen::Vector4d tag = tagState();
     const Eigen::Matrix4d tag_covariance = tagCovariance();
     const OdometryEkf::Vector3 base = withFilters([](auto& f) { return f.odometry.state(); });
     const OdometryEkf::Matrix3 base_covariance = withFilters([](auto& f) { return f.odometry.covariance(); });
-    error_states_ = ekf.rangeErrorStates();
+    range_states_ = range_states;
+    odometry_states_ = odometry_states;
     withFilters([&](auto& f) {
       f.cv.clearErrorStates();
       f.odometry.clearErrorStates();
@@ -60,9 +65,7 @@ void MotionModels::setTagOffset(const Eigen::Vector2d& tag_offset, double init_v
 {
   if (odometry_active_)
     fallBack(init_velocity_stddev, counters);
-  plain_.odometry.setTagOffset(tag_offset);
-  if (with_errors_)
-    with_errors_->odometry.setTagOffset(tag_offset);
+  forEachVariant([&](auto& f) { f.odometry.setTagOffset(tag_offset); });
 }
 
 void MotionModels::reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance)
@@ -77,10 +80,10 @@ void MotionModels::reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d
 
 void MotionModels::restartRangeErrors()
 {
-  if (!with_errors_)
-    return;
-  with_errors_->cv.clearErrorStates();
-  with_errors_->odometry.clearErrorStates();
+  forEachVariant([](auto& f) {
+    f.cv.clearErrorStates();
+    f.odometry.clearErrorStates();
+  });
 }
 
 EpochStart MotionModels::beginEpoch(double dt, const std::optional<OdometryPose>& odom, const PipelineParams& params,
@@ -126,6 +129,11 @@ RangeUpdate MotionModels::update(std::size_t anchor_index, const Eigen::Vector3d
                ? f.odometry.update(anchor, corrected_range, variance, nominal_variance, memory, anchor_index)
                : f.cv.update(anchor, corrected_range, variance, nominal_variance, memory, anchor_index);
   });
+}
+
+OdometryErrorEstimate MotionModels::odometryErrors() const
+{
+  return withFilters([](const auto& f) { return f.odometry.odometryErrors(); });
 }
 
 RangeErrorEstimate MotionModels::rangeError(std::size_t a) const

@@ -436,6 +436,7 @@ void NoveltyPipeline::publishEstimate()
   out_.state = motion_.tagState();
   out_.covariance_scale = scaler_.scale();
   out_.covariance = motion_.tagCovariance() * scaler_.scale();
+  out_.odometry_errors = motion_.odometryErrors();
   out_.range_errors.clear();
   if (params_.ekf.rangeErrorStates())
     for (std::size_t a = 0; a < anchors_.size(); ++a)
