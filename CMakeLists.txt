@@ -23,7 +23,7 @@ find_package(Boost REQUIRED COMPONENTS program_options)  # the tools' command li
 include_directories(include)
 include_directories(SYSTEM ${catkin_INCLUDE_DIRS})
 
-add_message_files(FILES AnchorRange.msg NoveltyScores.msg UwbRanges.msg)
+add_message_files(FILES AnchorRange.msg ErrorEstimates.msg NoveltyScores.msg UwbRanges.msg)
 generate_messages(DEPENDENCIES std_msgs)
 generate_dynamic_reconfigure_options(cfg/NoveltyEkf.cfg)
 
@@ -85,9 +85,9 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
 # ---------------------------------------------------------------------------
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node
 # ---------------------------------------------------------------------------
-add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/diagnostics.cpp src/ros/estimate_messages.cpp
-  src/ros/estimate_publisher.cpp src/ros/markers.cpp src/ros/parameters.cpp src/ros/range_stream.cpp
-  src/ros/robot_frames.cpp)
+add_library(uwb_novelty_ekf_ros src/ros/novelty_ekf_ros.cpp src/ros/diagnostics.cpp src/ros/error_estimates.cpp
+  src/ros/estimate_messages.cpp src/ros/estimate_publisher.cpp src/ros/markers.cpp src/ros/parameters.cpp
+  src/ros/range_stream.cpp src/ros/robot_frames.cpp)
 target_link_libraries(uwb_novelty_ekf_ros uwb_novelty_ekf_core ${catkin_LIBRARIES})
 add_dependencies(uwb_novelty_ekf_ros ${PROJECT_NAME}_generate_messages_cpp ${PROJECT_NAME}_gencfg)
 
@@ -160,8 +160,8 @@ if(CATKIN_ENABLE_TESTING)
       UWB_MODELS_DIR="${PROJECT_SOURCE_DIR}/models")
   endforeach()
 
-  # The ROS layer's parameter adapter and marker builder (no master needed).
-  foreach(t parameters markers)
+  # The ROS layer's parameter adapter, marker builder and error states' outputs (no master needed).
+  foreach(t parameters markers error_estimates)
     catkin_add_gtest(test_ros_${t} test/ros/test_${t}.cpp)
     target_link_libraries(test_ros_${t} uwb_gtest_main uwb_novelty_ekf_ros)
     target_compile_options(test_ros_${t} PRIVATE -Og)
@@ -172,8 +172,9 @@ if(CATKIN_ENABLE_TESTING)
   find_package(roslaunch REQUIRED)
   roslaunch_add_file_check(launch_files)
   roslaunch_add_file_check(test/rostest/side_by_side.launch)
+  roslaunch_add_file_check(test/rostest/error_estimates.launch)
   foreach(t anchors_from_tf bag_playback_nodelet bag_playback_node driver_adapter drift_diagnostics fault_suite live_input model_errors model_swap odom_frame odometry_faults odometry_playback parameters perturbed_playback range_input robot_chain stream_faults
-      output_rates respawn_model_swap stamp_ahead)
+      output_rates respawn_model_swap stamp_ahead error_estimates_nodelet error_estimates_node)
     add_rostest(test/rostest/${t}.test DEPENDENCIES uwb_novelty_ekf_nodelet novelty_ekf_node)
   endforeach()
 

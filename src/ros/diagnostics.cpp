@@ -78,6 +78,8 @@ void NodeDiagnostics::recordMessage(const PipelineOutput& out, ros::WallTime rec
         anchor_last_wall_[*i] = received;
   }
   covariance_scale_ = out.covariance_scale;
+  range_errors_ = out.range_errors;
+  odometry_errors_ = out.odometry_errors;
   any_message_ = true;
   last_message_wall_ = received;
   last_range_stamp_ = stamp;
@@ -167,6 +169,7 @@ void NodeDiagnostics::reportFilter(diagnostic_updater::DiagnosticStatusWrapper& 
   addCallbackTimes(stat);
   addCounters(stat, c);
   addDriftSummary(stat);
+  addErrorStates(stat);
 }
 
 void NodeDiagnostics::addDriftSummary(diagnostic_updater::DiagnosticStatusWrapper& stat) const
@@ -199,6 +202,78 @@ void NodeDiagnostics::addDrift(const AnchorDrift& d, const std::string& id, doub
   stat.add("drift: alarms", d.alarms);
 }
 
+void NodeDiagnostics::addRangeError(const RangeErrorEstimate& e, const std::string& id, double prior_sd,
+                                    diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  const double bound = kPriorBoundSigmas * prior_sd;
+  if (e.estimated && outsidePriorBound(e.error, prior_sd))
+  {
+    char text[320];
+    std::snprintf(text, sizeof(text),
+                  "%s: range error %+.2f m outside its prior's 99 %% bound (+-%.2f m, %.3f x range_error_sigma): a "
+                  "moved antenna, a new reflector or obstacle; recalibrate if it stays (doc/on-a-robot.md)",
+                  id.c_str(), e.error, bound, kPriorBoundSigmas);
+    stat.mergeSummary(DiagnosticStatus::WARN, text);
+  }
+  stat.add("range error (m)", e.estimated ? e.error : std::nan(""));
+  stat.add("range error sd (m)", e.estimated ? std::sqrt(e.variance) : std::nan(""));
+  stat.add("range error 99 % bound (m)", bound);
+}
+
+void NodeDiagnostics::addOdometryErrors(const OdometryErrorEstimate& e, const ErrorPriors& priors,
+                                        diagnostic_updater::DiagnosticStatusWrapper& stat)
+{
+  if (!e.estimated)
+    return;
+  struct Shown
+  {
+    const char* name;  // as the WARN names it
+    const char* unit;
+    double scale;      // SI -> shown unit
+    double value, variance, prior_sd;
+    const char* key;   // the prior's parameter
+    const char* causes;
+  };
+  const double deg_per_min = 60.0 * 180.0 / M_PI;  // rad/s -> deg/min
+  const Shown shown[] = {
+      {"odometry distance scale", "%", 100.0, e.distance_scale, e.distance_scale_variance, priors.distance_scale,
+       "odometry_scale_sigma", "a flat or worn tyre, another wheel, a heavy load, a slipping floor"},
+      {"odometry turn scale", "%", 100.0, e.turn_scale, e.turn_scale_variance, priors.turn_scale,
+       "odometry_turn_scale_sigma", "unequal tyres, a changed wheelbase, a slipping floor"},
+      {"odometry heading drift", "deg/min", deg_per_min, e.heading_drift, e.heading_drift_variance,
+       priors.heading_drift, "odometry_drift_sigma", "unequal wheels, a gyro bias"}};
+  for (const Shown& s : shown)
+  {
+    if (outsidePriorBound(s.value, s.prior_sd))
+    {
+      char text[320];
+      std::snprintf(text, sizeof(text),
+                    "%s %+.2f %s outside its prior's 99 %% bound (+-%.2f %s, %.3f x %s): %s", s.name,
+                    s.scale * s.value, s.unit, s.scale * kPriorBoundSigmas * s.prior_sd, s.unit, kPriorBoundSigmas,
+                    s.key, s.causes);
+      stat.mergeSummary(DiagnosticStatus::WARN, text);
+    }
+    stat.add(std::string(s.name) + " (" + s.unit + ")", s.scale * s.value);
+    stat.add(std::string(s.name) + " sd (" + s.unit + ")", s.scale * std::sqrt(s.variance));
+  }
+}
+
+void NodeDiagnostics::addErrorStates(diagnostic_updater::DiagnosticStatusWrapper& stat) const
+{
+  const ErrorPriors priors = errorPriors(pipeline_.params());
+  if (!range_errors_.empty())
+  {
+    std::string outside;
+    for (std::size_t a = 0; a < range_errors_.size() && a < config_.anchors.size(); ++a)
+      if (range_errors_[a].estimated && outsidePriorBound(range_errors_[a].error, priors.range_error))
+        outside += (outside.empty() ? "" : ", ") + config_.anchors[a].id;
+    stat.add("anchors whose range error is outside its prior's 99 % bound", outside.empty() ? "none" : outside);
+    if (!outside.empty())
+      stat.mergeSummary(DiagnosticStatus::WARN, "range error outside its prior's 99 % bound: " + outside);
+  }
+  addOdometryErrors(odometry_errors_, priors, stat);
+}
+
 void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::DiagnosticStatusWrapper& stat)
 {
   const AnchorStatistics& s = pipeline_.anchorStatistics()[anchor];
@@ -226,6 +301,9 @@ void NodeDiagnostics::reportAnchor(std::size_t anchor, diagnostic_updater::Diagn
   for (std::size_t i = 1; i < kNumRangeRejections; ++i)
     stat.add(std::string("rejected ") + toString(static_cast<RangeRejection>(i)), s.rejected[i]);
   addDrift(pipeline_.anchorDrift()[anchor], config_.anchors[anchor].id, pipeline_.params().drift_window, stat);
+  if (anchor < range_errors_.size())
+    addRangeError(range_errors_[anchor], config_.anchors[anchor].id, errorPriors(pipeline_.params()).range_error,
+                  stat);
   before = s;
   // The updater runs the anchor tasks in order, after the filter's: the report period
   // ends with the last anchor.

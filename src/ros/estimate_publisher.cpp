@@ -1,6 +1,7 @@
 #include "uwb_novelty_ekf/ros/estimate_publisher.h"
 
 #include "uwb_novelty_ekf/NoveltyScores.h"
+#include "uwb_novelty_ekf/ros/error_estimates.h"
 #include "uwb_novelty_ekf/ros/estimate_messages.h"
 #include "uwb_novelty_ekf/ros/markers.h"
 
@@ -24,6 +25,9 @@ EstimatePublisher::EstimatePublisher(ros::NodeHandle& nh, const Config& config, 
   velocity_pub_ = nh.advertise<geometry_msgs::TwistWithCovarianceStamped>("uwb/velocity", kMessageQueue);
   novelty_pub_ = nh.advertise<NoveltyScores>("uwb/novelty", kMessageQueue);
   markers_pub_ = nh.advertise<visualization_msgs::MarkerArray>("uwb/novelty_markers", 2);  // rviz wants the latest
+  // Advertised always (a reconfigure or a model's calibration may switch error states on
+  // later), published only while the output carries one.
+  errors_pub_ = nh.advertise<ErrorEstimates>("uwb/error_estimates", kMessageQueue);
 }
 
 void EstimatePublisher::publish(const std_msgs::Header& header, const PipelineOutput& out, FrameStatus& frames)
@@ -69,6 +73,8 @@ void EstimatePublisher::publishEstimate(const ros::Time& stamp, const PipelineOu
   pose.pose = odom.pose;
   pose_pub_.publish(pose);
   velocity_pub_.publish(worldVelocityMessage(header, base));
+  if (hasErrorStates(out) && errors_pub_.getNumSubscribers() > 0)
+    errors_pub_.publish(errorEstimatesMessage(header, pipeline_.anchors(), out));
 
   if (config_.node.trail_length > 0)
   {

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <string>
 
 namespace uwb_novelty_ekf
 {
@@ -50,6 +51,18 @@ visualization_msgs::Marker makeMarker(const MarkerInputs& in, const std::string&
   return mk;
 }
 
+// " +12 cm": anchor i's estimated range error (range_error_sigma > 0), rounded to the
+// centimetre; "" when it has none.
+std::string rangeErrorText(const MarkerInputs& in, std::size_t i)
+{
+  if (i >= in.output.range_errors.size() || !in.output.range_errors[i].estimated ||
+      !std::isfinite(in.output.range_errors[i].error))
+    return "";
+  char text[32];
+  std::snprintf(text, sizeof(text), " %+ld cm", std::lround(100.0 * in.output.range_errors[i].error));
+  return text;
+}
+
 // A sphere and a label per anchor.
 void addAnchors(const MarkerInputs& in, visualization_msgs::MarkerArray& array)
 {
@@ -79,8 +92,8 @@ void addAnchors(const MarkerInputs& in, visualization_msgs::MarkerArray& array)
     label.scale.z = 0.15;
     label.color.r = label.color.g = label.color.b = label.color.a = 1.0f;
     char text[160];
-    std::snprintf(text, sizeof(text), "%s%s\nscore %.3f (smoothed %.3f)\nvar %.4f", a.id.c_str(),
-                  stale ? " (stale)" : "", s.last_score, effective, variance);
+    std::snprintf(text, sizeof(text), "%s%s%s\nscore %.3f (smoothed %.3f)\nvar %.4f", a.id.c_str(),
+                  rangeErrorText(in, i).c_str(), stale ? " (stale)" : "", s.last_score, effective, variance);
     label.text = text;
     array.markers.push_back(label);
   }

@@ -143,6 +143,46 @@ TEST(Markers, HeadingArrowAndItsUncertaintyFan)
   EXPECT_EQ(find(unknown, "heading_uncertainty").action, visualization_msgs::Marker::DELETE);
 }
 
+// With range error states each anchor's label carries its estimated range error, rounded
+// to the centimetre ("A2 +12 cm"); an anchor without a state, or without error states at
+// all, keeps the label it had.
+TEST(Markers, TheAnchorLabelShowsItsEstimatedRangeErrorInCentimetres)
+{
+  NoveltyMappingParams mapping;
+  std::vector<AnchorStatistics> stats(3);
+  for (auto& s : stats)
+  {
+    s.has_range = true;
+    s.last_stamp = 10.0;
+  }
+  PipelineOutput out;
+  BaseEstimate base;
+  base.covariance = Eigen::Matrix4d::Identity() * 0.01;
+  const std::deque<geometry_msgs::Point> trail;
+  std_msgs::Header header;
+  header.stamp.fromSec(10.0);
+  const auto label = [&](int i) {
+    return find(buildNoveltyMarkers({header, kAnchors, stats, out, base, mapping, 0.3, 2.0, trail}), "labels", i)
+        .text;
+  };
+  const std::string without = label(2);
+  EXPECT_EQ(without.rfind("A2\n", 0), 0u) << without;
+
+  RangeErrorEstimate a0, a2;
+  a0.estimated = a2.estimated = true;
+  a0.error = -0.004;  // rounds to 0: "+0 cm", never "-0 cm"
+  a2.error = 0.1249;
+  out.range_errors = {a0, RangeErrorEstimate{}, a2};
+  EXPECT_EQ(label(2).rfind("A2 +12 cm\n", 0), 0u) << label(2);
+  EXPECT_EQ(label(2).substr(label(2).find('\n')), without.substr(without.find('\n')));  // the rest as before
+  EXPECT_EQ(label(0).rfind("A0 +0 cm\n", 0), 0u) << label(0);
+  EXPECT_EQ(label(1).rfind("A1\n", 0), 0u) << label(1);  // no state yet
+  out.range_errors[2].error = -0.376;
+  EXPECT_EQ(label(2).rfind("A2 -38 cm\n", 0), 0u) << label(2);
+  stats[2].last_stamp = 5.0;  // stale
+  EXPECT_EQ(label(2).rfind("A2 -38 cm (stale)\n", 0), 0u) << label(2);
+}
+
 TEST(Markers, ScoreColourRampsFromNominalToSaturation)
 {
   NoveltyMappingParams m;

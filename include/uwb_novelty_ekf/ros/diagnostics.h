@@ -5,6 +5,7 @@
 
 #include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/pipeline/pipeline.h"
+#include "uwb_novelty_ekf/ros/error_estimates.h"
 
 #include <diagnostic_updater/DiagnosticStatusWrapper.h>
 #include <ros/time.h>
@@ -64,6 +65,19 @@ public:
   /// The drift monitor's verdict on one anchor: WARN naming it and the size of the change.
   static void addDrift(const AnchorDrift& drift, const std::string& id, double window,
                        diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// With range error states: the anchor's estimated range error and its sd (NaN before
+  /// it has a state) and its prior's 99 % bound; WARN naming the anchor when the error is
+  /// outside the bound (outsidePriorBound with range_error_sigma).
+  static void addRangeError(const RangeErrorEstimate& error, const std::string& id, double prior_sd,
+                            diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// When the odometry's errors are estimated: each in % (scales) or deg/min (drift) with
+  /// its sd; WARN naming each that is outside its prior's 99 % bound (a prior of 0, or a
+  /// key the parameters do not have, is not checked).
+  static void addOdometryErrors(const OdometryErrorEstimate& errors, const ErrorPriors& priors,
+                                diagnostic_updater::DiagnosticStatusWrapper& stat);
+  /// The filter's status: the anchors whose range error is outside its prior's bound (WARN
+  /// naming them), and the odometry's errors (addOdometryErrors).
+  void addErrorStates(diagnostic_updater::DiagnosticStatusWrapper& stat) const;
 
 private:
   void addCallbackTimes(diagnostic_updater::DiagnosticStatusWrapper& stat);
@@ -79,6 +93,8 @@ private:
   double nis_sum_ = 0.0;
   std::uint64_t nis_count_ = 0;
   double covariance_scale_ = 1.0;  // of the last message
+  std::vector<RangeErrorEstimate> range_errors_;  // of the last message (empty: not modelled)
+  OdometryErrorEstimate odometry_errors_;         // of the last message
   std::uint64_t divergences_reported_ = 0;
   std::uint64_t ambiguous_reported_ = 0;  // held-back initial fixes seen by the last status
   std::uint64_t stream_refused_reported_ = 0, odometry_refused_reported_ = 0;  // WARN while they grow

@@ -1,6 +1,7 @@
 // The nodelet's output side: per message the NoveltyScores, and per estimate the odometry,
-// pose and velocity messages, the rviz markers (at most 20 Hz, only with subscribers), the
-// trail and tf. Built from the pure functions of estimate_messages.h and markers.h.
+// pose and velocity messages, the error states' estimates (only while the configuration
+// models one), the rviz markers (at most 20 Hz, only with subscribers), the trail and tf.
+// Built from the pure functions of estimate_messages.h, error_estimates.h and markers.h.
 #pragma once
 
 #include "uwb_novelty_ekf/configuration/config_file.h"
@@ -48,7 +49,7 @@ public:
 private:
   const Config& config_;
   const NoveltyPipeline& pipeline_;
-  ros::Publisher odom_pub_, pose_pub_, velocity_pub_, novelty_pub_, markers_pub_;
+  ros::Publisher odom_pub_, pose_pub_, velocity_pub_, novelty_pub_, markers_pub_, errors_pub_;
   tf2_ros::TransformBroadcaster tf_broadcaster_;
   std::deque<geometry_msgs::Point> trail_;
   ros::WallTime last_markers_wall_;

@@ -36,7 +36,8 @@ struct MarkerInputs
 };
 
 /// Namespaces: anchors (spheres coloured by the last score; grey when stale or without a
-/// score), labels (id, score, variance), rays (tag -> anchor of each used range, coloured
+/// score), labels (id and, with range error states, its estimated range error in cm
+/// ("A2 +12 cm"); score, variance), rays (tag -> anchor of each used range, coloured
 /// by its score), rejected_rays (thin grey), covariance (the base's 95 % ellipse), heading
 /// (an arrow) and heading_uncertainty (a fan over its 95 % interval) while the heading is
 /// known (deleted otherwise), trail.
