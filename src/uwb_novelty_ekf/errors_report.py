@@ -10,11 +10,9 @@ import numpy as np
 from . import evaluation, simulation_truth
 from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, _results
 
-# Issue 30: the oracle given the simulator's true error processes (range_error_sigma,
-# range_error_time_constant, odometry_scale_sigma, odometry_turn_scale_sigma,
-# odometry_drift_sigma from each bag's truth sidecar) goes here, once the C++ filter has
-# the error states: its method name in this list and in run_evaluation's pe_error_oracle.
-ERROR_ORACLE_ROWS = []
+# Issue 30: the oracle given the simulator's true error processes as error states
+# (evaluate --error-oracle), one row each; like ORACLE shown once, with the true model.
+ERROR_ORACLE_ROWS = ["error_oracle", "error_oracle_odometry"]
 # The rows in order (a method of the results not listed follows them).
 ROWS = [ORACLE] + ERROR_ORACLE_ROWS + [STATIC, DEFAULT, "least_squares", "static_robust_odometry", ODOMETRY]
 TIGHT_NEES, TIGHT_INSIDE = (1.3, 3.0), (0.90, 0.98)
@@ -61,10 +59,11 @@ def site_table(gt, ng, bags):
     cell = lambda m: "%.1f / %.2f / %.0f %%" % (m["rmse_tot"], m["mean_nees"], 100 * m["inside_95"]) if m else "-"
     for label, by in (("ground truth", gt), ("none (self-calibration)", ng)):
         for method in methods:
-            if method not in by or (method == ORACLE and by is ng):
+            true_model = method == ORACLE or method in ERROR_ORACLE_ROWS
+            if method not in by or (true_model and by is ng):
                 continue
             average = {k: _mean(by, method, k) for k in ("rmse_tot", "mean_nees", "inside_95")}
-            lines.append("| %s | %s | %s | %s |" % (_label(method), "true model" if method == ORACLE else label,
+            lines.append("| %s | %s | %s | %s |" % (_label(method), "true model" if true_model else label,
                                                     " | ".join(cell(by[method].get(b)) for b in bags), cell(average)))
     return lines
 

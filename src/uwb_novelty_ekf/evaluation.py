@@ -152,6 +152,36 @@ def oracle_method(site, anchor_ids):
     METHODS["static_oracle"] = ("static", overrides, "static EKF, true range error model (oracle)")
 
 
+def error_oracle_methods(site, anchor_ids, truth_paths):
+    """Issue 30's oracle: static_oracle's true range error model with the error states
+    given the simulator's true processes: each anchor's error-field sd and its time constant
+    (length scale / the run's mean speed, averaged over the runs' truth files), and, where
+    the odometry errors are drawn per run, their spreads as the odometry error states'
+    priors with the core's default odometry noise (a calibration's inflated one stood in for
+    them). Adds error_oracle and error_oracle_odometry."""
+    import yaml
+
+    oracle_method(site, anchor_ids)
+    truths = []
+    for path in truth_paths:
+        with open(path) as f:
+            truths.append(yaml.safe_load(f))
+    fields = [t["range"]["anchors"][a] for t in truths for a in anchor_ids]
+    overrides = dict(METHODS["static_oracle"][1])
+    overrides["range_error_sigma"] = "%.6g" % np.mean([f["field_sigma"] for f in fields])
+    overrides["range_error_time_constant"] = "%.6g" % np.mean([f["field_time_constant_s"] for f in fields])
+    odometry = truths[0].get("odometry") or {}
+    if odometry.get("drawn_per") == "run":
+        overrides.update({"odometry_scale_sigma": "%.6g" % odometry["distance_scale_sd"],
+                          "odometry_turn_scale_sigma": "%.6g" % odometry["turn_scale_sd"],
+                          "odometry_drift_sigma": "%.6g" % np.radians(odometry["heading_drift_deg_per_s_sd"])})
+        for key in ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift"):
+            overrides[key] = "%.8g" % core_parameters()[key]["default"]
+    METHODS["error_oracle"] = ("static", overrides, "static EKF, true error model and processes (oracle)")
+    METHODS["error_oracle_odometry"] = ("static", dict(overrides, motion_model="odometry"),
+                                        "static EKF + odometry, true error model and processes (oracle)")
+
+
 def read_novelty(path):
     rows = []
     with open(path) as f:

@@ -229,3 +229,26 @@ def test_the_errors_report_tables_rmse_nees_and_inside_per_bag_with_the_runs_tru
     assert "| odometry <= 0.55x constant velocity (Nov-EKF, calibration: ground truth) | 0.50x | yes |" in text
     assert "Nov-EKF (default, constant velocity) (calibration: ground truth) | NEES 1.20-2.00, 92-94 % | **no** |" in text
     assert "Nov-EKF + odometry (calibration: ground truth) | NEES 1.50-2.00, 91-95 % | yes |" in text
+
+
+def test_the_error_oracle_is_given_the_truths_processes_and_the_default_odometry_noise(tmp_path):
+    scenario = os.path.join(SCENARIOS, "persistent_errors", "large", "p1_rectangle.yaml")
+    bags = [_simulate(tmp_path, scenario, "large_%d.bag" % i, "--anchors", "4", "--odometry", "--duration", "10",
+                      "--seed", str(40 + i)) for i in (1, 2)]
+    truths = [simulation_truth.read_truth(simulation_truth.truth_path(b)) for b in bags]
+    site = simulator.load_site(os.path.join(SCENARIOS, "persistent_errors", "large", "site.yaml"))
+    ids = site["anchor_sets"][4]
+    evaluation = pytest.importorskip("uwb_novelty_ekf.evaluation")
+    evaluation.error_oracle_methods(site, ids, [simulation_truth.truth_path(b) for b in bags])
+    mode, overrides, _ = evaluation.METHODS["error_oracle"]
+    assert mode == "static" and evaluation.METHODS["error_oracle_odometry"][1]["motion_model"] == "odometry"
+    # The static oracle's true range model, plus the states given the true processes.
+    assert overrides["anchor_bias"] == evaluation.METHODS["static_oracle"][1]["anchor_bias"]
+    assert float(overrides["range_error_sigma"]) == pytest.approx(site["range_model"]["error_field"]["sigma"])
+    taus = [t["range"]["anchors"][a]["field_time_constant_s"] for t in truths for a in ids]
+    assert float(overrides["range_error_time_constant"]) == pytest.approx(np.mean(taus), rel=1e-5)
+    odometry = truths[0]["odometry"]
+    assert float(overrides["odometry_scale_sigma"]) == pytest.approx(odometry["distance_scale_sd"], rel=1e-5)
+    assert float(overrides["odometry_drift_sigma"]) == pytest.approx(math.radians(0.1), rel=1e-5)
+    defaults = evaluation.core_parameters()
+    assert float(overrides["odometry_noise_along"]) == pytest.approx(defaults["odometry_noise_along"]["default"])
