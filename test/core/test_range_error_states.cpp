@@ -261,3 +261,77 @@ TEST(RangeErrorStates, BadRangesDoNotCorruptTheErrorStates)
     EXPECT_TRUE(ekf.state().allFinite());
   }
 }
+
+namespace
+{
+struct ExposedOdometryErrorEkf : OdometryEkfT<1, false>
+{
+  using OdometryEkfT<1, false>::OdometryEkfT;
+  using OdometryEkfT<1, false>::move;
+  using OdometryEkfT<1, false>::moveJacobian;
+  using OdometryEkfT<1, false>::moveNoise;
+};
+}  // namespace
+
+// The odometry filter with range error states against a dense EKF over [x, y, yaw, e_0..e_5]
+// (its own motion model, Jacobian and noise; the ranges linearised at the predicted state).
+TEST(RangeErrorStates, TheOdometryFeatureFilterEqualsADenseEkfOverTheAugmentedState)
+{
+  const EkfParams p = params(0.2, 5.0);
+  const Eigen::Vector2d offset(0.3, 0.1);
+  ExposedOdometryErrorEkf ekf(p, OdometryNoise{}, offset);
+  const Eigen::Vector3d x0(2.3, 1.1, 0.4);
+  Eigen::Matrix3d P0;
+  P0 << 0.20, 0.03, 0.01, 0.03, 0.15, 0.02, 0.01, 0.02, 0.05;
+  ekf.reset(x0, P0);
+  Eigen::VectorXd x = Eigen::VectorXd::Zero(9);
+  x.head<3>() = x0;
+  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(9, 9);
+  P.topLeftCorner<3, 3>() = P0;
+  P.bottomRightCorner<6, 6>() = Eigen::MatrixXd::Identity(6, 6) * p.range_error_sigma * p.range_error_sigma;
+  const std::vector<double> z = {2.95, 2.35, 3.80, 4.35, 3.10, 2.70};
+  const OdometryIncrement u[] = {{0.05, 0.0, 0.02}, {0.08, 0.01, -0.03}};
+  const double dt = 0.1;
+  for (int epoch = 0; epoch < 2; ++epoch)
+  {
+    // Reference prediction: the pose by the motion model, the errors by Gauss-Markov.
+    Eigen::MatrixXd F = Eigen::MatrixXd::Identity(9, 9), Q = Eigen::MatrixXd::Zero(9, 9);
+    F.topLeftCorner<3, 3>() = ExposedOdometryErrorEkf::moveJacobian(x.head<3>(), u[epoch]);
+    Q.topLeftCorner<3, 3>() = ekf.moveNoise(x.head<3>(), u[epoch]);
+    const double phi = std::exp(-dt / p.range_error_time_constant);
+    for (int i = 3; i < 9; ++i)
+    {
+      F(i, i) = phi;
+      Q(i, i) = p.range_error_sigma * p.range_error_sigma * (1 - phi * phi);
+    }
+    x.head<3>() = ExposedOdometryErrorEkf::move(x.head<3>(), u[epoch]);
+    x.tail<6>() *= phi;
+    P = F * P * F.transpose() + Q;
+    ekf.beginEpoch(u[epoch], dt);
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(6, 9), R = Eigen::MatrixXd::Identity(6, 6) * 0.01;
+    Eigen::VectorXd y(6);
+    for (int i = 0; i < 6; ++i)
+    {
+      ASSERT_TRUE(ekf.update(kAnchors[i], z[i] + 0.05 * epoch, 0.01, 0.0, {}, i).applied);
+      const Eigen::Vector2d tag = ekf.tagPosition(x.head<3>());
+      const Eigen::Vector3d d(tag.x() - kAnchors[i].x(), tag.y() - kAnchors[i].y(), p.tag_height - kAnchors[i].z());
+      const Eigen::Vector2d dyaw = ekf.tagPositionYawDerivative(x.head<3>());
+      H(i, 0) = d.x() / d.norm();
+      H(i, 1) = d.y() / d.norm();
+      H(i, 2) = (d.x() * dyaw.x() + d.y() * dyaw.y()) / d.norm();
+      H(i, 3 + i) = 1.0;
+      y(i) = z[i] + 0.05 * epoch - (d.norm() + x[3 + i]);
+    }
+    const Eigen::MatrixXd K = P * H.transpose() * (H * P * H.transpose() + R).inverse();
+    x += K * y;
+    P = (Eigen::MatrixXd::Identity(9, 9) - K * H) * P;
+    EXPECT_LT((ekf.state() - x.head<3>()).cwiseAbs().maxCoeff(), 1e-9) << "epoch " << epoch;
+    EXPECT_LT((ekf.covariance() - P.topLeftCorner<3, 3>()).cwiseAbs().maxCoeff(), 1e-9) << "epoch " << epoch;
+    for (int i = 0; i < 6; ++i)
+    {
+      EXPECT_NEAR(ekf.rangeError(i).error, x[3 + i], 1e-9) << "epoch " << epoch << " anchor " << i;
+      EXPECT_NEAR(ekf.rangeError(i).variance, P(3 + i, 3 + i), 1e-9) << "epoch " << epoch << " anchor " << i;
+    }
+  }
+  EXPECT_GT(x.tail<6>().cwiseAbs().maxCoeff(), 0.02);
+}
