@@ -79,36 +79,36 @@ def test_without_ground_truth_the_self_calibration_recovers_the_scales():
 
 
 def test_the_odometry_noise_scale_must_be_honest_overall_and_in_the_worst_stretch():
-    from uwb_novelty_ekf import calibration
+    from uwb_novelty_ekf import noise_calibration
     # (scale, inside overall, inside in the worst stretch, rms): the 60 m site's pattern,
     # where the overall share alone would choose 0.18
     table = [(0.1, 0.91, 0.45, 0.16), (0.18, 0.96, 0.71, 0.15), (0.32, 0.98, 0.86, 0.15),
              (0.56, 0.99, 0.93, 0.16), (1.0, 0.99, 0.95, 0.16)]
-    assert calibration.choose_odometry_scale(table) == (0.56, True)
+    assert noise_calibration.choose_odometry_scale(table) == (0.56, True)
     # no scale honest everywhere: the smallest within 1 % of the best worst stretch
     table = [(0.1, 0.80, 0.50, 0.1), (1.0, 0.90, 0.795, 0.1), (10.0, 0.93, 0.80, 0.2), (56.0, 0.94, 0.80, 0.3)]
-    assert calibration.choose_odometry_scale(table) == (1.0, False)
+    assert noise_calibration.choose_odometry_scale(table) == (1.0, False)
 
 
 def test_the_process_noise_must_be_honest_and_earn_its_change_from_the_default():
-    from uwb_novelty_ekf import calibration
+    from uwb_novelty_ekf import noise_calibration
     # (q, inside overall, inside in the worst stretch, rms)
     lab = [(0.005, 0.97, 0.94, 0.019), (0.016, 0.97, 0.94, 0.019), (0.05, 0.98, 0.96, 0.020),
            (0.5, 0.98, 0.96, 0.024), (5.0, 0.97, 0.95, 0.027)]
-    assert calibration.choose_accel_noise(lab, 0.5)[0] == 0.005  # honest, 21 % better: the smallest error
+    assert noise_calibration.choose_accel_noise(lab, 0.5)[0] == 0.005  # honest, 21 % better: the smallest error
     flat = [(0.05, 1.0, 0.98, 0.058), (0.5, 1.0, 1.0, 0.0581), (5.0, 1.0, 1.0, 0.059)]
-    assert calibration.choose_accel_noise(flat, 0.5)[0] == 0.5  # 0.2 % better does not earn a change
+    assert noise_calibration.choose_accel_noise(flat, 0.5)[0] == 0.5  # 0.2 % better does not earn a change
     dishonest_best = [(0.05, 0.82, 0.69, 0.40), (0.5, 0.98, 0.93, 0.31), (5.0, 0.99, 0.95, 0.36)]
-    assert calibration.choose_accel_noise(dishonest_best, 0.5)[0] == 0.5
+    assert noise_calibration.choose_accel_noise(dishonest_best, 0.5)[0] == 0.5
     default_dishonest = [(0.05, 0.96, 0.92, 0.30), (0.5, 0.90, 0.70, 0.29), (5.0, 0.97, 0.95, 0.33)]
-    assert calibration.choose_accel_noise(default_dishonest, 0.5)[0] == 0.05
+    assert noise_calibration.choose_accel_noise(default_dishonest, 0.5)[0] == 0.05
     # the Labyrinth's training runs: only the largest value honest, at 1.8x the default's error
     honest_but_worse = [(0.158, 0.949, 0.94, 0.128), (0.5, 0.949, 0.94, 0.140), (50.0, 0.96, 0.94, 0.246)]
-    assert calibration.choose_accel_noise(honest_but_worse, 0.5)[0] == 0.5
+    assert noise_calibration.choose_accel_noise(honest_but_worse, 0.5)[0] == 0.5
     honest_and_close = [(0.5, 0.949, 0.94, 0.140), (5.0, 0.96, 0.94, 0.145)]
-    assert calibration.choose_accel_noise(honest_and_close, 0.5)[0] == 5.0  # 3.6 % worse, honest: taken
+    assert noise_calibration.choose_accel_noise(honest_and_close, 0.5)[0] == 5.0  # 3.6 % worse, honest: taken
     none_honest = [(0.05, 0.62, 0.14, 2.9), (0.5, 0.73, 0.27, 2.5), (5.0, 0.67, 0.42, 5.1)]
-    assert calibration.choose_accel_noise(none_honest, 0.5)[0] == 0.5  # not the best worst stretch at 2x the error
+    assert noise_calibration.choose_accel_noise(none_honest, 0.5)[0] == 0.5  # not the best worst stretch at 2x the error
 
 
 COMPACT = np.array([[0.0, 0.0, 0.5], [0.0, 0.3, 2.0], [2.0, 0.0, 0.5], [2.0, 0.3, 2.0]])  # cfg/scenarios/compact_array

@@ -164,10 +164,10 @@ def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_mode
     odometry-driven filter's estimates on that run lie inside their 95 % ellipse at least
     95 % of the time; replaying the run with the model's sidecar (which applies it) holds
     that. Without /odom (tiny_model's bag) the defaults stay."""
-    from uwb_novelty_ekf import bag_io, calibration, evaluation, simulator
+    from uwb_novelty_ekf import bag_io, evaluation, noise_calibration, simulator
 
     _, result, _, _ = tiny_model
-    assert not any(k in result["calibration"] for k in calibration.ODOMETRY_NOISE_KEYS)
+    assert not any(k in result["calibration"] for k in noise_calibration.ODOMETRY_NOISE_KEYS)
     s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "train_random_2.yaml"))
     s["trajectory"]["duration"] = 40.0
     gt, epochs = simulator.simulate(s)
@@ -179,10 +179,10 @@ def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_mode
     r = training.train([bag], ids, pos, s["lab"]["tag_height"], model, epochs=2, log=lambda *_: None)
     cal = r["calibration"]
     # with ground truth the process noise is chosen too, from the grid, honest on the run
-    assert cal["accel_noise_density"] in calibration.ACCEL_NOISE_DENSITIES
+    assert cal["accel_noise_density"] in noise_calibration.ACCEL_NOISE_DENSITIES
     defaults = evaluation.core_parameters()
-    scales = [cal[k] / defaults[k]["default"] for k in calibration.ODOMETRY_NOISE_KEYS]
-    assert np.allclose(scales, scales[0]) and min(abs(scales[0] / f - 1) for f in calibration.ODOMETRY_SCALES) < 1e-9
+    scales = [cal[k] / defaults[k]["default"] for k in noise_calibration.ODOMETRY_NOISE_KEYS]
+    assert np.allclose(scales, scales[0]) and min(abs(scales[0] / f - 1) for f in noise_calibration.ODOMETRY_SCALES) < 1e-9
     config = tmp_path / "site.yaml"
     config.write_text(yaml.safe_dump({"world_frame": "map", "tag_height": s["lab"]["tag_height"], "model": model,
                                       "anchors": [{"id": a["id"], "position": a["position"]}
@@ -192,4 +192,4 @@ def test_odometry_noise_is_calibrated_from_a_nominal_run_with_odometry(tiny_mode
     rows = evaluation.read_estimates(est)
     assert np.isfinite(rows["yaw"]).mean() > 0.5  # the odometry model drove most of the run
     err = evaluation.errors(rows, bag_io.read_ground_truth(bag))
-    assert evaluation.consistency(err)["inside_95"] >= calibration.ODOMETRY_CONSISTENCY
+    assert evaluation.consistency(err)["inside_95"] >= noise_calibration.ODOMETRY_CONSISTENCY
