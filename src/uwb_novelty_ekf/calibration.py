@@ -15,6 +15,11 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
+- with ground truth, the range error states (range_error_sigma, range_error_time_constant:
+  range_error_states.py, from the residuals' autocovariance, judged on held-out stretches);
+  when they are modelled the variance is their white part instead, not inflated (the
+  states carry the correlated part), and variance_max = VARIANCE_RANGE x (white^2 +
+  sigma^2); without ground truth they are 0 (range_error_states.NO_GROUND_TRUTH_REASON);
 - the constant-velocity model's process noise and the odometry model's noise, with ground
   truth only: noise_calibration.py (the honesty rule on the training runs);
 - the novelty bias slope, only when the data support it: a fit on bags with NLoS ranges
@@ -30,7 +35,7 @@ import tempfile
 
 import numpy as np
 
-from . import bag_io, evaluation, noise_calibration, range_error_model, self_calibration
+from . import bag_io, evaluation, noise_calibration, range_error_model, range_error_states, self_calibration
 from .autoencoder_model import write_yaml
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
@@ -155,9 +160,9 @@ def fit_novelty_slope(scores, residuals, spans, log):
     return float(m)
 
 
-def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
-    """The nominal ranges of every bag as arrays for range_error_model: anchor index,
-    distance, residual, fold."""
+def _nominal_arrays(rows_by_bag, residual_key, distance_key, index, nominal):
+    """The nominal ranges of every bag as arrays: anchor index, distance, residual, bag
+    index, stamp, fold (range_error_model.folds_of)."""
     parts = {"anchor": [], "distance": [], "residual": [], "bag": [], "stamp": []}
     for b, rows in enumerate(rows_by_bag):
         idx = _anchor_index(rows, index)
@@ -168,7 +173,14 @@ def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
         parts["bag"].append(np.full(sel.sum(), b))
         parts["stamp"].append(rows["stamp"][sel])
     a = {k: np.concatenate(v) for k, v in parts.items()}
-    return a["anchor"], a["distance"], a["residual"], range_error_model.folds_of(a["bag"], a["stamp"])
+    a["fold"] = range_error_model.folds_of(a["bag"], a["stamp"])
+    return a
+
+
+def _model_inputs(rows_by_bag, residual_key, distance_key, index, nominal):
+    """The nominal ranges as range_error_model.select's arrays: anchor, distance, residual, fold."""
+    a = _nominal_arrays(rows_by_bag, residual_key, distance_key, index, nominal)
+    return a["anchor"], a["distance"], a["residual"], a["fold"]
 
 
 def _apply_model(rows_by_bag, residual_key, distance_key, index, offsets, scales, out_key):
@@ -248,6 +260,9 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         bias, scale = model["offsets"], model["scales"]
         _apply_model(scored, "residual", "distance", index, bias, scale, "model_residual")
         _, sigma, inflation = _residual_statistics(scored, "model_residual", anchor_ids, is_nominal)
+        a = _nominal_arrays(scored, "model_residual", "distance", index, is_nominal)
+        states = range_error_states.calibrate(a["bag"], a["anchor"], a["stamp"], a["residual"], a["fold"],
+                                              len(anchor_ids), log=log)
     else:
         source = "self_calibration"
         log("residuals: %s; calibrating by self-calibration (the path and the range error model solved together "
@@ -256,6 +271,8 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         model = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log)
         bias, scale = model["offsets"], model["scales"]
         _, sigma, inflation = _residual_statistics(scored, "self_residual", anchor_ids, is_nominal)
+        log(range_error_states.NO_GROUND_TRUTH_REASON)
+        states = None
     slope = None
     if slope_bags:
         scores_nlos, residuals_nlos = [], []
@@ -283,13 +300,24 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
     anchor_bias = bias - slope * median_score
     inflation_all = float(np.median(inflation))
     variance_min = float(np.median(sigma ** 2)) * inflation_all
+    # Without the states the range variance is the whole error's, inflated for its correlation;
+    # with them its white part (the states carry the rest), and variance_max is the paper's
+    # ratio to a nominal range's whole error variance (its white part and its state's prior).
+    without_states = {"variance_min": variance_min, "variance_max": VARIANCE_RANGE * variance_min,
+                      "static_variance": variance_min}
+    modelled = bool(states and states["modelled"])
+    variances = dict(without_states)
+    if modelled:
+        white = states["white_sigma"] ** 2
+        variances = {"variance_min": white, "variance_max": VARIANCE_RANGE * (white + states["sigma"] ** 2),
+                     "static_variance": white}
     calibration = {
         "source": source,
         "score_nominal": score_nominal,
         "score_saturation": score_saturation,
-        "variance_min": variance_min,
-        "variance_max": VARIANCE_RANGE * variance_min,
-        "static_variance": variance_min,
+        **variances,
+        "range_error_sigma": states["sigma"] if modelled else 0.0,
+        "range_error_time_constant": states["time_constant"] if modelled else 0.0,
         "bias_slope": slope,
         "bias_offset": 0.0,
         "anchor_bias": [float(v) for v in anchor_bias],
@@ -300,6 +328,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             "correlation_inflation_per_anchor": [float(v) for v in inflation],
             "correlation_inflation": inflation_all,
             "held_out_nominal_ranges": int(len(single)),
+            "range_error_states": _states_report(states, without_states),
         },
     }
     if np.any(scale != 0.0):
@@ -317,13 +346,34 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             % (len(uncertainty), ", ".join("%.3f" % v for v in uncertainty[0][:len(anchor_ids)]),
                ", ".join("%.4f" % v for v in uncertainty[0][len(anchor_ids):])))
     if use_ground_truth:
-        calibration.update(noise_calibration.calibrate_accel_noise(bags, gts, cfg_path, calibration, work, log))
-        calibration.update(noise_calibration.calibrate_odometry_noise(bags, gts, cfg_path, calibration, work, log))
+        noises, before = noise_calibration.calibrate_noises(bags, gts, cfg_path, calibration, work, log,
+                                                            without_states if modelled else None)
+        calibration.update(noises)
+        if before is not None:
+            calibration["report"]["range_error_states"]["noises_without_the_states"] = before
     else:
         log("accel_noise_density and odometry noise: not calibrated (--no-ground-truth): the core's defaults")
     log("calibrated from %s: range error model %s, anchor_bias [%s] m, anchor_scale [%s]; range sigma [%s] m, "
-        "correlation inflation x%.1f -> variance_min = static_variance %.5f m^2, variance_max %.4f m^2"
+        "correlation inflation x%.1f -> %s"
         % (source.replace("_", " "), model["choice"], ", ".join("%.3f" % v for v in anchor_bias),
-           ", ".join("%.4f" % v for v in scale), ", ".join("%.3f" % v for v in sigma),
-           inflation_all, variance_min, VARIANCE_RANGE * variance_min))
+           ", ".join("%.4f" % v for v in scale), ", ".join("%.3f" % v for v in sigma), inflation_all,
+           "variance_min = static_variance %.5f m^2, variance_max %.4f m^2; range error states not modelled" % (
+               variance_min, VARIANCE_RANGE * variance_min) if not modelled else
+           "range error states range_error_sigma %.4f m, range_error_time_constant %.2f s; variance_min = "
+           "static_variance %.5f m^2 (their white part; %.5f without the states), variance_max %.4f m^2" % (
+               calibration["range_error_sigma"], calibration["range_error_time_constant"],
+               calibration["variance_min"], variance_min, calibration["variance_max"])))
     return calibration
+
+
+def _states_report(states, without_states):
+    """The sidecar report's range_error_states: the choice and why, the fit, and the
+    variances the range would have had without the states."""
+    if states is None:
+        return {"choice": "not modelled", "why": range_error_states.NO_GROUND_TRUTH_REASON}
+    report = {"choice": "modelled" if states["modelled"] else "not modelled", "why": states["why"]}
+    report.update({k: states[k] for k in ("sigma", "time_constant", "white_sigma", "total_sigma", "sigma_per_anchor",
+                                          "held_out_one_step_rms")})
+    if states["modelled"]:
+        report["variances_without_the_states"] = without_states
+    return report

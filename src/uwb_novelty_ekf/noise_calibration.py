@@ -1,7 +1,6 @@
 """The motion models' noise from the training runs with ground truth: the noises that keep
 the static filter's ellipse honest where the training runs went (calibration.calibrate
-calls calibrate_accel_noise and calibrate_odometry_noise once the range model and the range
-variance are known).
+calls calibrate_noises once the range model and the range variance are known).
 
 - the constant-velocity model's process noise accel_noise_density (only with ground
   truth in every bag): among ACCEL_NOISE_DENSITIES, the value whose static filter keeps
@@ -25,6 +24,13 @@ variance are known).
   every stretch made the Labyrinth's odometry 15 % worse (x32 of the defaults, 9.0 cm
   against 7.7), 85 % left the 60 m site's slow run at 85 % inside. The robot's wheels, not
   our lab's, set how much the odometry is trusted; without ground truth the defaults stay.
+
+With range error states (range_error_states.py: range_error_sigma > 0, the range variance
+then its white part) the replays run with them on, and calibrate_noises chooses the
+noises a second time without them (today's variance, inflated for the residuals'
+correlation, and no states) to log how the choice changes: the issue the states are for
+(issue 30) is that a white-noise range model had to push the noises up by an order of
+magnitude to stay honest.
 """
 import os
 
@@ -120,8 +126,9 @@ def _range_model_overrides(range_calibration):
     for key in ("anchor_scale", "range_model_uncertainty"):
         if key in range_calibration:
             base[key] = _yaml_list(range_calibration[key])
-    if "accel_noise_density" in range_calibration:
-        base["accel_noise_density"] = "%.8g" % range_calibration["accel_noise_density"]
+    for key in ("accel_noise_density", "range_error_sigma", "range_error_time_constant"):
+        if key in range_calibration:
+            base[key] = "%.8g" % range_calibration[key]
     return base
 
 
@@ -162,3 +169,33 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
                                                "stretch"))
     return {k: scale * v for k, v in defaults.items()}
 
+
+def calibrate_noises(bags, gts, cfg_path, range_calibration, work, log, without_states=None):
+    """accel_noise_density, then the odometry noise with it (each {} when the bags cannot
+    say), with the range model and variance of `range_calibration`. without_states: the
+    variance keys without the range error states, when they are modelled: the noises are
+    then chosen a second time with those and no states, logged beside, and returned too.
+    Returns (noises, noises without the states or None)."""
+    def choose(cal, say):
+        out = calibrate_accel_noise(bags, gts, cfg_path, cal, work, say)
+        out.update(calibrate_odometry_noise(bags, gts, cfg_path, dict(cal, **out), work, say))
+        return out
+
+    chosen = choose(range_calibration, log)
+    if not without_states:
+        return chosen, None
+    plain = dict(range_calibration, range_error_sigma=0.0, range_error_time_constant=0.0, **without_states)
+    before = choose(plain, lambda line: log("without the range error states: " + line))
+    defaults = evaluation.core_parameters()
+    def describe(noises, variance):
+        parts = ["static_variance %.5f m^2" % variance]
+        if "accel_noise_density" in noises:
+            parts.append("accel_noise_density %.3g m^2/s^3" % noises["accel_noise_density"])
+        if ODOMETRY_NOISE_KEYS[0] in noises:
+            parts.append("odometry noise x%.2g of the defaults"
+                         % (noises[ODOMETRY_NOISE_KEYS[0]] / float(defaults[ODOMETRY_NOISE_KEYS[0]]["default"])))
+        return ", ".join(parts)
+    log("chosen noises with the range error states (sigma %.4f m, tau %.2f s): %s; without them: %s"
+        % (range_calibration["range_error_sigma"], range_calibration["range_error_time_constant"],
+           describe(chosen, range_calibration["static_variance"]), describe(before, without_states["static_variance"])))
+    return chosen, before
