@@ -141,14 +141,16 @@ def oracle_method(site, anchor_ids):
     """The static EKF given the simulator's true range error model (a site file's anchors:
     bias, scale, and the white noise los_sigma): the reference a calibration is measured
     against. The floor and wall reflections' bias is not in it (the simulator has no
-    closed form of it)."""
+    closed form of it), nor the calibration's range error states (range_error_sigma 0: the
+    oracle knows the constant model only; the one given the true error processes is issue
+    30's error oracle)."""
     anchors = {a["id"]: a for a in site["anchors"]}
     missing = [a for a in anchor_ids if a not in anchors]
     if missing:
         raise ValueError("oracle: anchors %s are not in the site file" % missing)
     fmt = lambda key: "[" + ",".join("%.6f" % anchors[a].get(key, 0.0) for a in anchor_ids) + "]"
     overrides = {"anchor_bias": fmt("bias"), "anchor_scale": fmt("scale"), "range_model_uncertainty": "[]",
-                 "static_variance": "%.8g" % site["range_model"]["los_sigma"] ** 2}
+                 "static_variance": "%.8g" % site["range_model"]["los_sigma"] ** 2, "range_error_sigma": "0"}
     METHODS["static_oracle"] = ("static", overrides, "static EKF, true range error model (oracle)")
 
 
