@@ -346,8 +346,14 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             % (len(uncertainty), ", ".join("%.3f" % v for v in uncertainty[0][:len(anchor_ids)]),
                ", ".join("%.4f" % v for v in uncertainty[0][len(anchor_ids):])))
     if use_ground_truth:
-        noises, before = noise_calibration.calibrate_noises(bags, gts, cfg_path, calibration, work, log,
-                                                            without_states if modelled else None)
+        noises, before, keep = noise_calibration.calibrate_noises(bags, gts, cfg_path, calibration, work, log,
+                                                                  without_states if modelled else None)
+        if not keep:  # the states made no noise honest: the calibration without them
+            calibration.update(without_states, range_error_sigma=0.0, range_error_time_constant=0.0)
+            calibration["report"]["range_error_states"].update(
+                choice="not modelled", why="fitted (below) but no process noise was honest with them in every "
+                "stretch of the training runs, and one was without them", variances_without_the_states=without_states)
+            noises, modelled = before, False
         calibration.update(noises)
         if before is not None:
             calibration["report"]["range_error_states"]["noises_without_the_states"] = before

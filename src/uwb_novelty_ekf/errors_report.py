@@ -13,13 +13,15 @@ from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, 
 # Issue 30: the oracle given the simulator's true error processes as error states
 # (evaluate --error-oracle), one row each; like ORACLE shown once, with the true model.
 ERROR_ORACLE_ROWS = ["error_oracle", "error_oracle_odometry"]
+ERROR_ORACLE_LABELS = {"error_oracle": "static EKF, true error model and processes (oracle)",
+                       "error_oracle_odometry": "static EKF + odometry, true error model and processes (oracle)"}
 # The rows in order (a method of the results not listed follows them).
 ROWS = [ORACLE] + ERROR_ORACLE_ROWS + [STATIC, DEFAULT, "least_squares", "static_robust_odometry", ODOMETRY]
 TIGHT_NEES, TIGHT_INSIDE = (1.3, 3.0), (0.90, 0.98)
 
 
 def _label(method):
-    return LABELS.get(method) or evaluation.METHODS.get(method, (None, None, method))[2]
+    return LABELS.get(method) or ERROR_ORACLE_LABELS.get(method) or evaluation.METHODS.get(method, (None, None, method))[2]
 
 
 def _bags(by):

@@ -182,6 +182,7 @@ def error_oracle_methods(site, anchor_ids, truth_paths):
     METHODS["error_oracle"] = ("static", overrides, "static EKF, true error model and processes (oracle)")
     METHODS["error_oracle_odometry"] = ("static", dict(overrides, motion_model="odometry"),
                                         "static EKF + odometry, true error model and processes (oracle)")
+    # (errors_report.ERROR_ORACLE_LABELS names them where --error-oracle did not run)
 
 
 def read_novelty(path):

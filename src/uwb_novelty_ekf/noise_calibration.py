@@ -103,8 +103,9 @@ def choose_accel_noise(table, default):
     return default, "none is honest in every stretch: the default"
 
 
-def calibrate_accel_noise(bags, gts, cfg_path, range_calibration, work, log):
-    """accel_noise_density (module docstring), {} when the bags cannot say."""
+def calibrate_accel_noise(bags, gts, cfg_path, range_calibration, work, log, honesty=None):
+    """accel_noise_density (module docstring), {} when the bags cannot say; `honesty` (a
+    list) gets whether any value was honest in every stretch of the training runs."""
     if not all(len(g) >= 2 for g in gts):
         log("accel_noise_density: not calibrated (needs ground truth in every training bag): the core's default")
         return {}
@@ -113,6 +114,8 @@ def calibrate_accel_noise(bags, gts, cfg_path, range_calibration, work, log):
     table = [(q,) + _training_consistency(bags, gts, cfg_path, dict(base, accel_noise_density="%.8g" % q), work,
                                           "accel_%g" % q) for q in ACCEL_NOISE_DENSITIES]
     q, why = choose_accel_noise(table, default)
+    if honesty is not None:
+        honesty.append(any(_honest(t) for t in table))
     log("accel_noise_density (static constant-velocity filter on the training runs: inside overall / in the worst "
         "stretch, rms): " + ", ".join("%.3g: %.0f / %.0f %%, %.1f cm" % (q_, 100 * a_, 100 * w_, 100 * r_)
                                       for q_, a_, w_, r_ in table) + " -> %.3g m^2/s^3 (%s)" % (q, why))
@@ -175,17 +178,23 @@ def calibrate_noises(bags, gts, cfg_path, range_calibration, work, log, without_
     say), with the range model and variance of `range_calibration`. without_states: the
     variance keys without the range error states, when they are modelled: the noises are
     then chosen a second time with those and no states, logged beside, and returned too.
-    Returns (noises, noises without the states or None)."""
-    def choose(cal, say):
-        out = calibrate_accel_noise(bags, gts, cfg_path, cal, work, say)
+    Returns (noises, noises without the states or None, whether to keep the states): they
+    are dropped when with them no process noise is honest in every stretch of the training
+    runs and without them one is (the states then make the covariance a lie where the
+    training runs went, measured on the persistent_errors lab: 82 % inside on its test runs).
+    """
+    def choose(cal, say, honesty):
+        out = calibrate_accel_noise(bags, gts, cfg_path, cal, work, say, honesty)
         out.update(calibrate_odometry_noise(bags, gts, cfg_path, dict(cal, **out), work, say))
         return out
 
-    chosen = choose(range_calibration, log)
+    honest_with, honest_without = [], []
+    chosen = choose(range_calibration, log, honest_with)
     if not without_states:
-        return chosen, None
+        return chosen, None, True
     plain = dict(range_calibration, range_error_sigma=0.0, range_error_time_constant=0.0, **without_states)
-    before = choose(plain, lambda line: log("without the range error states: " + line))
+    before = choose(plain, lambda line: log("without the range error states: " + line), honest_without)
+    keep = not (honest_with == [False] and honest_without == [True])
     defaults = evaluation.core_parameters()
     def describe(noises, variance):
         parts = ["static_variance %.5f m^2" % variance]
@@ -198,4 +207,7 @@ def calibrate_noises(bags, gts, cfg_path, range_calibration, work, log, without_
     log("chosen noises with the range error states (sigma %.4f m, tau %.2f s): %s; without them: %s"
         % (range_calibration["range_error_sigma"], range_calibration["range_error_time_constant"],
            describe(chosen, range_calibration["static_variance"]), describe(before, without_states["static_variance"])))
-    return chosen, before
+    if not keep:
+        log("range error states: not kept: with them no accel_noise_density is honest in every stretch of the training "
+            "runs, without them one is (their Gauss-Markov model does not fit these errors well enough)")
+    return chosen, before, keep

@@ -54,38 +54,45 @@ def with_field(tmp_path_factory):
     return train(folder, bags, s) + (truths,)
 
 
-def test_on_a_site_with_an_error_field_the_states_are_calibrated_near_the_truth(with_field):
+def test_on_a_site_with_an_error_field_the_states_are_fitted_near_the_truth_and_judged(with_field):
+    """The fit finds the field; the honesty check then runs with and without the states,
+    and here (two 45 s runs, a field the first-order model fits poorly) drops them: with
+    them no process noise is honest in every stretch, without them one is."""
     _, cal, logs, truths = with_field
     field_sd = np.mean([a["field_sd_m"] for t in truths for a in t["range"]["anchors"].values()])
     field_tau = np.mean([a["field_time_constant_s"] for t in truths for a in t["range"]["anchors"].values()])
     assert field_sd > 0.05 and field_tau > 1.0  # the field is there
     states = cal["report"]["range_error_states"]
-    assert states["choice"] == "modelled", states["why"]
-    assert cal["range_error_sigma"] == pytest.approx(field_sd, rel=0.3)
-    assert field_tau / 2.0 <= cal["range_error_time_constant"] <= 2.0 * field_tau
-    # the range variance is the white part only (the simulator's white noise is 3.5 cm),
-    # and what it would have been without the states is reported
-    assert cal["variance_min"] == pytest.approx(states["white_sigma"] ** 2) == pytest.approx(cal["static_variance"])
-    assert 0.02 < states["white_sigma"] < 0.045
-    without = states["variances_without_the_states"]
-    assert without["static_variance"] > 2.0 * cal["static_variance"]
-    assert cal["variance_max"] == pytest.approx(100.0 * (cal["variance_min"] + cal["range_error_sigma"] ** 2))
+    assert states["sigma"] == pytest.approx(field_sd, rel=0.3)
+    assert field_tau / 2.0 <= states["time_constant"] <= 2.0 * field_tau
+    assert 0.02 < states["white_sigma"] < 0.045  # the simulator's white noise is 3.5 cm
     # the honesty check ran with and without the states, and the log says how the noises changed
     assert "accel_noise_density" in states["noises_without_the_states"]
     assert any(line.startswith("chosen noises with the range error states") for line in logs)
     assert any(line.startswith("without the range error states: accel_noise_density") for line in logs)
-    assert any("range error states range_error_sigma" in line for line in logs if line.startswith("calibrated from"))
+    # ... and dropped them: the calibration is the one without them
+    assert states["choice"] == "not modelled" and "honest" in states["why"], states["why"]
+    assert any(line.startswith("range error states: not kept") for line in logs)
+    assert cal["range_error_sigma"] == 0.0 and cal["range_error_time_constant"] == 0.0
+    without = states["variances_without_the_states"]
+    assert cal["static_variance"] == pytest.approx(without["static_variance"]) == pytest.approx(cal["variance_min"])
+    assert without["static_variance"] > 2.0 * states["white_sigma"] ** 2  # the whole error's, not the white part
 
 
 def test_the_sidecars_states_reach_the_filter(with_field, tmp_path):
-    """replay_bag applies the sidecar's range_error_sigma: its replay differs from one
-    with the key set to 0 in the configuration (a key set there wins)."""
+    """replay_bag applies a sidecar's range_error_sigma (the fitted one, written into a copy
+    of the sidecar): its replay differs from one with the key set to 0 in the configuration
+    (a key set there wins)."""
     from uwb_novelty_ekf import evaluation
 
     r, cal, _, _ = with_field
-    assert cal["range_error_sigma"] > 0.0
-    model = os.path.splitext(r["sidecar"])[0] + ".onnx"
-    ids = yaml.safe_load(open(r["sidecar"]))["anchor_ids"]
+    states = cal["report"]["range_error_states"]
+    sidecar = yaml.safe_load(open(r["sidecar"]))
+    sidecar["calibration"].update(range_error_sigma=states["sigma"], range_error_time_constant=states["time_constant"])
+    model = str(tmp_path / "m.onnx")
+    os.symlink(os.path.splitext(r["sidecar"])[0] + ".onnx", model)
+    (tmp_path / "m.yaml").write_text(yaml.safe_dump(sidecar))
+    ids = sidecar["anchor_ids"]
     s = simulator.load_scenario(os.path.join(SITE, "train_random_1.yaml"))
     anchors = {a["id"]: a for a in s["lab"]["anchors"]}
     bag = os.path.join(os.path.dirname(r["sidecar"]), "run_1.bag")
