@@ -56,6 +56,7 @@ struct CircleRun
     return {p.x(), p.y(), std::atan2(vy, vx)};
   }
   int ranges_every = 1;  // epochs: the odometry carries the estimate in between
+  double frozen_from = -1.0, frozen_to = -1.0;  // s: the odometry reports no motion (a frozen stream)
   /// The position RMSE over the run's second half.
   template <class Ekf>
   double run(Ekf& ekf, double duration)
@@ -68,7 +69,10 @@ struct CircleRun
     {
       const Eigen::Vector3d p0 = pose(t - dt), p1 = pose(t);
       const OdometryIncrement truth = odometryIncrement(p0.x(), p0.y(), p0.z(), p1.x(), p1.y(), p1.z());
-      ekf.beginEpoch({(1 + k_d) * truth.dx, (1 + k_d) * truth.dy, (1 + k_t) * truth.dyaw + b * dt}, dt);
+      const bool frozen = t >= frozen_from && t < frozen_to;
+      ekf.beginEpoch(frozen ? OdometryIncrement{}
+                            : OdometryIncrement{(1 + k_d) * truth.dx, (1 + k_d) * truth.dy, (1 + k_t) * truth.dyaw + b * dt},
+                     dt);
       const Eigen::Vector2d tag = ekf.tagPosition(p1);
       if (++k % ranges_every == 0)
         for (const Eigen::Vector3d& a : test::kFilterTestAnchors)
@@ -164,18 +168,53 @@ TEST(OdometryErrorStates, ModellingThemMakesTheBaseMoreAccurate)
   EXPECT_LT(rmse_with, 0.8 * rmse_without) << rmse_with << " vs " << rmse_without;
 }
 
-// MotionModels reports them while the odometry model is engaged, not without the keys.
-TEST(OdometryErrorStates, MotionModelsReportThemOnlyWhenModelled)
+// A frozen odometry stream (no motion reported for 30 s while the robot drives) pushes the
+// distance scale far negative; it stays where the ranges can bring it back, and they do.
+TEST(OdometryErrorStates, AFrozenOdometryStreamDoesNotLeaveTheScaleStuck)
+{
+  OdometryNoise n = noise(0.3, 0.0, 0.0);
+  n.scale_walk = 0.01;
+  ErrorFilter ekf(test::filterTestParams(), n, Eigen::Vector2d(0.2, 0.0));
+  CircleRun run{0.03, 0.0, 0.0};
+  run.frozen_from = 20.0;
+  run.frozen_to = 50.0;
+  run.run(ekf, 180.0);
+  EXPECT_NEAR(ekf.odometryErrors().distance_scale, 0.03, 0.02);
+}
+
+// MotionModels reports them once the odometry model has predicted with them, not without
+// the keys, and a switch of the range error states keeps what they learnt.
+TEST(OdometryErrorStates, MotionModelsReportThemOnceEngagedAndKeepThemThroughASwitch)
 {
   PipelineParams pp;
   pp.motion_model = MotionModel::kOdometry;
+  PipelineCounters counters;
   MotionModels motion(pp.ekf, Eigen::Vector2d::Zero());
   motion.setParams(pp.ekf, pp.odometry_noise);
   EXPECT_FALSE(motion.odometryErrors().estimated);
   pp.odometry_noise.scale_sigma = 0.02;
   motion.setParams(pp.ekf, pp.odometry_noise);
+  EXPECT_FALSE(motion.odometryErrors().estimated);  // a prior, not an estimate: not engaged yet
+  motion.reset(Eigen::Vector4d(3.0, 1.0, 0.5, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  OdometryPose odom;
+  odom.stamp = 0.0;
+  motion.engage(0.0, 0.01, odom, 0.0, counters);
+  odom.stamp = 0.1;
+  odom.pose.x = 0.05;
+  motion.beginEpoch(0.1, odom, pp, counters);
+  for (const Eigen::Vector3d& a : test::kFilterTestAnchors)
+    motion.update(0, a, test::trueRange(Eigen::Vector2d(3.04, 1.0), a), 1e-4, 0.0, {});
   const OdometryErrorEstimate e = motion.odometryErrors();
   EXPECT_TRUE(e.estimated);
-  EXPECT_DOUBLE_EQ(e.distance_scale_variance, 0.02 * 0.02);
+  EXPECT_NE(e.distance_scale, 0.0);
+  EXPECT_LT(e.distance_scale_variance, 0.02 * 0.02);
   EXPECT_EQ(e.turn_scale_variance, 0.0);
+  // Range error states switched on and off: another variant takes over, with these.
+  for (double sigma : {0.05, 0.0})
+  {
+    pp.ekf.range_error_sigma = sigma;
+    motion.setParams(pp.ekf, pp.odometry_noise);
+    EXPECT_DOUBLE_EQ(motion.odometryErrors().distance_scale, e.distance_scale) << sigma;
+    EXPECT_DOUBLE_EQ(motion.odometryErrors().distance_scale_variance, e.distance_scale_variance) << sigma;
+  }
 }

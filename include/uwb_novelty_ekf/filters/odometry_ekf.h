@@ -125,8 +125,13 @@ public:
   /// The pose and its covariance as they would be after the pending prediction of this epoch.
   Vector3 state() const;
   Matrix3 covariance() const;
-  /// The odometry's errors (ODO), as estimated so far.
+  /// The odometry's errors (ODO), as estimated so far: `estimated` once the filter has
+  /// predicted an epoch with them (the odometry model engaged).
   OdometryErrorEstimate odometryErrors() const;
+  /// The odometry error states' means and covariance (ODO; zeros otherwise), and taking
+  /// them over (a switch between MotionModels' variants), their covariance with the pose 0.
+  std::pair<Vector3, Matrix3> odometryErrorStates() const;
+  void setOdometryErrorStates(const Vector3& mean, const Matrix3& covariance);
   /// The tag's position in the plane for a base pose.
   Eigen::Vector2d tagPosition(const Vector3& base) const;
   /// Predicted range to `anchor` from the predicted state of the current epoch.
@@ -171,6 +176,7 @@ private:
   OdometryIncrement pending_;
   double pending_dt_ = 0.0;
   bool has_pending_ = false;  // an increment not yet applied in this epoch
+  bool has_predicted_ = false;  // an epoch has begun since construction (the model engaged)
 };
 
 using OdometryEkf = OdometryEkfT<0>;

@@ -50,6 +50,11 @@ constexpr OdometryErrorTerm kOdometryErrorTerms[] = {
 // 1 + k is kept at least this: a scale error of -50 % is no odometry (the estimate
 // diverged), and the correction must not divide by ~0.
 constexpr double kMinScale = 0.5;
+// |k_d|, |k_t| are projected into this after each update, inside the region where the
+// clamp above does not act: there the Jacobian is alive and the ranges can bring a state
+// back (a frozen odometry stream drove k_d to -1.3, where it stuck). 45 % is far beyond
+// any wheel or wheelbase error.
+constexpr double kMaxScaleError = 0.45;
 }  // namespace
 
 template <int FEAT, bool ODO>
@@ -120,6 +125,7 @@ void OdometryEkfT<FEAT, ODO>::beginEpoch(const OdometryIncrement& increment, dou
   pending_ = increment;
   pending_dt_ = dt;
   has_pending_ = true;
+  has_predicted_ = true;
   this->linearisation_point_ = predictedState();
 }
 
@@ -186,7 +192,7 @@ OdometryErrorEstimate OdometryEkfT<FEAT, ODO>::odometryErrors() const
   OdometryErrorEstimate e;
   if constexpr (ODO)
   {
-    e.estimated = noise_.errorStates();
+    e.estimated = noise_.errorStates() && has_predicted_;
     const auto& P = this->m_pkk;
     e.distance_scale = this->m_xkk[3];
     e.distance_scale_variance = P(3, 3);
@@ -196,6 +202,37 @@ OdometryErrorEstimate OdometryEkfT<FEAT, ODO>::odometryErrors() const
     e.heading_drift_variance = P(5, 5);
   }
   return e;
+}
+
+template <int FEAT, bool ODO>
+std::pair<typename OdometryEkfT<FEAT, ODO>::Vector3, typename OdometryEkfT<FEAT, ODO>::Matrix3>
+OdometryEkfT<FEAT, ODO>::odometryErrorStates() const
+{
+  if constexpr (ODO)
+    return {this->storedState().template tail<3>(), this->storedCovariance().template bottomRightCorner<3, 3>()};
+  else
+    return {Vector3::Zero(), Matrix3::Zero()};
+}
+
+template <int FEAT, bool ODO>
+void OdometryEkfT<FEAT, ODO>::setOdometryErrorStates(const Vector3& mean, const Matrix3& covariance)
+{
+  if constexpr (ODO)
+  {
+    auto P = this->m_pkk.asEigen();
+    for (int i = 0; i < 3; ++i)
+    {
+      if (this->exact_[3 + i] || !(covariance(i, i) > 0.0))
+        continue;  // not modelled here (stays 0), or not before (keeps its prior)
+      this->m_xkk[3 + i] = mean[i];
+      P.row(3 + i).setZero();
+      P.col(3 + i).setZero();
+      for (int j = 0; j < 3; ++j)
+        if (!this->exact_[3 + j] && covariance(j, j) > 0.0)
+          P(3 + i, 3 + j) = P(3 + j, 3 + i) = covariance(i, j);
+    }
+    this->keepCovarianceSymmetricPositiveDefinite();
+  }
 }
 
 template <int FEAT, bool ODO>
@@ -353,6 +390,9 @@ template <int FEAT, bool ODO>
 void OdometryEkfT<FEAT, ODO>::OnPostIteration()
 {
   this->m_xkk[2] = wrapAngle(this->m_xkk[2]);
+  if constexpr (ODO)
+    for (int i = 3; i <= 4; ++i)
+      this->m_xkk[i] = std::clamp(this->m_xkk[i], -kMaxScaleError, kMaxScaleError);
   Filter::OnPostIteration();
 }
 

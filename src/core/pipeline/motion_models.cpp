@@ -49,6 +49,11 @@ void MotionModels::setParams(const EkfParams& ekf, const OdometryNoise& odometry
     const Eigen::Matrix4d tag_covariance = tagCovariance();
     const OdometryEkf::Vector3 base = withFilters([](auto& f) { return f.odometry.state(); });
     const OdometryEkf::Matrix3 base_covariance = withFilters([](auto& f) { return f.odometry.covariance(); });
+    // What the states learnt goes on where the new variant has them too.
+    const RangeErrorStates range_errors = withFilters(
+        [&](auto& f) { return odometry_active_ ? f.odometry.errorStates() : f.cv.errorStates(); });
+    const bool had_odometry_states = odometry_states_;
+    const auto odometry_errors = withFilters([](auto& f) { return f.odometry.odometryErrorStates(); });
     range_states_ = range_states;
     odometry_states_ = odometry_states;
     withFilters([&](auto& f) {
@@ -56,6 +61,12 @@ void MotionModels::setParams(const EkfParams& ekf, const OdometryNoise& odometry
       f.odometry.clearErrorStates();
       f.cv.reset(tag, tag_covariance);
       f.odometry.reset(base, base_covariance);
+      if (odometry_active_)
+        f.odometry.adoptErrorStates(range_errors);
+      else
+        f.cv.adoptErrorStates(range_errors);
+      if (had_odometry_states)
+        f.odometry.setOdometryErrorStates(odometry_errors.first, odometry_errors.second);
     });
   }
 }
