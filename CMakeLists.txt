@@ -81,6 +81,9 @@ set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE 
   # MRPT, Eigen and yaml-cpp templates each file instantiates are compiled once per half
   # instead of once per file, a third of the core's compile time, one half per core.
   UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 14)
+# The odometry filters' instantiations (four filters over MRPT's, half of the core's compile)
+# compile by themselves, beside the two halves: the core's longest unit halves.
+set_source_files_properties(src/core/filters/odometry_ekf.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
 
 # ---------------------------------------------------------------------------
 # ROS layer: one wrapper class over the core, driven by the nodelet and the node

@@ -31,8 +31,9 @@ file(GLOB_RECURSE CORE_SOURCES ${REPO}/src/core/*.cpp)
 
 add_library(core_sanitized STATIC ${CORE_SOURCES})
 target_include_directories(core_sanitized PUBLIC ${REPO}/include)
-# Two translation units, as the catkin target (the templates instantiated once per half).
+# Two translation units and the odometry filters', as the catkin target.
 set_target_properties(core_sanitized PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 14)
+set_source_files_properties(${REPO}/src/core/filters/odometry_ekf.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
 target_link_libraries(core_sanitized PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn ${YAML_CPP_LIBRARIES})
 target_compile_options(core_sanitized PUBLIC ${SANITIZE})
 target_link_options(core_sanitized PUBLIC ${SANITIZE})

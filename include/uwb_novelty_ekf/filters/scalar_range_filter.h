@@ -400,4 +400,14 @@ private:
   std::vector<std::size_t> feature_anchor_;
   std::vector<int> feature_of_anchor_;
 };
+
+// The filters the pipeline holds, instantiated once (range_ekf.cpp, odometry_ekf.cpp):
+// otherwise every translation unit that destroys a pipeline instantiates their virtual
+// functions and MRPT's iteration again (20 of a gtest's 26 s of compile under ASan).
+extern template class ScalarRangeFilter<4, 1, 0>;
+extern template class ScalarRangeFilter<4, 1, 1>;
+extern template class ScalarRangeFilter<3, 3, 0>;
+extern template class ScalarRangeFilter<3, 3, 1>;
+extern template class ScalarRangeFilter<6, 3, 0>;
+extern template class ScalarRangeFilter<6, 3, 1>;
 }  // namespace uwb_novelty_ekf

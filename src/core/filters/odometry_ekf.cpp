@@ -430,6 +430,11 @@ void OdometryEkfT<FEAT, ODO>::adoptErrorStates(const RangeErrorStates& errors)
   Filter::adoptErrorStates(errors, cross);
 }
 
+// Each filter and its base instantiated once (declared extern in the headers).
+template class ScalarRangeFilter<3, 3, 0>;
+template class ScalarRangeFilter<3, 3, 1>;
+template class ScalarRangeFilter<6, 3, 0>;
+template class ScalarRangeFilter<6, 3, 1>;
 template class OdometryEkfT<0, false>;
 template class OdometryEkfT<1, false>;
 template class OdometryEkfT<0, true>;

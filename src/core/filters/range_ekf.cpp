@@ -179,6 +179,9 @@ void RangeEkfT<FEAT>::OnTransitionNoise(KFMatrix_VxV& out_Q) const
   out_Q.asEigen() = processNoise(params_.accel_noise_density, pending_dt_);
 }
 
+// Each filter and its base instantiated once (declared extern in the headers).
+template class ScalarRangeFilter<4, 1, 0>;
+template class ScalarRangeFilter<4, 1, 1>;
 template class RangeEkfT<0>;
 template class RangeEkfT<1>;
 }  // namespace uwb_novelty_ekf
