@@ -316,6 +316,30 @@ def novelty_summary(novelty_rows):
             "per_anchor": {a: float(np.mean(v)) for a, v in sorted(scores.items())}}
 
 
+def anchor_coverage(novelty_rows, gt):
+    """Per anchor of the replay's per-range rows: {anchor: (ranges, used, share of the messages
+    with a used range, share of the driven cells where it had one)} (partial_vectors.coverage
+    over the ground truth's positions at the messages' stamps)."""
+    from . import partial_vectors
+
+    stamps = np.array(sorted({float(r["stamp"]) for r in novelty_rows}))
+    anchors = sorted({r["anchor_id"] for r in novelty_rows})
+    if len(stamps) == 0 or len(gt) < 2:
+        return {}
+    row_of, col_of = {t: i for i, t in enumerate(stamps)}, {a: j for j, a in enumerate(anchors)}
+    heard = np.zeros((len(stamps), len(anchors)), bool)
+    counts = {a: [0, 0] for a in anchors}
+    for r in novelty_rows:
+        counts[r["anchor_id"]][0] += 1
+        if r["used"] == "1":
+            counts[r["anchor_id"]][1] += 1
+            heard[row_of[float(r["stamp"])], col_of[r["anchor_id"]]] = True
+    xy = bag_io.interpolate_ground_truth(gt, stamps)
+    ok = np.all(np.isfinite(xy), axis=1)
+    cover = partial_vectors.coverage(heard[ok], xy[ok]) if ok.any() else [(0, 0.0, 0.0)] * len(anchors)
+    return {a: (counts[a][0], counts[a][1], share, cells) for a, (_, share, cells) in zip(anchors, cover)}
+
+
 def median_nominal_score(ranges):
     """Median score of the ranges the filter used (read_ranges' columns): on a run that is
     mostly nominal, the score of a nominal range, whatever the few NLoS ones do."""
@@ -345,7 +369,9 @@ def evaluate_bag(job):
                                    float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None,
                                    "odometry_engaged": odometry_engagement(est_csv)})
     if nov_csv:
-        out["novelty_summary"] = novelty_summary(read_novelty(nov_csv))
+        rows = read_novelty(nov_csv)
+        out["novelty_summary"] = novelty_summary(rows)
+        out["anchor_coverage"] = anchor_coverage(rows, gt)
     return out
 
 

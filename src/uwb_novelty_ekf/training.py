@@ -8,12 +8,13 @@ score, a first-degree polynomial, then m and q averaged over the anchors.
 """
 import itertools
 import os
+import tempfile
 
 import numpy as np
 import torch
 
-from . import bag_io
-from .autoencoder_model import NoveltyAutoencoder, export_onnx, normalise, write_sidecar
+from . import bag_io, partial_vectors
+from .autoencoder_model import NoveltyAutoencoder, export_onnx, normalise, write_sidecar, write_yaml
 
 PAPER_GRID = {"e1": [15, 20], "e2": [20, 30, 40], "batch": [16, 32, 64], "lr": [0.001, 0.01]}
 ONNX_TOLERANCE = 1e-5
@@ -187,11 +188,30 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
     span (denoising_amplitude); 0: the paper's plain autoencoder."""
     from tqdm import tqdm
 
-    ranges, truth, per_bag, stamps = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold,
-                                                        with_stamps=True)
+    cfg = dict(config or {})
+    cfg.setdefault("anchors", [{"id": str(a), "position": [float(v) for v in p]}
+                               for a, p in zip(anchor_ids, anchor_positions)])
+    cfg.setdefault("tag_height", float(tag_height))
+    share = partial_vectors.complete_share(bag_paths, anchor_ids, hold)
+    heard = None
+    if share is None or share >= partial_vectors.COMPLETE_SHARE:  # None: no range of these anchors at all
+        ranges, truth, per_bag, stamps = load_training_data(bag_paths, anchor_ids, tag_height, anchor_positions, hold,
+                                                            with_stamps=True)
+        what = "complete range vectors"
+    else:
+        log("%.0f %% of the messages give a complete range vector: the anchors are heard locally, so each message "
+            "is a sample and an unheard anchor gets the range from a reference position (partial_vectors.py)"
+            % (100 * share))
+        work = tempfile.mkdtemp(prefix="uwb_training_")
+        reference_cfg = {k: v for k, v in cfg.items() if k != "model"}
+        write_yaml(os.path.join(work, "reference.yaml"), reference_cfg)
+        ranges, truth, per_bag, stamps, heard, xy = partial_vectors.load_filled(
+            bag_paths, anchor_ids, tag_height, anchor_positions, os.path.join(work, "reference.yaml"), work, hold,
+            use_ground_truth=use_ground_truth, log=log)
+        what = "samples with a reference position"
     if len(ranges) < 20:
-        raise ValueError("only %d complete range vectors in the bags (need >= 20); is /uwb/ranges there and "
-                         "are the anchor ids %s?" % (len(ranges), anchor_ids))
+        raise ValueError("only %d %s in the bags (need >= 20); is /uwb/ranges there and are the anchor ids %s?"
+                         % (len(ranges), what, anchor_ids))
     # Robust span: gross outliers (a few per thousand ranges) would otherwise stretch the
     # normalisation; vectors with a range outside the span are dropped from training.
     lo, hi = np.percentile(ranges, 0.5, axis=0), np.percentile(ranges, 99.5, axis=0)
@@ -205,6 +225,14 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
     log("dropped %d of %d vectors with a range outside the robust span (gross outliers)"
         % ((~inside).sum(), len(ranges)))
     ranges, truth, stamps = ranges[inside], truth[inside], stamps[inside]
+    if heard is None:
+        log("every anchor in each of the %d vectors (%s)" % (len(ranges), ", ".join(str(a) for a in anchor_ids)))
+    else:
+        heard, xy = heard[inside], xy[inside]
+        partial_vectors.log_coverage(anchor_ids, heard, xy, log)
+        os.makedirs(os.path.dirname(os.path.abspath(output)) or ".", exist_ok=True)
+        partial_vectors.save_coverage_map(os.path.splitext(output)[0] + "_coverage.png", anchor_ids,
+                                          anchor_positions, heard, xy)
     x_all = torch.tensor(normalise(ranges, range_min, range_max), dtype=torch.float32)
     rng = np.random.default_rng(seed)
     train_idx, val_idx, val_intervals = blocked_split(stamps, val_fraction, rng)
@@ -264,6 +292,8 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
         "final_training_mse": float(history[-1][0]), "final_validation_mse": float(history[-1][1]),
         "opencv_max_abs_diff": worst, "torch_version": str(torch.__version__),
     }
+    if heard is not None:  # a site whose anchors are heard locally: each anchor's share of the samples
+        training["heard_share"] = {str(a): float(v) for a, v in zip(anchor_ids, heard.mean(axis=0))}
     extra = {"training": training, "score_percentiles": percentiles}
     if bias is not None:
         extra["bias_fit"] = {"m": bias[0], "q": bias[1], "per_anchor": [{"m": m, "q": q} for m, q in bias[2]]}
@@ -274,10 +304,6 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
         # Replays the bags through the C++ filter with the model just written.
         from . import calibration
 
-        cfg = dict(config or {})
-        cfg.setdefault("anchors", [{"id": str(a), "position": [float(v) for v in p]}
-                                   for a, p in zip(anchor_ids, anchor_positions)])
-        cfg.setdefault("tag_height", float(tag_height))
         extra["calibration"] = calibration.calibrate(
             bag_paths, cfg, output, anchor_ids, np.asarray(anchor_positions, float), tag_height,
             np.asarray(range_max) - np.asarray(range_min), use_ground_truth=use_ground_truth,
