@@ -2,12 +2,14 @@
 // the same model. Run: catkin_make uwb_novelty_ekf_benchmark, then
 //   .ws/devel/lib/uwb_novelty_ekf/uwb_novelty_ekf_benchmark
 // Targets: novelty_full median <= 2x the bare forward pass and < 20 us; single-threaded: novelty_full <= 1.5x the forward pass and <= 4 us, static <= 1.5 us;
-// novelty_full with motion_model odometry <= 1.3x novelty_full.
+// novelty_full with motion_model odometry <= 1.3x novelty_full; 20 anchors known, 4 heard
+// per message (a campus) <= 1.5x novelty_full with 6.
 #include "uwb_novelty_ekf/configuration/config_file.h"
 
 #include <benchmark/benchmark.h>
 #include <opencv2/dnn/dnn.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <opencv2/core/utility.hpp>
@@ -104,6 +106,58 @@ void BM_PipelineNoveltyFullOdometry(benchmark::State& state)
   runPipeline(state, FilterMode::kNoveltyFull, MotionModel::kOdometry);
 }
 
+// A site larger than one radio cell (issue 33): UWB_BENCH_WIDE_SITE, the configuration
+// scripts/dev/benchmark writes (20 anchors on a 300 m grid, a 20-input model), a vehicle
+// at 5 m/s on a 120 m circle hearing the 4 nearest anchors in each message, 0.1 m noise.
+constexpr std::size_t kWideSiteHeard = 4;
+
+std::vector<std::vector<RangeInput>> makeWideSiteMessages(const Config& cfg, std::size_t count)
+{
+  std::vector<std::vector<RangeInput>> messages(count);
+  unsigned seed = 1;
+  auto noise = [&seed] {
+    seed = seed * 1103515245u + 12345u;
+    return 0.1 * ((static_cast<double>((seed >> 8) & 0xffff) / 65535.0) - 0.5) * 3.46;
+  };
+  std::vector<std::pair<double, std::size_t>> by_distance(cfg.anchors.size());
+  for (std::size_t k = 0; k < count; ++k)
+  {
+    const double phase = 5.0 / 120.0 * 0.1 * static_cast<double>(k);
+    const Eigen::Vector3d tag(150.0 + 120.0 * std::cos(phase), 150.0 + 120.0 * std::sin(phase), cfg.params.ekf.tag_height);
+    for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+      by_distance[a] = {(tag - cfg.anchors[a].position).norm(), a};
+    std::partial_sort(by_distance.begin(), by_distance.begin() + kWideSiteHeard, by_distance.end());
+    for (std::size_t i = 0; i < kWideSiteHeard; ++i)
+      messages[k].push_back({cfg.anchors[by_distance[i].second].id, by_distance[i].first + 0.3 + noise()});
+  }
+  return messages;
+}
+
+void BM_PipelineNoveltyFullWideSite(benchmark::State& state)
+{
+  const char* site = std::getenv("UWB_BENCH_WIDE_SITE");
+  if (!site || !*site)
+  {
+    state.SkipWithError("UWB_BENCH_WIDE_SITE not set (scripts/dev/benchmark writes the site)");
+    return;
+  }
+  const Config cfg = loadConfigFile(site);
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  const auto messages = makeWideSiteMessages(cfg, 7540);  // one lap
+  std::size_t k = 0;
+  double stamp = 0.0;
+  for (auto _ : state)
+  {
+    const PipelineOutput& out = pipeline.process(stamp, messages[k], std::nullopt);
+    benchmark::DoNotOptimize(out.state.data());
+    stamp += 0.1;
+    k = (k + 1) % messages.size();
+  }
+  if (pipeline.counters().internal_errors != 0 || !pipeline.initialised())
+    state.SkipWithError("the pipeline did not track the trajectory");
+  state.counters["resets"] = static_cast<double>(pipeline.counters().gap_resets + pipeline.counters().divergence_resets);
+}
+
 void BM_BareForwardPass(benchmark::State& state)
 {
   const Config cfg = loadConfigFile(kConfig);
@@ -122,6 +176,7 @@ BENCHMARK(BM_BareForwardPass)->Repetitions(15)->ReportAggregatesOnly(true)->Unit
 BENCHMARK(BM_PipelineNoveltyFull)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineStatic)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineNoveltyFullOdometry)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineNoveltyFullWideSite)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 }  // namespace
 
 int main(int argc, char** argv)
