@@ -33,6 +33,25 @@ Range model (per tag-anchor pair and ranging epoch), each term with its physical
 * Gross outliers (rate outlier_rate): a wrong first-path detection adds U(outlier_range)
   (APS011).
 
+Terms of sites larger than one radio cell (a campus: cfg/scenarios/campus), each absent
+from the other sites, whose ranges they leave as they were:
+* Hearing radius (an anchor's `radius`, else the site's range_model.hearing_radius, m):
+  no range beyond it. The link budget: the first path's power falls with the distance
+  (20 log10 d in free space, faster over the ground) and beyond some distance it is
+  below the receiver's preamble-detection threshold: a few hundred metres in line of
+  sight at the DW1000's lowest data rate, less for a low antenna or a weak transmitter.
+* Buildings (the site's `buildings`: obstacles in every scenario, of a material with
+  `excess: building`): nothing crosses them (tens of metres of reinforced concrete and
+  coated glass). The first path is the one diffracted around a vertical edge or over
+  the roof, excess = that detour - d (buildings.py). The bent path's loss grows with
+  the detour (knife-edge diffraction, ITU-R P.526: a function of the detour alone), so
+  deeper in the shadow no first path is detected: beyond the material's `max_detour`
+  (m, the site's: real campuses show NLoS of 1-10 m behind buildings) the range is
+  missing; within it the material's sigma, tail and missing apply as for the other
+  obstacles. A tag beside a building hears an anchor behind its corner with a few
+  metres of NLoS; one behind its middle does not hear it. A route (trajectories.py)
+  keeps the vehicle on the roads, which simulate() checks.
+
 * Site changes after the calibration (a scenario's `anchor_changes`: the drift
   monitor's test): from time `at` on, an anchor's antenna sits `move` [dx, dy, dz] m from
   its configured position (re-mounted, knocked) and/or its ranges are `offset` m longer
@@ -47,8 +66,9 @@ import os
 import numpy as np
 import yaml
 
-from . import geometry
+from . import buildings, geometry
 from .error_field import RangeErrorField
+from .hearing import hearing_radius
 from .simulated_odometry import ODOMETRY_SEED_STREAM, simulate_odometry  # noqa: F401 (simulator.simulate_odometry)
 from .trajectories import base_path, trajectory  # noqa: F401 (simulator.trajectory)
 
@@ -90,6 +110,8 @@ def scale_scenario(scenario, lab, factor):
     keeps its speed, so durations and the obstacles' timing scale too. For checking that
     the calibration, not the size of the site, sets the filter's scale."""
     f = float(factor)
+    if lab.get("buildings") or scenario["trajectory"]["type"] == "route":
+        raise ValueError("scale: a site with buildings or a route on roads is not scaled (its geometry is its own)")
     xy = lambda p: [p[0] * f, p[1] * f] + list(p[2:])
     lab["walls"] = [xy(w) for w in lab["walls"]]
     lab["area"] = [v * f for v in lab["area"]]
@@ -123,7 +145,9 @@ def load_scenario(path, scale=1.0):
     if scale != 1.0:
         scale_scenario(scenario, scenario["lab"], scale)
     anchors = {a["id"]: np.array(a["position"], float) for a in scenario["lab"]["anchors"]}
-    scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"]) for o in scenario.get("obstacles", [])]
+    # The site's buildings stand in every scenario, before the scenario's own obstacles.
+    scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"])
+                             for o in scenario["lab"].get("buildings", []) + scenario.get("obstacles", [])]
     return scenario
 
 
@@ -174,6 +198,8 @@ def write_site_config(path, lab, anchor_ids, model_file=None,
     for a in anchor_ids:
         x, y, z = anchors[a]["position"]
         lines.append('  - {id: "%s", position: [%.3f, %.3f, %.3f]}' % (a, x, y, z))
+    # What a user of the site sets beyond the defaults (the campus: max_range above its ranges).
+    lines += ["%s: %s" % (key, value) for key, value in lab.get("configuration", {}).items()]
     if model_file:
         lines += ["model: %s" % model_file, "mode: novelty_full",
                   "# Site calibration: in the model's sidecar (%s); paper_defaults: true restores the paper's "
@@ -236,22 +262,28 @@ class RangeModel:
             best = min(best, np.linalg.norm(top - tag) + np.linalg.norm(anchor - top))
         return max(best - d, 0.0)
 
-    def measure(self, tag, anchor_pos, anchor_bias, t, anchor_scale=0.0, anchor_id=None):
+    def measure(self, tag, anchor_pos, anchor_bias, t, anchor_scale=0.0, anchor_id=None, radius=math.inf):
         """One range (m), or None for a missing one. `anchor_scale`: the anchor's range
         scale error (range = (1 + scale) x distance + ...): what a wrong speed of light in a
         firmware, a clock that runs fast or a long antenna cable does; 0 in the lab.
-        `anchor_id`: whose error field applies (RangeErrorField; none without one)."""
+        `anchor_id`: whose error field applies (RangeErrorField; none without one).
+        `radius`: the anchor's hearing radius (m; none beyond it)."""
         rng, m = self.rng, self.m
         d = float(np.linalg.norm(tag - anchor_pos))
         sigma, excess, p_missing, tail = m["los_sigma"], 0.0, 0.0, None
-        for o in self.obstacles:
+        heard = d <= radius  # beyond it nothing to compute, but the draws below are made
+        for o in self.obstacles if heard else ():
             if not obstacle_active(o, t):
                 continue
             inside = geometry.path_through_prism(tag, anchor_pos, o["polygon"], o["height"])
             if inside <= 0.0:
                 continue
             mat = self.lab["materials"][o["material"]]
-            if mat["excess"] == "metal":
+            if mat["excess"] == "building":
+                detour = buildings.diffraction_excess(tag, anchor_pos, o)
+                heard = heard and detour <= mat["max_detour"]
+                excess += detour
+            elif mat["excess"] == "metal":
                 excess += self.metal_detour(tag, anchor_pos, o)
             else:
                 excess += (math.sqrt(mat["eps_r"]) - 1.0) * inside
@@ -262,7 +294,7 @@ class RangeModel:
         # does not depend on whether another anchor was blocked.
         u_missing, u_tail, tail_draw = rng.random(), rng.random(), rng.exponential(1.0)
         noise, u_outlier, outlier = rng.normal(0.0, 1.0), rng.random(), rng.uniform(*m["outlier_range"])
-        if u_missing < p_missing:
+        if not heard or u_missing < p_missing:
             return None
         r = (1.0 + anchor_scale) * d + anchor_bias + self.multipath(tag, anchor_pos) + excess + sigma * noise
         if self.field is not None and anchor_id is not None:
@@ -281,10 +313,12 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
     rng = np.random.default_rng(scenario.get("seed", 0) if seed is None else seed)
     m = lab["range_model"]
     gt = trajectory(scenario["trajectory"], lab["area"], lab["robot"], m["ground_truth_rate"])
+    buildings.check_route(gt, scenario["obstacles"], lab.get("materials", {}))
     model = RangeModel(lab, scenario["obstacles"], rng)
     anchors = [a for a in lab["anchors"] if anchor_ids is None or a["id"] in anchor_ids]
     all_anchors = lab["anchors"]
     changes = _anchor_changes(scenario, all_anchors)
+    radii = {a["id"]: hearing_radius(lab, a) for a in all_anchors}
     epochs = []
     times = np.arange(0.0, gt[-1, 0], 1.0 / m["rate"])
     iterator = times
@@ -302,7 +336,7 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
             changed = move is not None and t >= move[0]
             position = np.array(a["position"], float) + (move[1] if changed else 0.0)
             bias = a.get("bias", 0.0) + (offset if changed else 0.0)
-            r = model.measure(tag, position, bias, t, a.get("scale", 0.0), a["id"])
+            r = model.measure(tag, position, bias, t, a.get("scale", 0.0), a["id"], radii[a["id"]])
             if r is not None and a in anchors:
                 ranges.append((a["id"], r))
         epochs.append((float(t), ranges))

@@ -1,5 +1,15 @@
 """The simulated robot's paths (the scenario's `trajectory`): the lab's line, rectangle,
-lemniscate and random waypoints, and the speed profile it drives them with."""
+lemniscate and random waypoints, a route on a road network, and the speed profile it
+drives them with.
+
+A route (`type: route`, a campus's vehicle): `waypoints` [[x, y], ...], the road network's
+junctions and bends in driving order, joined by straight roads whose corners are rounded
+to arcs of `corner_radius` m (default 8; smaller where a road is too short for it), as a
+vehicle turns at a junction; `closed` (default true) drives it as a loop, else there and
+back. The arcs keep the vehicle on the roads (inside each corner by r (1/cos(a/2) - 1)
+at most, a the turn): a route drawn along roads stays clear of the buildings beside them,
+which `simulate` checks. The speed profile is the other paths': the commanded speed,
+max_speed, the lateral acceleration in the arcs, the longitudinal acceleration."""
 import math
 
 import numpy as np
@@ -36,11 +46,54 @@ def _resample(poly, step=0.01):
     return np.column_stack([np.interp(grid, s, poly[:, 0]), np.interp(grid, s, poly[:, 1])])
 
 
+def _arc(corner, before, after, radius, spacing=0.1):
+    """Points of the arc of `radius` rounding the corner `corner` between the straight
+    roads from `before` and to `after`, tangent to both (the tangent length clipped to
+    half of either road, so that two corners never overlap)."""
+    p, u1, u2 = np.asarray(corner, float), np.asarray(corner, float) - before, np.asarray(after, float) - corner
+    l1, l2 = np.linalg.norm(u1), np.linalg.norm(u2)
+    u1, u2 = u1 / l1, u2 / l2
+    turn = math.atan2(u1[0] * u2[1] - u1[1] * u2[0], float(np.dot(u1, u2)))  # signed, + left
+    if abs(turn) < 1e-6:
+        return [p]
+    tangent = min(radius * math.tan(abs(turn) / 2), 0.5 * l1, 0.5 * l2)
+    r = tangent / math.tan(abs(turn) / 2)
+    start = p - u1 * tangent
+    left = np.array([-u1[1], u1[0]]) * math.copysign(1.0, turn)
+    centre = start + left * r
+    a0 = math.atan2(*(start - centre)[::-1])
+    n = max(int(math.ceil(r * abs(turn) / spacing)), 2)
+    angles = a0 + np.linspace(0.0, turn, n + 1)
+    return list(centre + r * np.column_stack([np.cos(angles), np.sin(angles)]))
+
+
+def route_path(traj):
+    """The route's path (polyline) and whether it is a loop: the waypoints joined by
+    straight roads, the corners rounded (_arc). A loop starts halfway along its first road,
+    on a straight, the vehicle at rest."""
+    w = np.asarray(traj["waypoints"], float)
+    radius, closed = float(traj.get("corner_radius", 8.0)), bool(traj.get("closed", True))
+    if len(w) < 2:
+        raise ValueError("route: give at least two waypoints")
+    if not closed:
+        points = [w[0]]
+        for k in range(1, len(w) - 1):
+            points += _arc(w[k], w[k - 1], w[k + 1], radius)
+        return np.array(points + [w[-1]]), False
+    n = len(w)
+    points = [0.5 * (w[0] + w[1])]
+    for k in list(range(1, n)) + [0]:
+        points += _arc(w[k], w[k - 1], w[(k + 1) % n], radius)
+    return np.array(points), True
+
+
 def base_path(traj, area):
     """One loop of the geometric path (polyline) of a trajectory type."""
     x0, y0, x1, y1 = area
     cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
     kind = traj["type"]
+    if kind == "route":
+        return route_path(traj)
     if kind == "line":  # along the long axis and back
         return np.array([[x0 + 0.2, cy], [x1 - 0.2, cy], [x0 + 0.2, cy]]), False
     if kind == "rectangle":
