@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from . import evaluation, simulation_truth
-from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, _results
+from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, _results, write_markdown
 
 # Issue 30: the oracle given the simulator's true error processes as error states
 # (evaluate --error-oracle), one row each; like ORACLE shown once, with the true model.
@@ -114,9 +114,5 @@ def report(pairs, output_dir):
             rows.append("| (for reference) default, constant velocity / the static oracle (true bias and scale, no "
                         "field, no multipath) | %.2fx | - |" % r)
         text += ["| target (issue 30) | measured | met |", "|---|---|---|"] + rows + [""]
-    out = "\n".join(text)
-    os.makedirs(output_dir, exist_ok=True)
-    with open(os.path.join(output_dir, "persistent_errors.md"), "w") as f:
-        f.write(out)
-    print(out)
+    write_markdown(output_dir, "persistent_errors.md", "\n".join(text))
     return 0

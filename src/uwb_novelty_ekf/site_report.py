@@ -34,6 +34,14 @@ def _mean(by, method, key):
     return float(np.mean(vals)) if vals else float("nan")
 
 
+def write_markdown(output_dir, name, text):
+    """A report's Markdown to output_dir/name, and to the terminal."""
+    os.makedirs(output_dir, exist_ok=True)
+    with open(os.path.join(output_dir, name), "w") as f:
+        f.write(text)
+    print(text)
+
+
 def _worst(by, method, key):
     vals = [m[key] for m in by.get(method, {}).values() if m and m.get(key) is not None]
     return float(np.min(vals)) if vals else float("nan")
@@ -83,10 +91,7 @@ def report(with_gt_json, without_gt_json, output_dir):
     target("without ground truth within 1.3x the ground-truth calibration (default)", "%.2fx" % r, r <= 1.3)
     lines += ["", "| target | measured | met |", "|---|---|---|"] + rows
     text = "\n".join(lines) + "\n"
-    os.makedirs(output_dir, exist_ok=True)
-    with open(os.path.join(output_dir, "large_site.md"), "w") as f:
-        f.write(text)
-    print(text)
+    write_markdown(output_dir, "large_site.md", text)
     return 0
 
 
@@ -138,7 +143,5 @@ def compact_report(results_json, output_dir, without_gt_json=None):
                     % (r, "yes" if r <= 1.3 else "**no**"))
     lines += ["", "| target | measured | met |", "|---|---|---|"] + rows
     text = "\n".join(lines) + "\n"
-    with open(os.path.join(output_dir, "compact_array.md"), "w") as f:
-        f.write(text)
-    print(text)
+    write_markdown(output_dir, "compact_array.md", text)
     return 0

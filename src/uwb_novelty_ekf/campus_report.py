@@ -1,0 +1,81 @@
+"""The simulated campus's tables (evaluate --campus-report, issue 33): two `evaluate --bag`
+results of the same test bags (the trainer calibrated with ground truth and without),
+each with the oracle row (--oracle-site); per bag RMSE_tot, mean NEES and the share
+inside the 95 % ellipse, the filter's initialisations and resets (replay_bag's summary
+line), and issue 33's targets as measured."""
+import re
+
+from .errors_report import _label, site_table
+from .site_report import DEFAULT, ODOMETRY, ORACLE, _by, _mean, _results, write_markdown
+
+# replay_bag's summary: "initialisations N, resets N (time jump) N (divergence) N (recovery) N (gap)"
+_COUNTS = re.compile(r"initialisations (\d+), resets (\d+) \(time jump\) (\d+) \(divergence\) (\d+) \(recovery\) "
+                     r"(\d+) \(gap\)")
+COUNT_KEYS = ("initialisations", "time_jump", "divergence", "recovery", "gap")
+RESET_ROWS = [ORACLE, "static_robust", DEFAULT, "static_robust_odometry", ODOMETRY]
+ODOMETRY_RATIO, ORACLE_RATIO, INSIDE = 0.6, 1.2, 0.90
+
+
+def replay_counts(summary):
+    """{initialisations, time_jump, divergence, recovery, gap} of a replay_bag summary
+    line; None when the line has none (least squares has no filter to reset)."""
+    m = _COUNTS.search(summary or "")
+    return dict(zip(COUNT_KEYS, (int(v) for v in m.groups()))) if m else None
+
+
+def _counts(path):
+    """{method: {bag label: replay_counts}} of a results.json."""
+    out = {}
+    for r in _results(path):
+        out.setdefault(r["method"], {})[r["label"]] = replay_counts(r.get("replay_summary"))
+    return out
+
+
+def resets_table(counts_gt, counts_ng, bags):
+    """Per bag: initialisations / recovery resets / gap resets of each filter."""
+    lines = ["| method | calibration | " + " | ".join(bags) + " |", "|---|---|" + "---|" * len(bags)]
+    for label, counts in (("ground truth", counts_gt), ("none (self-calibration)", counts_ng)):
+        for method in RESET_ROWS:
+            if method not in counts or (method == ORACLE and counts is counts_ng):
+                continue
+            cells = ["%d / %d / %d" % (c["initialisations"], c["recovery"], c["gap"]) if c else "-"
+                     for c in (counts[method].get(b) for b in bags)]
+            lines.append("| %s | %s | %s |" % (_label(method), "true model" if method == ORACLE else label,
+                                                " | ".join(cells)))
+    return lines
+
+
+def targets(gt, ng):
+    """Issue 33's targets on the simulated campus, today's figures: table rows."""
+    checks = []  # (target, measured, met)
+    for label, by in (("ground truth", gt), ("none", ng)):
+        default, oracle = _mean(by, DEFAULT, "rmse_tot"), _mean(gt, ORACLE, "rmse_tot")
+        if DEFAULT in by and ORACLE in gt:
+            checks.append(("default (constant velocity) within %.1fx the oracle static EKF (calibration: %s)"
+                           % (ORACLE_RATIO, label), "%.2fx (%.1f vs %.1f cm)" % (default / oracle, default, oracle),
+                           default / oracle <= ORACLE_RATIO))
+        if DEFAULT in by and ODOMETRY in by:
+            ratio = _mean(by, ODOMETRY, "rmse_tot") / default
+            checks.append(("Nov-EKF + odometry <= %.1fx the constant-velocity default (calibration: %s)"
+                           % (ODOMETRY_RATIO, label), "%.2fx" % ratio, ratio <= ODOMETRY_RATIO))
+        for method in (DEFAULT, ODOMETRY):
+            inside = [m["inside_95"] for m in by.get(method, {}).values() if m]
+            if inside:
+                checks.append((">= %.0f %% inside the 95 %% ellipse in every bag: %s (calibration: %s)"
+                               % (100 * INSIDE, _label(method), label), "worst %.0f %%" % (100 * min(inside)),
+                               min(inside) >= INSIDE))
+    return ["| %s | %s | %s |" % (text, value, "yes" if ok else "**no**") for text, value, ok in checks]
+
+
+def report(with_gt_json, without_gt_json, output_dir):
+    gt, ng = _by(with_gt_json), _by(without_gt_json)
+    bags = sorted({b for rows in gt.values() for b in rows})
+    text = ["#### Simulated campus (300 m, 14 anchors heard within 110-140 m and not through the buildings, a "
+            "vehicle at 2-7 m/s): RMSE_tot (cm) / mean NEES (ideal 2) / inside the 95 % ellipse, trainer-calibrated",
+            ""] + site_table(gt, ng, bags)
+    text += ["", "Initialisations / recovery resets / gap resets per bag (replay_bag's counters; the target \"no gap "
+             "reset where the message's ranges agree with the prediction\" needs the ranges of each reset, not "
+             "counted here):", ""] + resets_table(_counts(with_gt_json), _counts(without_gt_json), bags)
+    text += ["", "| target (issue 33) | measured | met |", "|---|---|---|"] + targets(gt, ng) + [""]
+    write_markdown(output_dir, "campus.md", "\n".join(text))
+    return 0
