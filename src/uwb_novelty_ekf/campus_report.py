@@ -18,7 +18,7 @@ ODOMETRY_RATIO, ORACLE_RATIO, INSIDE = 0.6, 1.2, 0.90
 
 def replay_counts(summary):
     """{initialisations, time_jump, divergence, recovery, gap} of a replay_bag summary
-    line; None when the line has none (least squares has no filter to reset)."""
+    line; None when the line has none (a replay that failed)."""
     m = _COUNTS.search(summary or "")
     return dict(zip(COUNT_KEYS, (int(v) for v in m.groups()))) if m else None
 
