@@ -33,6 +33,25 @@ Range model (per tag-anchor pair and ranging epoch), each term with its physical
 * Gross outliers (rate outlier_rate): a wrong first-path detection adds U(outlier_range)
   (APS011).
 
+Terms of sites larger than one radio cell (a campus: cfg/scenarios/campus), each absent
+from the other sites, whose ranges they leave as they were:
+* Hearing radius (an anchor's `radius`, else the site's range_model.hearing_radius, m):
+  no range beyond it. The link budget: the first path's power falls with the distance
+  (20 log10 d in free space, faster over the ground) and beyond some distance it is
+  below the receiver's preamble-detection threshold: a few hundred metres in line of
+  sight at the DW1000's lowest data rate, less for a low antenna or a weak transmitter.
+* Buildings (the site's `buildings`: obstacles in every scenario, of a material with
+  `excess: building`): nothing crosses them (tens of metres of reinforced concrete and
+  coated glass). The first path is the one diffracted around a vertical edge or over
+  the roof, excess = that detour - d (buildings.py). The bent path's loss grows with
+  the detour (knife-edge diffraction, ITU-R P.526: a function of the detour alone), so
+  deeper in the shadow no first path is detected: beyond the material's `max_detour`
+  (m, the site's: real campuses show NLoS of 1-10 m behind buildings) the range is
+  missing; within it the material's sigma, tail and missing apply as for the other
+  obstacles. A tag beside a building hears an anchor behind its corner with a few
+  metres of NLoS; one behind its middle does not hear it. A route (trajectories.py)
+  keeps the vehicle on the roads, which simulate() checks.
+
 * Site changes after the calibration (a scenario's `anchor_changes`: the drift
   monitor's test): from time `at` on, an anchor's antenna sits `move` [dx, dy, dz] m from
   its configured position (re-mounted, knocked) and/or its ranges are `offset` m longer
@@ -47,9 +66,11 @@ import os
 import numpy as np
 import yaml
 
-from . import geometry
+from . import buildings, geometry
 from .error_field import RangeErrorField
+from .hearing import hearing_radius
 from .simulated_odometry import ODOMETRY_SEED_STREAM, simulate_odometry  # noqa: F401 (simulator.simulate_odometry)
+from .trajectories import base_path, trajectory  # noqa: F401 (simulator.trajectory)
 
 
 # --------------------------------------------------------------------------- files
@@ -89,6 +110,8 @@ def scale_scenario(scenario, lab, factor):
     keeps its speed, so durations and the obstacles' timing scale too. For checking that
     the calibration, not the size of the site, sets the filter's scale."""
     f = float(factor)
+    if lab.get("buildings") or scenario["trajectory"]["type"] == "route":
+        raise ValueError("scale: a site with buildings or a route on roads is not scaled (its geometry is its own)")
     xy = lambda p: [p[0] * f, p[1] * f] + list(p[2:])
     lab["walls"] = [xy(w) for w in lab["walls"]]
     lab["area"] = [v * f for v in lab["area"]]
@@ -122,7 +145,9 @@ def load_scenario(path, scale=1.0):
     if scale != 1.0:
         scale_scenario(scenario, scenario["lab"], scale)
     anchors = {a["id"]: np.array(a["position"], float) for a in scenario["lab"]["anchors"]}
-    scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"]) for o in scenario.get("obstacles", [])]
+    # The site's buildings stand in every scenario, before the scenario's own obstacles.
+    scenario["obstacles"] = [resolve_obstacle(o, anchors, scenario["lab"]["area"])
+                             for o in scenario["lab"].get("buildings", []) + scenario.get("obstacles", [])]
     return scenario
 
 
@@ -173,106 +198,14 @@ def write_site_config(path, lab, anchor_ids, model_file=None,
     for a in anchor_ids:
         x, y, z = anchors[a]["position"]
         lines.append('  - {id: "%s", position: [%.3f, %.3f, %.3f]}' % (a, x, y, z))
+    # What a user of the site sets beyond the defaults (the campus: max_range above its ranges).
+    lines += ["%s: %s" % (key, value) for key, value in lab.get("configuration", {}).items()]
     if model_file:
         lines += ["model: %s" % model_file, "mode: novelty_full",
                   "# Site calibration: in the model's sidecar (%s); paper_defaults: true restores the paper's "
                   "constants." % model_file.replace(".onnx", ".yaml")]
     with open(path, "w") as f:
         f.write("\n".join(lines) + "\n")
-
-
-# --------------------------------------------------------------------------- trajectories
-
-def _chaikin(points, closed, iterations=3):
-    p = np.asarray(points, float)
-    for _ in range(iterations):
-        q = p if not closed else np.vstack([p, p[:1]])
-        new = []
-        for a, b in zip(q[:-1], q[1:]):
-            new += [0.75 * a + 0.25 * b, 0.25 * a + 0.75 * b]
-        p = np.array(new) if closed else np.vstack([q[:1], new, q[-1:]])
-    return p
-
-
-def _catmull_rom(points, samples_per_segment=40):
-    p = np.vstack([points[:1], points, points[-1:]])
-    out = []
-    for i in range(1, len(p) - 2):
-        p0, p1, p2, p3 = p[i - 1], p[i], p[i + 1], p[i + 2]
-        for t in np.linspace(0, 1, samples_per_segment, endpoint=False):
-            out.append(0.5 * ((2 * p1) + (-p0 + p2) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t ** 2 +
-                              (-p0 + 3 * p1 - 3 * p2 + p3) * t ** 3))
-    out.append(points[-1])
-    return np.array(out)
-
-
-def _resample(poly, step=0.01):
-    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-    s = np.concatenate([[0], np.cumsum(seg)])
-    keep = np.concatenate([[True], seg > 1e-9])
-    s, poly = s[keep], poly[keep]
-    grid = np.arange(0, s[-1], step)
-    return np.column_stack([np.interp(grid, s, poly[:, 0]), np.interp(grid, s, poly[:, 1])])
-
-
-def base_path(traj, area):
-    """One loop of the geometric path (polyline) of a trajectory type."""
-    x0, y0, x1, y1 = area
-    cx, cy, hx, hy = (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2
-    kind = traj["type"]
-    if kind == "line":  # along the long axis and back
-        return np.array([[x0 + 0.2, cy], [x1 - 0.2, cy], [x0 + 0.2, cy]]), False
-    if kind == "rectangle":
-        corners = [[x0 + 0.2, y0 + 0.2], [x1 - 0.2, y0 + 0.2], [x1 - 0.2, y1 - 0.2], [x0 + 0.2, y1 - 0.2]]
-        return _chaikin(corners, closed=True, iterations=4), True
-    if kind == "infinite":  # lemniscate of Gerono across the area
-        s = np.linspace(0, 2 * np.pi, 2000, endpoint=False)
-        return np.column_stack([cx + (hx - 0.2) * np.sin(s), cy + (hy - 0.2) * np.sin(2 * s)]), True
-    if kind == "random":  # random waypoints covering the area, through a smooth spline
-        rng = np.random.default_rng(traj.get("waypoint_seed", 0))
-        n = int(traj["duration"] * traj.get("speed", 0.7) / 2.0) + 4
-        pts = np.column_stack([rng.uniform(x0 + 0.1, x1 - 0.1, n), rng.uniform(y0 + 0.1, y1 - 0.1, n)])
-        return np.clip(_catmull_rom(pts), [x0, y0], [x1, y1]), False
-    raise ValueError("unknown trajectory type %r" % kind)
-
-
-def trajectory(traj, area, robot, rate):
-    """Samples (t, x, y, yaw, vx, vy) at `rate` Hz for traj['duration'] seconds, along the
-    path with the speed limited by the commanded speed, max_speed, lateral acceleration
-    in the turns and longitudinal acceleration (the robot starts from rest)."""
-    loop, closed = base_path(traj, area)
-    duration = float(traj["duration"])
-    speed = min(float(traj.get("speed", 0.7)), robot["max_speed"])
-    loop_len = np.sum(np.linalg.norm(np.diff(loop, axis=0), axis=1))
-    repeats = int(math.ceil(speed * duration * 1.2 / max(loop_len, 1e-6))) + 1
-    path = np.vstack([loop] * repeats) if closed else np.vstack([loop if i % 2 == 0 else loop[::-1] for i in range(repeats)])
-    path = _resample(path, 0.01)
-    d = np.diff(path, axis=0)
-    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    turn = np.abs(np.diff(heading))
-    # Curvature over a 0.25 m window: the resampled polyline's vertex-to-vertex turns are noisy.
-    curvature = np.convolve(np.concatenate([[0], turn / 0.01, [0]]), np.ones(25) / 25, mode="same")
-    # A reversal (the line's ends) is a stop and a turn on the spot.
-    v = np.minimum(speed, np.sqrt(robot["max_lateral_accel"] / np.maximum(curvature, 1e-9)))
-    v[np.concatenate([[False], turn > 2.5, [False]])] = 0.0
-    v[0] = 0.0
-    a, ds = robot["max_accel"], 0.01
-    for i in range(1, len(v)):
-        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + 2 * a * ds))
-    for i in range(len(v) - 2, -1, -1):
-        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * a * ds))
-    v = np.maximum(v, 1e-3)  # a stop lasts a moment, not forever
-    t_path = np.concatenate([[0], np.cumsum(2 * ds / (v[:-1] + v[1:]))])
-    pause = float(traj.get("start_pause", 0.0))  # s standing still at the start (a robot waiting)
-    if pause > 0.0:
-        t_path = np.concatenate([[0.0], t_path + pause])
-        path = np.vstack([path[:1], path])
-        heading = np.concatenate([heading[:1], heading])
-    t = np.arange(0.0, min(duration, t_path[-1]), 1.0 / rate)
-    x, y = np.interp(t, t_path, path[:, 0]), np.interp(t, t_path, path[:, 1])
-    yaw = np.interp(t, t_path[:-1], heading)
-    vx, vy = np.gradient(x, t), np.gradient(y, t)
-    return np.column_stack([t, x, y, yaw, vx, vy])
 
 
 # --------------------------------------------------------------------------- ranges
@@ -329,22 +262,28 @@ class RangeModel:
             best = min(best, np.linalg.norm(top - tag) + np.linalg.norm(anchor - top))
         return max(best - d, 0.0)
 
-    def measure(self, tag, anchor_pos, anchor_bias, t, anchor_scale=0.0, anchor_id=None):
+    def measure(self, tag, anchor_pos, anchor_bias, t, anchor_scale=0.0, anchor_id=None, radius=math.inf):
         """One range (m), or None for a missing one. `anchor_scale`: the anchor's range
         scale error (range = (1 + scale) x distance + ...): what a wrong speed of light in a
         firmware, a clock that runs fast or a long antenna cable does; 0 in the lab.
-        `anchor_id`: whose error field applies (RangeErrorField; none without one)."""
+        `anchor_id`: whose error field applies (RangeErrorField; none without one).
+        `radius`: the anchor's hearing radius (m; none beyond it)."""
         rng, m = self.rng, self.m
         d = float(np.linalg.norm(tag - anchor_pos))
         sigma, excess, p_missing, tail = m["los_sigma"], 0.0, 0.0, None
-        for o in self.obstacles:
+        heard = d <= radius  # beyond it nothing to compute, but the draws below are made
+        for o in self.obstacles if heard else ():
             if not obstacle_active(o, t):
                 continue
             inside = geometry.path_through_prism(tag, anchor_pos, o["polygon"], o["height"])
             if inside <= 0.0:
                 continue
             mat = self.lab["materials"][o["material"]]
-            if mat["excess"] == "metal":
+            if mat["excess"] == "building":
+                detour = buildings.diffraction_excess(tag, anchor_pos, o)
+                heard = heard and detour <= mat["max_detour"]
+                excess += detour
+            elif mat["excess"] == "metal":
                 excess += self.metal_detour(tag, anchor_pos, o)
             else:
                 excess += (math.sqrt(mat["eps_r"]) - 1.0) * inside
@@ -355,7 +294,7 @@ class RangeModel:
         # does not depend on whether another anchor was blocked.
         u_missing, u_tail, tail_draw = rng.random(), rng.random(), rng.exponential(1.0)
         noise, u_outlier, outlier = rng.normal(0.0, 1.0), rng.random(), rng.uniform(*m["outlier_range"])
-        if u_missing < p_missing:
+        if not heard or u_missing < p_missing:
             return None
         r = (1.0 + anchor_scale) * d + anchor_bias + self.multipath(tag, anchor_pos) + excess + sigma * noise
         if self.field is not None and anchor_id is not None:
@@ -374,10 +313,12 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
     rng = np.random.default_rng(scenario.get("seed", 0) if seed is None else seed)
     m = lab["range_model"]
     gt = trajectory(scenario["trajectory"], lab["area"], lab["robot"], m["ground_truth_rate"])
+    buildings.check_route(gt, scenario["obstacles"], lab.get("materials", {}))
     model = RangeModel(lab, scenario["obstacles"], rng)
     anchors = [a for a in lab["anchors"] if anchor_ids is None or a["id"] in anchor_ids]
     all_anchors = lab["anchors"]
     changes = _anchor_changes(scenario, all_anchors)
+    radii = {a["id"]: hearing_radius(lab, a) for a in all_anchors}
     epochs = []
     times = np.arange(0.0, gt[-1, 0], 1.0 / m["rate"])
     iterator = times
@@ -395,7 +336,7 @@ def simulate(scenario, anchor_ids=None, seed=None, progress=False):
             changed = move is not None and t >= move[0]
             position = np.array(a["position"], float) + (move[1] if changed else 0.0)
             bias = a.get("bias", 0.0) + (offset if changed else 0.0)
-            r = model.measure(tag, position, bias, t, a.get("scale", 0.0), a["id"])
+            r = model.measure(tag, position, bias, t, a.get("scale", 0.0), a["id"], radii[a["id"]])
             if r is not None and a in anchors:
                 ranges.append((a["id"], r))
         epochs.append((float(t), ranges))
