@@ -77,7 +77,7 @@ if(YAML_CPP_INCLUDE_DIR)
 endif()
 target_link_libraries(uwb_novelty_ekf_core PUBLIC mrpt::bayes Eigen3::Eigen opencv_core opencv_dnn ${YAML_CPP_LIBRARIES})
 set_target_properties(uwb_novelty_ekf_core PROPERTIES POSITION_INDEPENDENT_CODE ON
-  # Compiled as two translation units (CMake >= 3.16; older ones compile file by file): the
+  # Compiled as two translation units and odometry_ekf.cpp (CMake >= 3.16; older ones compile file by file): the
   # MRPT, Eigen and yaml-cpp templates each file instantiates are compiled once per half
   # instead of once per file, a third of the core's compile time, one half per core.
   UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 14)

@@ -36,7 +36,7 @@ import os
 
 import numpy as np
 
-from . import bag_io, evaluation, range_error_model
+from . import bag_io, evaluation, odometry_error_states, range_error_model
 
 ODOMETRY_NOISE_KEYS = ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift")
 ODOMETRY_SCALES = tuple(10.0 ** (k / 4.0) for k in range(-4, 8))  # 0.1 .. 56, four per decade
@@ -147,20 +147,15 @@ def choose_odometry_scale(table):
     return min(t for t in table if t[2] >= best_worst - 0.01)[0], False
 
 
-def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
-    """The odometry noise keys (module docstring), {} when the bags cannot say."""
-    if not all(bag_io.has_topic(b, "/odom") for b in bags):
-        log("odometry noise: not calibrated (not every training bag has /odom): the core's defaults")
-        return {}
-    if not all(len(g) >= 2 for g in gts):
-        log("odometry noise: not calibrated (needs ground truth in every training bag): the core's defaults")
-        return {}
+def _odometry_noise_sweep(bags, gts, cfg_path, base, work, log, tag):
+    """The odometry noise scale chosen over ODOMETRY_SCALES with `base` overrides; logs the
+    table. Returns (noise keys, the chosen row: (scale, inside overall, in the worst stretch,
+    rms))."""
     defaults = {k: float(evaluation.core_parameters()[k]["default"]) for k in ODOMETRY_NOISE_KEYS}
-    base = dict(_range_model_overrides(range_calibration), motion_model="odometry")
     table = []
     for scale in ODOMETRY_SCALES:
         overrides = dict(base, **{k: "%.8g" % (scale * v) for k, v in defaults.items()})
-        table.append((scale,) + _training_consistency(bags, gts, cfg_path, overrides, work, "odometry_%g" % scale))
+        table.append((scale,) + _training_consistency(bags, gts, cfg_path, overrides, work, "%s_%g" % (tag, scale)))
     scale, good = choose_odometry_scale(table)
     log("odometry noise (static filter with the odometry model on the training runs: inside overall / in the worst "
         "stretch, rms): "
@@ -170,7 +165,48 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
                                                                   100 * ODOMETRY_WORST_STRETCH) if good else
                                                "none reaches that: the smallest within 1 % of the best worst "
                                                "stretch"))
-    return {k: scale * v for k, v in defaults.items()}
+    return {k: scale * v for k, v in defaults.items()}, dict((t[0], t) for t in table)[scale]
+
+
+def _noise_multiple(noise):
+    """The odometry noise keys' factor on the core's defaults (they are scaled together)."""
+    return noise[ODOMETRY_NOISE_KEYS[0]] / float(evaluation.core_parameters()[ODOMETRY_NOISE_KEYS[0]]["default"])
+
+
+def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
+    """The odometry noise keys and, where they pay, the odometry error states' priors
+    (odometry_error_states.py) (module docstring), {} when the bags cannot say. The states
+    are kept when, at the noise chosen without them, the training runs are as honest with
+    them (overall and in the worst stretch) and either MIN_IMPROVEMENT more accurate or
+    honest where they were not."""
+    if not all(bag_io.has_topic(b, "/odom") for b in bags):
+        log("odometry noise: not calibrated (not every training bag has /odom): the core's defaults")
+        return {}
+    if not all(len(g) >= 2 for g in gts):
+        log("odometry noise: not calibrated (needs ground truth in every training bag): the core's defaults")
+        return {}
+    base = dict(_range_model_overrides(range_calibration), motion_model="odometry")
+    noise, row = _odometry_noise_sweep(bags, gts, cfg_path, base, work, log, "odometry")
+    states = odometry_error_states.calibrate(bags, gts, log)
+    if not states:
+        return noise
+    # With the noise chosen without them: the runs the states' priors came from cannot tell
+    # how far the states let the noise shrink (measured on the persistent_errors 60 m site:
+    # the noise they chose there, x1 of the defaults against x5.6, left 76 % and 77 % of two
+    # test runs inside their ellipses; x5.6 with the states 92 % and 83 %, without 92 / 81 %).
+    overrides = dict(base, **{k: "%.8g" % v for k, v in dict(noise, **states).items()})
+    with_states = _training_consistency(bags, gts, cfg_path, overrides, work, "odometry_states")
+    as_honest = with_states[0] >= row[1] and with_states[1] >= row[2]
+    # They must earn their cost (1.5x per message): 5 % less error, or honest where the
+    # noise alone is not.
+    keep = as_honest and (with_states[2] <= (1.0 - range_error_model.MIN_IMPROVEMENT) * row[3]
+                          or (_honest((None,) + with_states) and not _honest(row)))
+    log("odometry error states: %s (the training runs at x%.2g of the default noise, inside overall / in the worst "
+        "stretch, rms: with them %.0f / %.0f %%, %.1f cm; without them %.0f / %.0f %%, %.1f cm)"
+        % ("modelled" if keep else "not modelled: not %.0f %% more accurate nor honest only with them"
+           % (100 * range_error_model.MIN_IMPROVEMENT), _noise_multiple(noise),
+           100 * with_states[0], 100 * with_states[1], 100 * with_states[2], 100 * row[1], 100 * row[2], 100 * row[3]))
+    return dict(noise, **states) if keep else noise
 
 
 def calibrate_noises(bags, gts, cfg_path, range_calibration, work, log, without_states=None):
@@ -195,14 +231,12 @@ def calibrate_noises(bags, gts, cfg_path, range_calibration, work, log, without_
     plain = dict(range_calibration, range_error_sigma=0.0, range_error_time_constant=0.0, **without_states)
     before = choose(plain, lambda line: log("without the range error states: " + line), honest_without)
     keep = not (honest_with == [False] and honest_without == [True])
-    defaults = evaluation.core_parameters()
     def describe(noises, variance):
         parts = ["static_variance %.5f m^2" % variance]
         if "accel_noise_density" in noises:
             parts.append("accel_noise_density %.3g m^2/s^3" % noises["accel_noise_density"])
         if ODOMETRY_NOISE_KEYS[0] in noises:
-            parts.append("odometry noise x%.2g of the defaults"
-                         % (noises[ODOMETRY_NOISE_KEYS[0]] / float(defaults[ODOMETRY_NOISE_KEYS[0]]["default"])))
+            parts.append("odometry noise x%.2g of the defaults" % _noise_multiple(noises))
         return ", ".join(parts)
     log("chosen noises with the range error states (sigma %.4f m, tau %.2f s): %s; without them: %s"
         % (range_calibration["range_error_sigma"], range_calibration["range_error_time_constant"],

@@ -6,12 +6,17 @@ The autoencoder's input is every configured anchor's range. At run time an ancho
 a range in a message gets the range it would report at the filter's predicted state
 (NoveltyScorer: RangeWeighting::nominalRange), an input nominal by construction that
 neither raises nor hides the novelty of the anchors that did report. Training does the
-same: each message with at least one range is a sample; an anchor not heard within the
-hold window gets the distance from a reference position plus that anchor's median offset
-on the ranges it did give (the network learns raw ranges, antenna delays included). The
-reference is the ground truth where the bag has it, otherwise the static filter's estimate
-replayed from the same bag (replay_bag, no model: the position the filter predicts at run
-time, with the same kind of error); messages without a reference are left out.
+same: each message with at least one range is a sample, its ranges heard, every other
+anchor filled (as at run time, a range of an earlier message is not carried over) with the
+distance from a reference position plus the site's median offset over every heard range
+(the network learns raw ranges, antenna delays and the site's typical excess included: the
+common offset, the simplest of the calibration's range error models, which is what the
+scorer fills with where the calibration chooses it; a per-anchor median would carry one
+anchor's detours round buildings into its fill, measured on the simulated campus: 6.8 m
+for an anchor whose antenna delay is 0.1 m). The reference is the ground truth where the
+bag has it, otherwise the static filter's estimate replayed from the same bag (replay_bag,
+no model: the position the filter predicts at run time, with the same kind of error);
+messages where it has none (before it is initialised, after a reset) are left out.
 
 Sites where every anchor is heard (COMPLETE_SHARE of the messages give a complete vector
 or more) keep the complete vectors alone, as before: nothing changes for them.
@@ -79,16 +84,15 @@ def _reference_xy(path, stamps, use_ground_truth, cfg_path, work):
     if len(gt) >= 2:
         return bag_io.interpolate_ground_truth(gt, stamps), "ground truth"
     t, xy = static_filter_path(path, cfg_path, work)
-    ok = np.all(np.isfinite(xy), axis=1)
-    if ok.sum() < 2:
+    if np.all(np.isfinite(xy), axis=1).sum() < 2:
         return np.full((len(stamps), 2), np.nan), "static filter (never initialised)"
-    t, xy = t[ok], xy[ok]
+    # Through the estimates' NaNs: a stamp next to one (no estimate then) gets none.
     out = np.column_stack([np.interp(stamps, t, xy[:, 0]), np.interp(stamps, t, xy[:, 1])])
     out[(stamps < t[0]) | (stamps > t[-1])] = np.nan
     return out, "static filter"
 
 
-def load_filled(bag_paths, anchor_ids, tag_height, anchor_positions, cfg_path, work, hold=None, use_ground_truth=True,
+def load_filled(bag_paths, anchor_ids, tag_height, anchor_positions, cfg_path, work, use_ground_truth=True,
                 log=print):
     """The samples of every bag, unheard anchors filled (see the module docstring). Returns
     (ranges [M x N], truth [M x N] (NaN without ground truth), per_bag, stamps [M x 2: bag
@@ -97,12 +101,11 @@ def load_filled(bag_paths, anchor_ids, tag_height, anchor_positions, cfg_path, w
     parts = {k: [] for k in ("ranges", "truth", "stamps", "heard", "xy", "reference")}
     per_bag = []
     for bag_index, path in enumerate(bag_paths):
-        messages = bag_io.read_range_messages(path)
-        try:
-            bag_hold = bag_io.automatic_hold(messages, anchor_ids) if hold is None else hold
-        except ValueError:
-            bag_hold = 0.0
-        stamps, ranges = heard_vectors(messages, anchor_ids, bag_hold)
+        stamps, ranges = heard_vectors(bag_io.read_range_messages(path), anchor_ids, 0.0)
+        if not len(stamps):
+            log("%s: no range of these anchors" % os.path.basename(path))
+            per_bag.append((path, 0, False))
+            continue
         xy, source = _reference_xy(path, stamps, use_ground_truth, cfg_path, work)
         ok = np.all(np.isfinite(xy), axis=1)
         log("%s: %d messages with ranges, %d with a reference position (%s)"
@@ -122,12 +125,18 @@ def load_filled(bag_paths, anchor_ids, tag_height, anchor_positions, cfg_path, w
         parts["xy"].append(xy[ok])
         parts["reference"].append(reference)
         per_bag.append((path, int(ok.sum()), len(gt) >= 2))
+    if not parts["ranges"]:
+        n = len(anchor_ids)
+        return np.zeros((0, n)), np.zeros((0, n)), per_bag, np.zeros((0, 2)), np.zeros((0, n), bool), np.zeros((0, 2))
     ranges, reference = np.vstack(parts["ranges"]), np.vstack(parts["reference"])
     heard = np.vstack(parts["heard"])
-    # Each anchor's median offset over the ranges it gave (0 for an anchor never heard).
-    offsets = np.array([np.median((ranges - reference)[heard[:, i], i]) if heard[:, i].any() else 0.0
-                        for i in range(len(anchor_ids))])
-    filled = np.where(heard, ranges, reference + offsets[None, :])
+    offset = float(np.median((ranges - reference)[heard])) if heard.any() else 0.0
+    log("unheard anchors filled with the reference's distance + %.3f m (the median offset of the heard ranges)" % offset)
+    never = [str(a) for a, h in zip(anchor_ids, heard.any(axis=0)) if not h]
+    if never:
+        log("WARNING: anchors never heard in the training data: %s (their scores are of filled inputs only)"
+            % ", ".join(never))
+    filled = np.where(heard, ranges, reference + offset)
     return filled, np.vstack(parts["truth"]), per_bag, np.vstack(parts["stamps"]), heard, np.vstack(parts["xy"])
 
 

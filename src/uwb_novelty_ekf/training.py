@@ -8,6 +8,7 @@ score, a first-degree polynomial, then m and q averaged over the anchors.
 """
 import itertools
 import os
+import shutil
 import tempfile
 
 import numpy as np
@@ -206,22 +207,28 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
         reference_cfg = {k: v for k, v in cfg.items() if k != "model"}
         write_yaml(os.path.join(work, "reference.yaml"), reference_cfg)
         ranges, truth, per_bag, stamps, heard, xy = partial_vectors.load_filled(
-            bag_paths, anchor_ids, tag_height, anchor_positions, os.path.join(work, "reference.yaml"), work, hold,
+            bag_paths, anchor_ids, tag_height, anchor_positions, os.path.join(work, "reference.yaml"), work,
             use_ground_truth=use_ground_truth, log=log)
+        shutil.rmtree(work, ignore_errors=True)
         what = "samples with a reference position"
     if len(ranges) < 20:
         raise ValueError("only %d %s in the bags (need >= 20); is /uwb/ranges there and are the anchor ids %s?"
                          % (len(ranges), what, anchor_ids))
     # Robust span: gross outliers (a few per thousand ranges) would otherwise stretch the
-    # normalisation; vectors with a range outside the span are dropped from training.
-    lo, hi = np.percentile(ranges, 0.5, axis=0), np.percentile(ranges, 99.5, axis=0)
+    # normalisation; vectors with a range outside the span are dropped from training. Of
+    # the heard ranges only where anchors are heard locally (the filled ones span the whole
+    # site, and are in the span or not by where the reference was, not by an error).
+    measured = ranges if heard is None else np.where(heard, ranges, np.nan)
+    lo, hi = np.nanpercentile(measured, 0.5, axis=0), np.nanpercentile(measured, 99.5, axis=0)
+    unheard = ~np.isfinite(lo)  # an anchor never heard: the span of its filled inputs
+    lo[unheard], hi[unheard] = np.min(ranges[:, unheard], axis=0), np.max(ranges[:, unheard], axis=0)
     if normalization == "global":
         lo, hi = np.full(len(anchor_ids), lo.min()), np.full(len(anchor_ids), hi.max())
     elif normalization != "per-anchor":
         raise ValueError("normalization must be per-anchor or global")
     margin = 0.05 * (hi - lo)
     range_min, range_max = lo - margin, np.maximum(hi + margin, lo - margin + 1e-3)
-    inside = np.all((ranges >= range_min) & (ranges <= range_max), axis=1)
+    inside = np.all(~np.isfinite(measured) | ((measured >= range_min) & (measured <= range_max)), axis=1)
     log("dropped %d of %d vectors with a range outside the robust span (gross outliers)"
         % ((~inside).sum(), len(ranges)))
     ranges, truth, stamps = ranges[inside], truth[inside], stamps[inside]
@@ -269,9 +276,11 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
     with torch.no_grad():
         recon = model(x_all).numpy()
     scores = np.abs(recon - x_all.numpy())
-    percentiles = {"p%d" % p: float(np.percentile(scores, p)) for p in (50, 90, 95, 99)}
-    percentiles["mean"] = float(scores.mean())
-    percentiles["per_anchor_p95"] = [float(v) for v in np.percentile(scores, 95, axis=0)]
+    if heard is not None:
+        scores = np.where(heard, scores, np.nan)  # a filled input's score is no range's
+    percentiles = {"p%d" % p: float(np.nanpercentile(scores, p)) for p in (50, 90, 95, 99)}
+    percentiles["mean"] = float(np.nanmean(scores))
+    percentiles["per_anchor_p95"] = [float(v) for v in np.nanpercentile(scores, 95, axis=0)]
 
     bias = fit_bias(scores, ranges - truth) if np.isfinite(truth).any() else None
 

@@ -143,7 +143,7 @@ void BM_PipelineNoveltyFullWideSite(benchmark::State& state)
   }
   const Config cfg = loadConfigFile(site);
   NoveltyPipeline pipeline = makePipeline(cfg);
-  const auto messages = makeWideSiteMessages(cfg, 7540);  // one lap
+  const auto messages = makeWideSiteMessages(cfg, 1508);  // one lap (754 m at 5 m/s)
   std::size_t k = 0;
   double stamp = 0.0;
   for (auto _ : state)

@@ -78,8 +78,36 @@ def test_a_site_heard_locally_trains_with_each_anchors_share(local_site, use_gro
         expected = np.mean([any(x == a for x, _ in r) for _, r in epochs[0] + epochs[1] if r])
         assert share[a] == pytest.approx(expected, abs=0.03), a
     assert min(share.values()) < 0.7 and max(share.values()) > 0.95
-    # The network reconstructs a filled sample close to itself: filled inputs are nominal.
+    # The normalisation spans the heard ranges (within the radius), not the filled ones.
+    assert max(sidecar["normalization"]["range_max"]) < HEARING_RADIUS + 0.6
+    # The network reconstructs the heard ranges of a sample with filled inputs closely.
     assert result["percentiles"]["p95"] < 0.1
+
+
+@pytest.mark.parametrize("use_ground_truth", [True, False])
+def test_unheard_anchors_get_the_references_distance_and_the_sites_offset(local_site, use_ground_truth):
+    folder, bags, cfg_path, _ = local_site
+    cfg = yaml.safe_load(open(cfg_path))
+    ids = [a["id"] for a in cfg["anchors"]]
+    positions = np.array([a["position"] for a in cfg["anchors"]], float)
+    lines = []
+    filled, truth, _, stamps, heard, xy = partial_vectors.load_filled(
+        bags, ids, cfg["tag_height"], positions, cfg_path, str(folder), use_ground_truth=use_ground_truth,
+        log=lines.append)
+    assert len(filled) == len(stamps) == len(xy) and np.isfinite(truth).all()
+    assert 0.2 < heard.mean() < 0.9  # some of each sample heard, some filled
+    # Heard entries are the ranges (their error against the truth: the site's ~0.1-0.2 m
+    # antenna delays, 3.5 cm noise, multipath), the filled ones one common offset on the
+    # reference's distances: with ground truth exactly the true distance + that offset.
+    heard_error = (filled - truth)[heard]
+    offset = float(np.median(heard_error))
+    assert 0.05 < offset < 0.3
+    filled_error = (filled - truth)[~heard]
+    if use_ground_truth:
+        np.testing.assert_allclose(filled_error, offset, atol=1e-9)
+    else:  # the uncalibrated static filter's path: within centimetres of the truth
+        assert abs(np.median(filled_error) - offset) < 0.06 and np.percentile(np.abs(filled_error - offset), 95) < 0.2
+    assert any("median offset of the heard ranges" in l for l in lines)
 
 
 def test_a_site_where_every_anchor_is_heard_keeps_its_complete_vectors(tmp_path):
