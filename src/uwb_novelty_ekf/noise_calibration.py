@@ -25,6 +25,10 @@ calls calibrate_noises once the range model and the range variance are known).
   against 7.7), 85 % left the 60 m site's slow run at 85 % inside. The robot's wheels, not
   our lab's, set how much the odometry is trusted; without ground truth the defaults stay.
 
+With two or more training runs with odometry the odometry error states' priors come from
+their spread (odometry_error_states.py), kept at the noise chosen without them only where
+they pay (calibrate_odometry_noise).
+
 With range error states (range_error_states.py: range_error_sigma > 0, the range variance
 then its white part) the replays run with them on, and calibrate_noises chooses the
 noises a second time without them (today's variance, inflated for the residuals'

@@ -11,7 +11,7 @@ duration (k_t, b). A wheel's radius, the wheelbase and a gyro's bias differ from
 is the root mean square of the runs' values around zero (not their spread around their
 mean: the filter starts every run at zero, so a common error is part of what it must find),
 raised to its one-sigma upper bound for the number of runs (sqrt(n / chi2_n(0.16)): x2.4
-for two runs, x1.7 for three, x1.2 for ten): a few runs' values underestimate the spread
+for two runs, x1.9 for three, x1.3 for ten): a few runs' values underestimate the spread
 as often as not, and a prior narrower than the next run's error makes the filter's
 covariance a lie until it has found it (measured on the persistent_errors 60 m site: the
 plain rms of its two training runs, 0.9 % of distance, against test runs of 1.4-1.9 %).
