@@ -180,6 +180,25 @@ def denoising_amplitude(range_min, range_max, fraction=DENOISE_SPAN_FRACTION):
     return float(fraction * np.median(np.asarray(range_max) - np.asarray(range_min)))
 
 
+def warn_above_max_range(cfg, anchor_ids, longest, log):
+    """A WARNING for each anchor whose nominal ranges (`longest`: the robust 99.5th
+    percentile) reach beyond the configuration's max_range, which the filter rejects: the
+    core's 100 m default was sized by rooms and yards, not by a campus."""
+    import subprocess
+
+    from . import evaluation
+
+    try:
+        max_range = float(cfg.get("max_range", evaluation.core_parameters()["max_range"]["default"]))
+    except (OSError, RuntimeError, KeyError, subprocess.SubprocessError):
+        return  # no parameter table to read (list_parameters not built): nothing to compare with
+    beyond = [(a, v) for a, v in zip(anchor_ids, longest) if v > max_range]
+    if beyond:
+        log("WARNING: the training ranges of %s reach beyond max_range (%.0f m), and the filter rejects those: set "
+            "max_range to at least %.0f m in the configuration" % (", ".join("%s (%.0f m)" % (a, v) for a, v in beyond),
+                                                                    max_range, 1.2 * max(v for _, v in beyond)))
+
+
 def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=200, batch=32, lr=3e-3,
           e1=20, e2=40, val_fraction=0.2, seed=0, grid_search=False, normalization="per-anchor", hold=None,
           log=print, config=None, calibrate=True, use_ground_truth=True, slope_bags=(), corruption=None,
@@ -226,6 +245,7 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
         lo, hi = np.full(len(anchor_ids), lo.min()), np.full(len(anchor_ids), hi.max())
     elif normalization != "per-anchor":
         raise ValueError("normalization must be per-anchor or global")
+    warn_above_max_range(cfg, anchor_ids, hi, log)
     margin = 0.05 * (hi - lo)
     range_min, range_max = lo - margin, np.maximum(hi + margin, lo - margin + 1e-3)
     inside = np.all(~np.isfinite(measured) | ((measured >= range_min) & (measured <= range_max)), axis=1)

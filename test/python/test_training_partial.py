@@ -122,3 +122,12 @@ def test_a_site_where_every_anchor_is_heard_keeps_its_complete_vectors(tmp_path)
                    log=lines.append)
     assert any(l.startswith("every anchor in each of the") for l in lines)
     assert not os.path.exists(str(tmp_path / "m_coverage.png"))
+
+
+def test_ranges_beyond_max_range_are_a_warning():
+    lines = []
+    training.warn_above_max_range({"max_range": 100.0}, ["C0", "C1"], [80.0, 180.0], lines.append)
+    assert len(lines) == 1 and lines[0].startswith("WARNING") and "C1 (180 m)" in lines[0] and "C0" not in lines[0]
+    assert "at least 216 m" in lines[0]
+    training.warn_above_max_range({"max_range": 200.0}, ["C0", "C1"], [80.0, 180.0], lines.append)
+    assert len(lines) == 1
