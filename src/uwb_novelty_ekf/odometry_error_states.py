@@ -85,8 +85,8 @@ def calibrate(bags, gts, log=print):
         if e is not None:
             per_run.append(e)
     if len(per_run) < MIN_RUNS:
-        log("odometry error states: not calibrated (%d training runs with odometry, ground truth and turns; a spread "
-            "needs %d)" % (len(per_run), MIN_RUNS))
+        log("odometry error states: not calibrated (%d training runs with odometry, a ground truth with its heading, "
+            "and turns; a spread needs %d)" % (len(per_run), MIN_RUNS))
         return {}
     e = np.array(per_run)
     from scipy.stats import chi2

@@ -100,6 +100,27 @@ TEST(LeastSquaresFix, SolvesFromEachAnchorsLatestRangeWithItsBiasRemoved)
   EXPECT_THROW(LeastSquaresFix(AnchorSet(anchors), params), ConfigError);
 }
 
+// With range error states the fix's covariance holds their variance too: an epoch's fix
+// cannot tell a persistent error from noise (issue 30).
+TEST(LeastSquaresFix, ItsCovarianceHoldsTheRangeErrorStatesVariance)
+{
+  using namespace uwb_novelty_ekf;
+  const std::vector<Anchor> anchors = {{"A", {0, 0, 1}}, {"B", {5, 0, 1}}, {"C", {5, 4, 1}}, {"D", {0, 4, 1}}};
+  const Eigen::Vector3d tag(2.0, 1.5, 0.2);
+  std::vector<RangeInput> ranges;
+  for (const Anchor& a : anchors)
+    ranges.push_back({a.id, (tag - a.position).norm()});
+  PipelineParams params;
+  params.ekf.tag_height = 0.2;
+  params.static_variance = 0.01;
+  const Eigen::Matrix2d white = LeastSquaresFix(AnchorSet(anchors), params).process(0.0, ranges).covariance;
+  params.ekf.range_error_sigma = 0.3;
+  params.ekf.range_error_time_constant = 10.0;
+  const TrilaterationResult with_states = LeastSquaresFix(AnchorSet(anchors), params).process(0.0, ranges);
+  ASSERT_TRUE(with_states.ok);
+  EXPECT_NEAR(with_states.covariance.trace() / white.trace(), (0.01 + 0.09) / 0.01, 1e-6);
+}
+
 namespace
 {
 std::vector<double> rangesTo(const std::vector<Eigen::Vector3d>& anchors, const Eigen::Vector3d& tag)

@@ -14,8 +14,8 @@ namespace uwb_novelty_ekf
 class LeastSquaresFix
 {
 public:
-  /// Uses params.tag_height, max_range, init_window (the window), static_variance,
-  /// static_bias and anchor_bias. Throws ConfigError for invalid parameters.
+  /// Uses params.tag_height, max_range, init_window (the window), static_variance (plus
+  /// range_error_sigma^2: the range's whole variance), static_bias and anchor_bias. Throws ConfigError for invalid parameters.
   LeastSquaresFix(AnchorSet anchors, const PipelineParams& params);
 
   /// Adds the message's valid ranges and solves; `ok` is false until 3 anchors have a
