@@ -191,7 +191,11 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
         return {}
     base = dict(_range_model_overrides(range_calibration), motion_model="odometry")
     noise, row = _odometry_noise_sweep(bags, gts, cfg_path, base, work, log, "odometry")
-    states = odometry_error_states.calibrate(bags, gts, log)
+    import yaml
+
+    with open(cfg_path) as f:
+        tag_offset = (yaml.safe_load(f) or {}).get("tag_offset", [0.0, 0.0])
+    states = odometry_error_states.calibrate(bags, gts, log, tag_offset=tuple(float(v) for v in tag_offset[:2]))
     if not states:
         return noise
     # With the noise chosen without them: the runs the states' priors came from cannot tell

@@ -28,7 +28,9 @@ from . import bag_io
 
 WINDOW = 1.0      # s, the step over which a run's travel and turn are compared
 MIN_RUNS = 2
+SUBSTEP = 0.5     # s, the chords a step's travel is summed over
 MIN_STEP = 0.02   # m: steps shorter than this (standing still) say nothing of the distance scale
+MAX_SCALE_ERROR = 0.45  # the filter's own bound on |k_d|, |k_t| (kMaxScaleError): a run beyond it is a bad fit
 ONE_SIGMA_LOWER_TAIL = 0.16  # the chi-square quantile of the prior's upper bound
 
 
@@ -46,24 +48,32 @@ def read_odometry(bag_path, topic="/odom"):
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
-def run_errors(odometry, gt, gt_yaw, window=WINDOW):
+def run_errors(odometry, gt, gt_yaw, window=WINDOW, tag_offset=(0.0, 0.0)):
     """(k_d, k_t, b) of one run: odometry N x 4 (stamp, x, y, yaw), ground truth (stamp, x, y)
-    and (stamp, yaw); None where the run cannot tell (too short, no motion, no turns). The
-    travel of a step is the path length at the odometry's own rate (a chord over a whole
-    step would shorten the curvier of the two paths)."""
+    of the tag and (stamp, yaw), `tag_offset` the tag in the base frame (the configuration's
+    lever arm: the base's travel is what the wheels measure, and turning on the spot moves
+    the tag); None where the run cannot tell (too short, no motion, no turns). The travel
+    of a step is the sum of chords over SUBSTEP seconds: short enough for the two paths'
+    curvatures not to matter, long enough for a ground truth's centimetre of noise not to
+    add its own length (1 cm of noise at 100 Hz: -0.3 % at 0.5 s, -2.9 % at 0.1 s, the travel
+    doubled at 50 Hz)."""
     t0, t1 = max(odometry[0, 0], gt[0, 0], gt_yaw[0, 0]), min(odometry[-1, 0], gt[-1, 0], gt_yaw[-1, 0])
-    odo = odometry[(odometry[:, 0] >= t0) & (odometry[:, 0] <= t1)]
-    if len(odo) < 3 or t1 - t0 < 10 * window:
+    if t1 - t0 < 10 * window:
         return None
-    t = odo[:, 0]
-    true_xy = np.column_stack([np.interp(t, gt[:, 0], gt[:, 1]), np.interp(t, gt[:, 0], gt[:, 2])])
+    t = np.arange(t0, t1, SUBSTEP)
     true_yaw = np.interp(t, gt_yaw[:, 0], np.unwrap(gt_yaw[:, 1]))
-    step = np.floor((t[1:] - t0) / window).astype(int)  # each odometry interval's step
+    c, s_ = np.cos(true_yaw), np.sin(true_yaw)
+    dx, dy = tag_offset
+    true_xy = np.column_stack([np.interp(t, gt[:, 0], gt[:, 1]) - (c * dx - s_ * dy),
+                               np.interp(t, gt[:, 0], gt[:, 2]) - (s_ * dx + c * dy)])
+    odo_xy = np.column_stack([np.interp(t, odometry[:, 0], odometry[:, 1]), np.interp(t, odometry[:, 0], odometry[:, 2])])
+    odo_yaw = np.interp(t, odometry[:, 0], np.unwrap(odometry[:, 3]))
+    step = np.floor((t[1:] - t0) / window).astype(int)  # each substep's step
     def per_step(values):
         return np.bincount(step, weights=values)
-    ds_odo = per_step(np.linalg.norm(np.diff(odo[:, 1:3], axis=0), axis=1))
+    ds_odo = per_step(np.linalg.norm(np.diff(odo_xy, axis=0), axis=1))
     ds_true = per_step(np.linalg.norm(np.diff(true_xy, axis=0), axis=1))
-    dyaw_odo, dyaw_true = per_step(np.diff(np.unwrap(odo[:, 3]))), per_step(np.diff(true_yaw))
+    dyaw_odo, dyaw_true = per_step(np.diff(odo_yaw)), per_step(np.diff(true_yaw))
     dt = per_step(np.diff(t))
     moving = ds_true > MIN_STEP
     if moving.sum() < 10 or np.std(dyaw_true) < 1e-3:
@@ -73,15 +83,22 @@ def run_errors(odometry, gt, gt_yaw, window=WINDOW):
     return k_d, float(turn - 1.0), float(b)
 
 
-def calibrate(bags, gts, log=print):
+def calibrate(bags, gts, log=print, tag_offset=(0.0, 0.0)):
     """The three priors ({key: value}) from the runs' own errors, {} when fewer than
-    MIN_RUNS runs have odometry and ground truth; logs each run's errors."""
+    MIN_RUNS runs have odometry and ground truth; logs each run's errors. A run whose fit
+    is beyond the filter's bounds (a ground truth of another point, a clock offset) is left
+    out, with a warning."""
     per_run = []
     for bag, gt in zip(bags, gts):
         if len(gt) < 2 or not bag_io.has_topic(bag, "/odom"):
             continue
         yaw = bag_io.read_ground_truth_yaw(bag)
-        e = run_errors(read_odometry(bag), gt, yaw) if len(yaw) >= 2 else None
+        e = run_errors(read_odometry(bag), gt, yaw, tag_offset=tag_offset) if len(yaw) >= 2 else None
+        if e is not None and (abs(e[0]) >= MAX_SCALE_ERROR or abs(e[1]) >= MAX_SCALE_ERROR or abs(e[2]) >= 1.0):
+            log("WARNING: odometry error states: %s left out, its fit is beyond the filter's bounds (distance scale "
+                "%+.1f %%, turn scale %+.1f %%, drift %.3f rad/s): is the ground truth the tag's, the lever arm "
+                "tag_offset right, the clocks aligned?" % (bag, 100 * e[0], 100 * e[1], e[2]))
+            e = None
         if e is not None:
             per_run.append(e)
     if len(per_run) < MIN_RUNS:

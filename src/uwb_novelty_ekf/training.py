@@ -188,10 +188,13 @@ def warn_above_max_range(cfg, anchor_ids, longest, log):
 
     from . import evaluation
 
-    try:
-        max_range = float(cfg.get("max_range", evaluation.core_parameters()["max_range"]["default"]))
-    except (OSError, RuntimeError, KeyError, subprocess.SubprocessError):
-        return  # no parameter table to read (list_parameters not built): nothing to compare with
+    if "max_range" in cfg:
+        max_range = float(cfg["max_range"])
+    else:
+        try:
+            max_range = float(evaluation.core_parameters()["max_range"]["default"])
+        except (OSError, RuntimeError, KeyError, subprocess.SubprocessError):
+            return  # no parameter table to read (list_parameters not built): nothing to compare with
     beyond = [(a, v) for a, v in zip(anchor_ids, longest) if v > max_range]
     if beyond:
         log("WARNING: the training ranges of %s reach beyond max_range (%.0f m), and the filter rejects those: set "
@@ -240,12 +243,12 @@ def train(bag_paths, anchor_ids, anchor_positions, tag_height, output, epochs=20
     measured = ranges if heard is None else np.where(heard, ranges, np.nan)
     lo, hi = np.nanpercentile(measured, 0.5, axis=0), np.nanpercentile(measured, 99.5, axis=0)
     unheard = ~np.isfinite(lo)  # an anchor never heard: the span of its filled inputs
+    warn_above_max_range(cfg, [a for a, u in zip(anchor_ids, unheard) if not u], hi[~unheard], log)
     lo[unheard], hi[unheard] = np.min(ranges[:, unheard], axis=0), np.max(ranges[:, unheard], axis=0)
     if normalization == "global":
         lo, hi = np.full(len(anchor_ids), lo.min()), np.full(len(anchor_ids), hi.max())
     elif normalization != "per-anchor":
         raise ValueError("normalization must be per-anchor or global")
-    warn_above_max_range(cfg, anchor_ids, hi, log)
     margin = 0.05 * (hi - lo)
     range_min, range_max = lo - margin, np.maximum(hi + margin, lo - margin + 1e-3)
     inside = np.all(~np.isfinite(measured) | ((measured >= range_min) & (measured <= range_max)), axis=1)

@@ -43,6 +43,23 @@ def test_a_runs_errors_are_its_simulated_draws(seed):
     assert b == pytest.approx(math.radians(truth["heading_drift_deg_per_s"]), abs=math.radians(0.15))
 
 
+def test_a_lever_arm_and_a_noisy_ground_truth_leave_the_scales():
+    # The ground truth is the tag's, 0.3 m ahead of the base, with 1 cm of noise (RTK):
+    # the base's travel is what the wheels measure.
+    gt, odom, truth = _run(2, wheel_ratio_sigma=0.0, slip_rate=0.0, wheel_noise=0.0)
+    offset = np.array([0.3, 0.1])
+    c, s = np.cos(gt[:, 3]), np.sin(gt[:, 3])
+    tag = gt[:, :3].copy()
+    tag[:, 1] += c * offset[0] - s * offset[1] + np.random.default_rng(0).normal(0.0, 0.01, len(gt))
+    tag[:, 2] += s * offset[0] + c * offset[1] + np.random.default_rng(1).normal(0.0, 0.01, len(gt))
+    k_d, k_t, _ = odometry_error_states.run_errors(odom[:, :4], tag, gt[:, [0, 3]], tag_offset=offset)
+    assert k_d == pytest.approx(truth["distance_scale"], abs=0.005)
+    assert k_t == pytest.approx(truth["turn_scale"], abs=0.002)
+    # Without the lever arm the turns on the spot move the "base": the fit is off.
+    k_d_wrong, _, _ = odometry_error_states.run_errors(odom[:, :4], tag, gt[:, [0, 3]])
+    assert abs(k_d_wrong - truth["distance_scale"]) > 0.01
+
+
 def test_a_run_standing_still_cannot_tell():
     t = np.arange(0.0, 30.0, 0.02)
     still = np.column_stack([t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)])
@@ -52,7 +69,7 @@ def test_a_run_standing_still_cannot_tell():
 def test_the_prior_is_the_runs_rms_raised_to_its_upper_bound(monkeypatch):
     values = [(0.01, 0.0, 0.0), (-0.02, 0.01, 0.001)]
     runs = iter(values + values[:1])
-    monkeypatch.setattr(odometry_error_states, "run_errors", lambda *a: next(runs))
+    monkeypatch.setattr(odometry_error_states, "run_errors", lambda *a, **k: next(runs))
     monkeypatch.setattr(odometry_error_states, "read_odometry", lambda bag: None)
     monkeypatch.setattr(odometry_error_states.bag_io, "has_topic", lambda bag, topic: True)
     monkeypatch.setattr(odometry_error_states.bag_io, "read_ground_truth_yaw", lambda bag: np.zeros((5, 2)))
