@@ -48,6 +48,21 @@ def read_ground_truth_yaw(bag_path, topic="/ground_truth/pose"):
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
+def read_odometry(bag_path, topic="/odom"):
+    """N x 4 (stamp, x, y, yaw) of the bag's nav_msgs/Odometry, sorted by stamp; empty
+    (0 x 4) without the topic."""
+    import rosbag
+
+    rows = []
+    with rosbag.Bag(bag_path) as bag:
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            yaw = np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+            rows.append((msg.header.stamp.to_sec(), p.x, p.y, yaw))
+    rows = np.array(rows, dtype=float).reshape(-1, 4)
+    return rows[np.argsort(rows[:, 0], kind="stable")]
+
+
 def interpolate_ground_truth(gt, stamps):
     """Ground-truth (x, y) at `stamps` (linear); NaN outside the ground truth's span."""
     stamps = np.asarray(stamps, float)

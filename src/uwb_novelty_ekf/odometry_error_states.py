@@ -34,20 +34,6 @@ MAX_SCALE_ERROR = 0.45  # the filter's own bound on |k_d|, |k_t| (kMaxScaleError
 ONE_SIGMA_LOWER_TAIL = 0.16  # the chi-square quantile of the prior's upper bound
 
 
-def read_odometry(bag_path, topic="/odom"):
-    """N x 4 (stamp, x, y, yaw) of the bag's nav_msgs/Odometry, sorted by stamp."""
-    import rosbag
-
-    rows = []
-    with rosbag.Bag(bag_path) as bag:
-        for _, msg, _ in bag.read_messages(topics=[topic]):
-            p, q = msg.pose.pose.position, msg.pose.pose.orientation
-            yaw = np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-            rows.append((msg.header.stamp.to_sec(), p.x, p.y, yaw))
-    rows = np.array(rows, dtype=float).reshape(-1, 4)
-    return rows[np.argsort(rows[:, 0], kind="stable")]
-
-
 def run_errors(odometry, gt, gt_yaw, window=WINDOW, tag_offset=(0.0, 0.0)):
     """(k_d, k_t, b) of one run: odometry N x 4 (stamp, x, y, yaw), ground truth (stamp, x, y)
     of the tag and (stamp, yaw), `tag_offset` the tag in the base frame (the configuration's
@@ -93,7 +79,7 @@ def calibrate(bags, gts, log=print, tag_offset=(0.0, 0.0)):
         if len(gt) < 2 or not bag_io.has_topic(bag, "/odom"):
             continue
         yaw = bag_io.read_ground_truth_yaw(bag)
-        e = run_errors(read_odometry(bag), gt, yaw, tag_offset=tag_offset) if len(yaw) >= 2 else None
+        e = run_errors(bag_io.read_odometry(bag), gt, yaw, tag_offset=tag_offset) if len(yaw) >= 2 else None
         if e is not None and (abs(e[0]) >= MAX_SCALE_ERROR or abs(e[1]) >= MAX_SCALE_ERROR or abs(e[2]) >= 1.0):
             log("WARNING: odometry error states: %s left out, its fit is beyond the filter's bounds (distance scale "
                 "%+.1f %%, turn scale %+.1f %%, drift %.3f rad/s): is the ground truth the tag's, the lever arm "

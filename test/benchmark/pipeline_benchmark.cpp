@@ -24,15 +24,24 @@ const std::string kConfig = std::string(UWB_TEST_DATA_DIR) + "/test_config.yaml"
 
 Eigen::Vector2d figureEight(double t) { return {3.0 + 2.0 * std::sin(0.25 * t), 1.5 + 1.0 * std::sin(0.5 * t)}; }
 
+/// Uniform range noise of standard deviation `sd` from a fixed linear congruential
+/// sequence: the same messages in every run and on every machine.
+struct UniformNoise
+{
+  double sd;
+  unsigned seed = 1;
+  double operator()()
+  {
+    seed = seed * 1103515245u + 12345u;
+    return sd * ((static_cast<double>((seed >> 8) & 0xffff) / 65535.0) - 0.5) * 3.46;  // sqrt(12)
+  }
+};
+
 // A figure-8 at 0.5 m/s inside the anchors with 2 cm range noise, one message per 0.1 s.
 std::vector<std::vector<RangeInput>> makeMessages(const Config& cfg, std::size_t count)
 {
   std::vector<std::vector<RangeInput>> messages(count);
-  unsigned seed = 1;
-  auto noise = [&seed] {
-    seed = seed * 1103515245u + 12345u;
-    return 0.02 * ((static_cast<double>((seed >> 8) & 0xffff) / 65535.0) - 0.5) * 3.46;
-  };
+  UniformNoise noise{0.02};
   for (std::size_t k = 0; k < count; ++k)
   {
     const double t = 0.1 * static_cast<double>(k);
@@ -114,11 +123,7 @@ constexpr std::size_t kWideSiteHeard = 4;
 std::vector<std::vector<RangeInput>> makeWideSiteMessages(const Config& cfg, std::size_t count)
 {
   std::vector<std::vector<RangeInput>> messages(count);
-  unsigned seed = 1;
-  auto noise = [&seed] {
-    seed = seed * 1103515245u + 12345u;
-    return 0.1 * ((static_cast<double>((seed >> 8) & 0xffff) / 65535.0) - 0.5) * 3.46;
-  };
+  UniformNoise noise{0.1};
   std::vector<std::pair<double, std::size_t>> by_distance(cfg.anchors.size());
   for (std::size_t k = 0; k < count; ++k)
   {

@@ -70,7 +70,7 @@ def test_the_prior_is_the_runs_rms_raised_to_its_upper_bound(monkeypatch):
     values = [(0.01, 0.0, 0.0), (-0.02, 0.01, 0.001)]
     runs = iter(values + values[:1])
     monkeypatch.setattr(odometry_error_states, "run_errors", lambda *a, **k: next(runs))
-    monkeypatch.setattr(odometry_error_states, "read_odometry", lambda bag: None)
+    monkeypatch.setattr(odometry_error_states.bag_io, "read_odometry", lambda bag: None)
     monkeypatch.setattr(odometry_error_states.bag_io, "has_topic", lambda bag, topic: True)
     monkeypatch.setattr(odometry_error_states.bag_io, "read_ground_truth_yaw", lambda bag: np.zeros((5, 2)))
     gts = [np.zeros((5, 3))] * 2

@@ -5,6 +5,7 @@ replay_bag for the reference without ground truth) on the paper's lab with each 
 heard only within 4.8 m of the tag: a median of 4 of the 6 anchors per message, 17 % of
 the messages complete."""
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -52,21 +53,25 @@ def test_coverage_counts_the_cells_where_each_anchor_was_heard():
 
 @pytest.fixture(scope="module")
 def local_site(tmp_path_factory):
+    """Two runs heard locally: folder, bags, the site's configuration (its path and
+    contents), the anchors' ids and positions, each run's messages."""
     folder = tmp_path_factory.mktemp("local_site")
     runs = [heard_locally(folder, k) for k in (1, 2)]
-    return folder, [b for b, _, _ in runs], runs[0][1], [e for _, _, e in runs]
+    cfg = yaml.safe_load(open(runs[0][1]))
+    return SimpleNamespace(folder=folder, bags=[b for b, _, _ in runs], cfg_path=runs[0][1], cfg=cfg,
+                           ids=[a["id"] for a in cfg["anchors"]],
+                           positions=np.array([a["position"] for a in cfg["anchors"]], float),
+                           epochs=[e for _, _, e in runs])
 
 
 @pytest.mark.parametrize("use_ground_truth", [True, False])
 def test_a_site_heard_locally_trains_with_each_anchors_share(local_site, use_ground_truth):
-    folder, bags, cfg_path, epochs = local_site
-    cfg = yaml.safe_load(open(cfg_path))
-    ids = [a["id"] for a in cfg["anchors"]]
-    positions = np.array([a["position"] for a in cfg["anchors"]], float)
+    site = local_site
+    folder, bags, cfg, ids, epochs = site.folder, site.bags, site.cfg, site.ids, site.epochs
     assert partial_vectors.complete_share(bags, ids) < partial_vectors.COMPLETE_SHARE
     lines = []
     out = os.path.join(str(folder), "gt" if use_ground_truth else "no_gt", "site.onnx")
-    result = training.train(bags, ids, positions, cfg["tag_height"], out, epochs=15, config=cfg, calibrate=False,
+    result = training.train(bags, ids, site.positions, cfg["tag_height"], out, epochs=15, config=cfg, calibrate=False,
                             use_ground_truth=use_ground_truth, log=lines.append)
     log = "\n".join(lines)
     assert ("ground truth)" in log) == use_ground_truth and ("(static filter)" in log) != use_ground_truth
@@ -86,13 +91,11 @@ def test_a_site_heard_locally_trains_with_each_anchors_share(local_site, use_gro
 
 @pytest.mark.parametrize("use_ground_truth", [True, False])
 def test_unheard_anchors_get_the_references_distance_and_the_sites_offset(local_site, use_ground_truth):
-    folder, bags, cfg_path, _ = local_site
-    cfg = yaml.safe_load(open(cfg_path))
-    ids = [a["id"] for a in cfg["anchors"]]
-    positions = np.array([a["position"] for a in cfg["anchors"]], float)
+    site = local_site
     lines = []
     filled, truth, _, stamps, heard, xy = partial_vectors.load_filled(
-        bags, ids, cfg["tag_height"], positions, cfg_path, str(folder), use_ground_truth=use_ground_truth,
+        site.bags, site.ids, site.cfg["tag_height"], site.positions, site.cfg_path, str(site.folder),
+        use_ground_truth=use_ground_truth,
         log=lines.append)
     assert len(filled) == len(stamps) == len(xy) and np.isfinite(truth).all()
     assert 0.2 < heard.mean() < 0.9  # some of each sample heard, some filled
