@@ -11,15 +11,17 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
   nominal range variance (variance_min, = static_variance; variance_max = VARIANCE_RANGE
   x variance_min, the paper's ratio 0.1 / 0.001) from the residuals the model leaves:
   against the ground truth when every bag has it, otherwise by self-calibration, the
-  robot's path and the model solved together from the ranges (self_calibration.py);
+  robot's path and the model solved together from the ranges (self_calibration.py), the
+  noise then from each anchor's out-of-sample residuals against the path of the other
+  anchors (held_out_anchors.py: the solved path absorbs the errors it should measure);
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
-- with ground truth, the range error states (range_error_sigma, range_error_time_constant:
-  range_error_states.py, from the residuals' autocovariance, judged on held-out stretches);
-  when they are modelled the variance is their white part instead, not inflated (the
-  states carry the correlated part), and variance_max = VARIANCE_RANGE x (white^2 +
-  sigma^2); without ground truth they are 0 (range_error_states.NO_GROUND_TRUTH_REASON);
+- the range error states (range_error_sigma, range_error_time_constant:
+  range_error_states.py, from the residuals' autocovariance, judged on held-out stretches;
+  without ground truth from the out-of-sample residuals); when they are modelled the
+  variance is their white part instead, not inflated (the states carry the correlated
+  part), and variance_max = VARIANCE_RANGE x (white^2 + sigma^2);
 - the constant-velocity model's process noise and the odometry model's noise, with ground
   truth only: noise_calibration.py (the honesty rule on the training runs);
 - the novelty bias slope, only when the data support it: a fit on bags with NLoS ranges
@@ -35,7 +37,8 @@ import tempfile
 
 import numpy as np
 
-from . import bag_io, evaluation, noise_calibration, range_error_model, range_error_states, self_calibration
+from . import (bag_io, evaluation, held_out_anchors, noise_calibration, range_error_model,
+               range_error_states, self_calibration)
 from .autoencoder_model import write_yaml
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
@@ -111,10 +114,54 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
     model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
                                        inflation_of=correlation_inflation)
     residuals = model["residuals"] * np.sqrt(model["dof_factor"])
+    held_out, leverage = held_out_anchors.residuals(problem, model["offsets"], model["scales"], model["path"],
+                                                    model["f_scale"])
+    held_out = held_out_anchors.scaled(held_out, leverage)
     for b, (rows, sel) in enumerate(zip(scored, used)):
-        rows["self_residual"] = np.full(len(sel), np.nan)
-        rows["self_residual"][sel] = residuals[data["bag"] == b]
+        for key, values in (("self_residual", residuals), ("held_out_residual", held_out)):
+            rows[key] = np.full(len(sel), np.nan)
+            rows[key][sel] = values[data["bag"] == b]
+    ok = np.isfinite(held_out)
+    log("out-of-sample residuals (each anchor's ranges against the path solved from the other anchors, scaled by "
+        "1/sqrt(1 + h) for the path's own error; held_out_anchors.py): %d of %d ranges (%s); leverage h median %.2f"
+        % (ok.sum(), len(held_out), ", ".join("%s %d %%" % (a, 100.0 * np.mean(ok[data["anchor"] == i]))
+                                               for a, i in sorted(index.items(), key=lambda kv: kv[1])),
+           float(np.median(leverage[ok])) if ok.any() else float("nan")))
     return model
+
+
+def _self_calibration_noise(scored, anchor_ids, is_nominal, log):
+    """Without ground truth: each anchor's sigma and correlation inflation from its
+    out-of-sample residuals (held_out_anchors.py), its in-sample ones where it has fewer
+    than held_out_anchors.MIN_RANGES of them; both sigmas logged, with a WARNING where they
+    differ by more than 2x (the in-sample one smaller: the path absorbs the errors it
+    should measure).
+    Returns (sigma, inflation, the in-sample sigma) per anchor."""
+    _, inside, inside_inflation = _residual_statistics(scored, "self_residual", anchor_ids, is_nominal)
+    sigma, inflation = inside.copy(), inside_inflation.copy()
+    for i, a in enumerate(anchor_ids):
+        count = sum(int(np.sum((r["anchor_id"] == a) & np.isfinite(r["held_out_residual"]) & is_nominal(r)))
+                    for r in scored)
+        if count >= held_out_anchors.MIN_RANGES:
+            _, s, f = _residual_statistics(scored, "held_out_residual", [a], is_nominal)
+            sigma[i], inflation[i] = s[0], f[0]
+        else:
+            log("anchor %s: %d out-of-sample residuals (fewer than %d: the other anchors do not determine the path "
+                "where it was heard), its in-sample sigma is used" % (a, count, held_out_anchors.MIN_RANGES))
+    log("range sigma per anchor, in-sample (the solved path's residuals x sqrt(m / (m - p))) / out-of-sample: %s m"
+        % ", ".join("%s %.3f / %.3f" % (a, i, o) for a, i, o in zip(anchor_ids, inside, sigma)))
+    absorbed = [a for a, i, o in zip(anchor_ids, inside, sigma) if o > 2.0 * i]
+    if absorbed:
+        log("WARNING: the out-of-sample range sigma is more than twice the in-sample one for anchor(s) %s: the solved "
+            "path absorbs the ranges' persistent errors (they change slowly with the robot's place and look like a "
+            "path); the out-of-sample sigma is used" % ", ".join(absorbed))
+    narrower = [a for a, i, o in zip(anchor_ids, inside, sigma) if i > 2.0 * o]
+    if narrower:
+        log("WARNING: the in-sample range sigma is more than twice the out-of-sample one for anchor(s) %s: the solved "
+            "path is off where only they range, or their largest errors are where the other anchors do not determine "
+            "the path (left out of the out-of-sample residuals); the out-of-sample sigma is used"
+            % ", ".join(narrower))
+    return sigma, inflation, inside
 
 
 def _residual_statistics(rows_by_bag, residual_key, anchor_ids, nominal):
@@ -161,14 +208,15 @@ def fit_novelty_slope(scores, residuals, spans, log):
 
 
 def _nominal_arrays(rows_by_bag, residual_key, distance_key, index, nominal):
-    """The nominal ranges of every bag as arrays: anchor index, distance, residual, bag
-    index, stamp, fold (range_error_model.folds_of)."""
+    """The nominal ranges of every bag as arrays: anchor index, distance (NaN without
+    `distance_key`), residual, bag index, stamp, fold (range_error_model.folds_of)."""
     parts = {"anchor": [], "distance": [], "residual": [], "bag": [], "stamp": []}
     for b, rows in enumerate(rows_by_bag):
         idx = _anchor_index(rows, index)
-        sel = (idx >= 0) & np.isfinite(rows[residual_key]) & np.isfinite(rows[distance_key]) & nominal(rows)
+        distance = rows[distance_key] if distance_key else np.full(len(idx), np.nan)
+        sel = (idx >= 0) & np.isfinite(rows[residual_key]) & (np.isfinite(distance) | (not distance_key)) & nominal(rows)
         parts["anchor"].append(idx[sel])
-        parts["distance"].append(rows[distance_key][sel])
+        parts["distance"].append(distance[sel])
         parts["residual"].append(rows[residual_key][sel])
         parts["bag"].append(np.full(sel.sum(), b))
         parts["stamp"].append(rows["stamp"][sel])
@@ -270,9 +318,10 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             % ("ground truth not used (--no-ground-truth)" if not use_ground_truth else "no ground truth in every bag"))
         model = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log)
         bias, scale = model["offsets"], model["scales"]
-        _, sigma, inflation = _residual_statistics(scored, "self_residual", anchor_ids, is_nominal)
-        log(range_error_states.NO_GROUND_TRUTH_REASON)
-        states = None
+        sigma, inflation, in_sample_sigma = _self_calibration_noise(scored, anchor_ids, is_nominal, log)
+        a = _nominal_arrays(scored, "held_out_residual", None, index, is_nominal)
+        states = range_error_states.calibrate(a["bag"], a["anchor"], a["stamp"], a["residual"], a["fold"],
+                                              len(anchor_ids), log=log, source=range_error_states.HELD_OUT_SOURCE)
     slope = None
     if slope_bags:
         scores_nlos, residuals_nlos = [], []
@@ -331,6 +380,8 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
             "range_error_states": _states_report(states, without_states),
         },
     }
+    if source == "self_calibration":  # what the out-of-sample sigma replaced (issue 32)
+        calibration["report"]["range_sigma_in_sample_per_anchor"] = [float(v) for v in in_sample_sigma]
     if np.any(scale != 0.0):
         calibration["anchor_scale"] = [float(v) for v in scale]
     uncertainty = np.asarray(model.get("uncertainty", np.zeros((0, 2 * len(anchor_ids)))))
@@ -375,8 +426,6 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
 def _states_report(states, without_states):
     """The sidecar report's range_error_states: the choice and why, the fit, and the
     variances the range would have had without the states."""
-    if states is None:
-        return {"choice": "not modelled", "why": range_error_states.NO_GROUND_TRUTH_REASON}
     report = {"choice": "modelled" if states["modelled"] else "not modelled", "why": states["why"]}
     report.update({k: states[k] for k in ("sigma", "time_constant", "white_sigma", "total_sigma", "sigma_per_anchor",
                                           "held_out_one_step_rms")})

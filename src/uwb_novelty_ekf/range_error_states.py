@@ -3,10 +3,12 @@ range_error_time_constant, each anchor's persistent range error as a first-order
 Gauss-Markov state of the filter, and the white part of the range error that is then left
 to the range variance (variance_min, static_variance).
 
-With ground truth only (calibration.calibrate): the data are the residuals the calibrated
-range error model leaves on the nominal ranges of the training runs (range minus the
-model's prediction at the true position), one series per anchor and run. Without ground
-truth the states are not calibrated (NO_GROUND_TRUTH_REASON).
+The data (calibration.calibrate): with ground truth, the residuals the calibrated range
+error model leaves on the nominal ranges of the training runs (range minus the model's
+prediction at the true position), one series per anchor and run. Without ground truth,
+each anchor's out-of-sample residuals: against the path solved from the other anchors,
+scaled for that path's own error (held_out_anchors.py; not the self-calibration's own
+residuals, which its path has bent towards: a slowly varying error looks like a path).
 
 The estimator: the empirical autocovariance of the residuals over time lags,
 C(lag) = mean of r(t) r(t + lag) over the pairs of ranges of the same anchor and run whose
@@ -66,12 +68,9 @@ TAU_GRID = 300         # log-spaced time constants tried, from the shortest lag 
 TAU_SPAN = 10.0        # ... to this many times the longest
 CLIP_SIGMAS = range_error_model.CLIP_SIGMAS
 MAD_TO_SIGMA = 1.4826
-NO_GROUND_TRUTH_REASON = (
-    "range error states: not calibrated without ground truth, range_error_sigma 0 (not modelled): the solved path "
-    "absorbs the persistent part of the range errors (it bends towards them, and an error that moves slowly with the "
-    "robot's place looks like a path), so its residuals, like the filter's innovations, are the errors minus what "
-    "the path took; the innovations can show that errors persist (their autocorrelation), not how much of it is the "
-    "ranges' and how much the position's own correlated error")
+GROUND_TRUTH_SOURCE = "ground-truth residuals of the range error model"
+HELD_OUT_SOURCE = ("out-of-sample residuals of the self-calibration (each anchor against the path of the others, "
+                   "held_out_anchors.py)")
 
 
 def robust_sigma(x):
@@ -204,9 +203,9 @@ def held_out(bag, anchor, stamp, residual, fold, edges):
     return rows
 
 
-def calibrate(bag, anchor, stamp, residual, fold, n_anchors, log=print):
-    """The states' calibration from ground-truth residuals of the calibrated range model
-    (bag, anchor index, stamp, residual, fold per range; module docstring). Returns a dict:
+def calibrate(bag, anchor, stamp, residual, fold, n_anchors, log=print, source=GROUND_TRUTH_SOURCE):
+    """The states' calibration from residuals of the calibrated range model (bag, anchor
+    index, stamp, residual, fold per range; module docstring), `source` naming them in the log. Returns a dict:
     modelled, sigma, time_constant, white_sigma (the white part, m), total_sigma (the
     residuals' robust sigma), why, and the held-out table and the per-anchor sigmas."""
     ok = np.isfinite(residual)
@@ -245,10 +244,10 @@ def calibrate(bag, anchor, stamp, residual, fold, n_anchors, log=print):
                                     % (100 * range_error_model.MIN_IMPROVEMENT, needed), mean_gain < needed)) if bad]
         why = "not modelled: the held-out one-step error improves by %.4f m (%.1f %%), %s" % (
             mean_gain, 100 * mean_gain / float(np.mean(white)), " and ".join(failed) or "no persistent part fitted")
-    log("range error states (ground-truth residuals of the range error model, autocovariance over %d lag bins %.2f-"
+    log("range error states (%s, autocovariance over %d lag bins %.2f-"
         "%.1f s pooled over %d series of anchors and runs, fitted up to %.1f s): sigma %.4f m, tau %.2f s, white "
         "%.4f m, all %.4f m (robust sd; per anchor at that tau: sigma %s m); held-out one-step RMS per stretch, "
-        "white / states: %s -> %s" % (len(edges) - 1, edges[0], edges[-1], len(series), model["fitted_to"],
+        "white / states: %s -> %s" % (source, len(edges) - 1, edges[0], edges[-1], len(series), model["fitted_to"],
                                         model["sigma"], model["time_constant"], model["white_sigma"], total,
                                         ", ".join("%.3f" % v for v in per_anchor),
                                         ", ".join("%.4f / %.4f" % (w, s) for w, s, _ in table), why))

@@ -23,6 +23,10 @@ well it explains ranges it was not fitted on.
 
 The residual spread of the solved problem underestimates the range noise by the share of
 the data the path absorbs: the variance is scaled by m / (m - p) (m ranges, p unknowns).
+That corrects the whole but not each anchor (an anchor alone in its direction carries a
+knot's coordinate by itself and is left almost no residual), nor the errors' correlation
+in time: the trainer takes the noise from out-of-sample residuals instead
+(held_out_anchors.py) and logs this in-sample sigma beside it.
 
 What the ranges cannot tell: some combinations of a candidate's parameters move the
 ranges the way a different path would, and the batch cannot separate them from the path.
@@ -139,10 +143,11 @@ class Problem:
         return np.linalg.norm(tag - self.anchor_positions[self.anchor[rows]], axis=1)
 
 
-def _solve(problem, columns, rows, model=None, f_scale=1.0, start=None):
+def solve(problem, columns, rows, model=None, f_scale=1.0, start=None, tolerance=1e-8, max_nfev=100):
     """Solves the path (and, without `model`, the parameters of the candidate whose
     parameters -> [offsets, scales] matrix is `columns`, range_error_model.design_columns)
-    on `rows`, from the path `start` (default: the problem's). Returns (path, offsets,
+    on `rows`, from the path `start` (default: the problem's), to least_squares' ftol, xtol
+    and gtol `tolerance` in at most `max_nfev` evaluations. Returns (path, offsets,
     scales, residuals, unknowns, the Jacobian at the solution: the path's columns, then
     the parameters')."""
     n, K = problem.n, len(problem.knot_stamp)
@@ -180,7 +185,7 @@ def _solve(problem, columns, rows, model=None, f_scale=1.0, start=None):
     J = (sp.coo_matrix((np.ones(len(rows_all)), (rows_all, cols_all)), shape=(m, 2 * len(used_knots) + P)).tocsr() > 0).astype(float)
     x0 = np.concatenate([initial[used_knots].ravel(), np.zeros(P)])
     sol = least_squares(residual, x0, jac_sparsity=J, loss="soft_l1", f_scale=f_scale, x_scale="jac",
-                        method="trf", max_nfev=100)
+                        method="trf", max_nfev=max_nfev, ftol=tolerance, xtol=tolerance, gtol=tolerance)
     path, offsets, scales = unpack(sol.x)
     return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P, sol.jac
 
@@ -228,11 +233,11 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
     columns = range_error_model.design_columns(name, problem.n)
     # The candidate on all data first: its path starts the folds' solves (a path is a
     # nuisance the held-out solve re-optimises; the parameters are the training folds').
-    path, o, s, e, p, jac = _solve(problem, columns, everything, f_scale=f_scale)
+    path, o, s, e, p, jac = solve(problem, columns, everything, f_scale=f_scale)
     basis, held, uncertainty = held_combinations(problem, path, columns, e, jac, inflation)
     if len(held):
         columns = columns @ basis
-        path, o, s, e, p, _ = _solve(problem, columns, everything, f_scale=f_scale, start=path.reshape(-1, 2))
+        path, o, s, e, p, _ = solve(problem, columns, everything, f_scale=f_scale, start=path.reshape(-1, 2))
     if np.any(np.abs(s) > range_error_model.MAX_SCALE):
         return {"held_out_rms": None, "stderr": None, "fit": None, "refused": "a fitted scale of %.3f exceeds +-%.2f"
                 % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)}
@@ -242,8 +247,8 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
         train, test = np.nonzero(fold != f)[0], np.nonzero(fold == f)[0]
         if len(train) < 20 or len(test) < 20:
             continue
-        _, fo, fs, _, _, _ = _solve(problem, columns, train, f_scale=f_scale, start=start)
-        _, _, _, fe, _, _ = _solve(problem, None, test, model=(fo, fs), f_scale=f_scale, start=start)
+        _, fo, fs, _, _, _ = solve(problem, columns, train, f_scale=f_scale, start=start)
+        _, _, _, fe, _, _ = solve(problem, None, test, model=(fo, fs), f_scale=f_scale, start=start)
         scores.append(float(np.sqrt(np.mean(np.minimum(np.abs(fe), clip) ** 2))))
     return {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
             "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
@@ -259,7 +264,7 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     `inflation_of(stamps, residuals)`: ranges per independent one, for the scales' support."""
     everything = np.arange(len(problem.range))
     # The scale of the robust loss: the spread of the simplest model's residuals.
-    first_path, _, _, first, _, _ = _solve(problem, range_error_model.design_columns("per_anchor_offset", problem.n),
+    first_path, _, _, first, _, _ = solve(problem, range_error_model.design_columns("per_anchor_offset", problem.n),
                                            everything, f_scale=1.0)
     f_scale = max(_robust_sigma(first), 1e-6)
     clip = range_error_model.CLIP_SIGMAS * f_scale
@@ -285,6 +290,7 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     o, s, e, p, path = table[choice]["fit"]
     m = len(problem.range)
     return {"choice": choice, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),
+            "f_scale": f_scale,
             "path": path.reshape(-1, 2), "uncertainty": table[choice]["uncertainty"],
             "candidates": {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty")}
                            for c in candidates}}

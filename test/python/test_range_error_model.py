@@ -148,5 +148,5 @@ def _held_on_the_large_site(name):
                                        {0: stamp[::4]}, {0: xy})
     columns = range_error_model.design_columns(name, 4)
     every = np.arange(len(stamp))
-    path, _, _, e, _, jac = self_calibration._solve(problem, columns, every, f_scale=0.3)
+    path, _, _, e, _, jac = self_calibration.solve(problem, columns, every, f_scale=0.3)
     return len(self_calibration.held_combinations(problem, path, columns, e, jac)[1])

@@ -118,14 +118,25 @@ def test_on_the_same_runs_without_a_field_the_states_are_not_chosen(tmp_path):
     assert not any(line.startswith("chosen noises with the range error states") for line in logs)
 
 
-def test_without_ground_truth_the_states_are_left_at_zero_and_the_log_says_why(with_field, tmp_path):
-    """--no-ground-truth: the self-calibration's solved path absorbs the persistent errors,
-    so the states are not fitted from it (issue 32), even where the field is there."""
+def test_without_ground_truth_the_states_are_fitted_from_out_of_sample_residuals(with_field, tmp_path):
+    """--no-ground-truth: the noise and the states come from each anchor's ranges against
+    the path of the other anchors (held_out_anchors.py, issue 32), not from the solved
+    path's own residuals; both sigmas are logged, and the states find the field."""
     bags = [os.path.join(os.path.dirname(with_field[0]["sidecar"]), "run_%d.bag" % k) for k in (1, 2)]
+    truths = with_field[3]
+    field_sd = np.mean([a["field_sd_m"] for t in truths for a in t["range"]["anchors"].values()])
     s = simulator.load_scenario(os.path.join(SITE, "train_random_1.yaml"))
     _, cal, logs = train(tmp_path, bags, s, use_ground_truth=False)[:3]
     assert cal["source"] == "self_calibration"
-    assert cal["range_error_sigma"] == 0.0
-    reason = [line for line in logs if line.startswith("range error states: not calibrated without ground truth")]
-    assert len(reason) == 1 and "path absorbs" in reason[0]
-    assert cal["report"]["range_error_states"] == {"choice": "not modelled", "why": reason[0]}
+    measured = [line for line in logs if line.startswith("out-of-sample residuals")]
+    assert len(measured) == 1
+    used, total = (int(v) for v in measured[0].split("): ")[1].split(" ranges")[0].split(" of "))
+    assert used > 0.9 * total  # six anchors round the lab: the others determine the path nearly everywhere
+    both = [line for line in logs if line.startswith("range sigma per anchor, in-sample")]
+    assert len(both) == 1 and both[0].split("out-of-sample: ")[1].count(" / ") == 6
+    fitted = [line for line in logs if line.startswith("range error states (out-of-sample residuals")]
+    assert len(fitted) == 1
+    states = cal["report"]["range_error_states"]
+    assert states["sigma"] == pytest.approx(field_sd, rel=0.5), fitted[0]
+    assert 0.02 < states["white_sigma"] < 0.05  # the simulator's white noise is 3.5 cm
+    assert len(cal["report"]["range_sigma_in_sample_per_anchor"]) == 6
