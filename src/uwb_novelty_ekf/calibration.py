@@ -139,6 +139,7 @@ def _self_calibration_noise(scored, anchor_ids, is_nominal, log):
     Returns (sigma, inflation, the in-sample sigma) per anchor."""
     _, inside, inside_inflation = _residual_statistics(scored, "self_residual", anchor_ids, is_nominal)
     sigma, inflation = inside.copy(), inside_inflation.copy()
+    fallback = set()
     for i, a in enumerate(anchor_ids):
         count = sum(int(np.sum((r["anchor_id"] == a) & np.isfinite(r["held_out_residual"]) & is_nominal(r)))
                     for r in scored)
@@ -146,16 +147,18 @@ def _self_calibration_noise(scored, anchor_ids, is_nominal, log):
             _, s, f = _residual_statistics(scored, "held_out_residual", [a], is_nominal)
             sigma[i], inflation[i] = s[0], f[0]
         else:
+            fallback.add(a)
             log("anchor %s: %d out-of-sample residuals (fewer than %d: the other anchors do not determine the path "
                 "where it was heard), its in-sample sigma is used" % (a, count, held_out_anchors.MIN_RANGES))
     log("range sigma per anchor, in-sample (the solved path's residuals x sqrt(m / (m - p))) / out-of-sample: %s m"
-        % ", ".join("%s %.3f / %.3f" % (a, i, o) for a, i, o in zip(anchor_ids, inside, sigma)))
-    absorbed = [a for a, i, o in zip(anchor_ids, inside, sigma) if o > 2.0 * i]
+        % ", ".join("%s %.3f / %s" % (a, i, "(in-sample)" if a in fallback else "%.3f" % o)
+                    for a, i, o in zip(anchor_ids, inside, sigma)))
+    absorbed = [a for a, i, o in zip(anchor_ids, inside, sigma) if a not in fallback and o > 2.0 * i]
     if absorbed:
         log("WARNING: the out-of-sample range sigma is more than twice the in-sample one for anchor(s) %s: the solved "
             "path absorbs the ranges' persistent errors (they change slowly with the robot's place and look like a "
             "path); the out-of-sample sigma is used" % ", ".join(absorbed))
-    narrower = [a for a, i, o in zip(anchor_ids, inside, sigma) if i > 2.0 * o]
+    narrower = [a for a, i, o in zip(anchor_ids, inside, sigma) if a not in fallback and i > 2.0 * o]
     if narrower:
         log("WARNING: the in-sample range sigma is more than twice the out-of-sample one for anchor(s) %s: the solved "
             "path is off where only they range, or their largest errors are where the other anchors do not determine "

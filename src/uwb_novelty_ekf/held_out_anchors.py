@@ -13,16 +13,30 @@ and persistent, plus the error of that path along the anchor's line of sight.
 The path's share, and why the estimate is unbiased for the error the filter meets: the
 residual of a range is r = e + u . dp, e its own error, dp the other anchors' path error and
 u the range's derivative with respect to the path (its two knots). With the path solved by
-least squares from ranges of the same error sd sigma, Var(u . dp) = h sigma^2 with the
-leverage h = u^T (J^T J)^-1 u (J the path's Jacobian on the other anchors' ranges at the
-solution), so E[r^2] = (1 + h) sigma^2 and r / sqrt(1 + h) has the variance of a range's
-error. The same holds at every lag when the anchors' errors share one process (the
-filter's model: one range_error_sigma and time constant for all anchors), so the scaled
+least squares from ranges of the same error sd sigma, independent of e, Var(u . dp) =
+h sigma^2 with the leverage h = u^T (J^T J)^-1 u (J the plain Jacobian of the other
+anchors' ranges on the path at the solution), so E[r^2] = (1 + h) sigma^2 and
+r / sqrt(1 + h) has the variance of a range's error (measured: E[r^2] / E[(1 + h) sigma^2]
+1.01 on a 60 m site, 1.04 on a compact array). The same holds at every lag when the
+anchors' errors are independent of each other and share one process (the filter's model:
+one range_error_sigma and time constant for all anchors), so the scaled
 residuals also carry the errors' autocovariance (range_error_states.calibrate reads them as
 it reads ground-truth residuals) and their correlation in time (the inflation). A range
 whose path the other anchors determine badly (h > MAX_LEVERAGE: its residual would say more
 about the path than about the range, and the linearisation behind h weakens) is left out,
 as is one with a knot no other anchor's range touches; how many were used is logged.
+
+What it cannot see, and where it is biased: an error every anchor shares at the same
+moment (a tag antenna's delay that depends on its heading, a common NLoS) moves the other
+anchors' path as it moves the left-out range, so it is not in the residual (a compact array
+seen from outside with a common 0.3 m error read 0.05-0.06 m; the in-sample sigma is as
+small, so no warning says so; the held combinations of self_calibration.py are the same
+blind spot for constant errors). Anchors of different noise are pulled towards a common
+value (the others' path is fitted with equal weights and h assumes one sigma: one anchor
+at 0.5 m among anchors at 0.05 m read 0.83x, the quiet ones 1.7-3.3x); the calibration's
+range variance is the median over anchors, which such a pull makes wider, not narrower.
+The residuals are range minus model (the ground-truth residuals' sign; the
+self-calibration's own are model minus range).
 
 (J^T J)^-1 is needed only in the 2 x 2 blocks of each knot and its successor: the path's
 information is block tridiagonal over the knots (a range lies between two), and those
@@ -80,10 +94,30 @@ def _selected_inverse(D, B):
     return S, T
 
 
-def _leverage(jac, l, u):
-    """h = u^T (J^T J)^-1 u per range, u (m x 4) its derivatives with respect to its knots
-    l and l + 1 (indices into the solve's knots, J's columns in pairs)."""
-    J = sp.csr_matrix(jac)
+def _range_derivatives(problem, path, rows, scales):
+    """Each range's derivatives with respect to the x and y of its left and right knots (m x
+    4): the bearing from its anchor times (1 + its scale), split (1 - frac, frac)."""
+    xy = problem.positions(path, rows)
+    delta = np.column_stack([xy, np.full(len(rows), problem.tag_height)]) - problem.anchor_positions[problem.anchor[rows]]
+    bearing = (1.0 + scales[problem.anchor[rows]])[:, None] * delta[:, :2] / np.maximum(
+        np.linalg.norm(delta, axis=1), 1e-9)[:, None]
+    f = problem.frac[rows][:, None]
+    return np.column_stack([(1.0 - f) * bearing, f * bearing])
+
+
+def _leverage(problem, path, others, scales, index, mine):
+    """h = u^T (J^T J)^-1 u for each range of `mine`, u its derivatives with respect to its
+    two knots, J the Jacobian of the ranges `others` on the knots they touch (`index`: a
+    knot's column pair among them). J is the plain least-squares one, not least_squares'
+    loss-weighted jac: that scales each row by (1 + z)^-3/4 (z the squared residual over the
+    soft-L1 scale, about 1 for a typical range here) and nearly doubled h (0.89 against a
+    Monte Carlo path variance of 0.44 sigma^2 on a 60 m site: the sigma 4-9 % low)."""
+    left = index[problem.left[others]]
+    cols = np.concatenate([2 * left, 2 * left + 1, 2 * left + 2, 2 * left + 3])
+    J = sp.csr_matrix((_range_derivatives(problem, path, others, scales).T.ravel(),
+                       (np.tile(np.arange(len(others)), 4), cols)), shape=(len(others), 2 * int(index.max() + 1)))
+    u = _range_derivatives(problem, path, mine, scales)
+    l = index[problem.left[mine]]
     A = (J.T @ J).tocsr()
     scale = float(np.median(A.diagonal()[A.diagonal() > 0])) if np.any(A.diagonal() > 0) else 1.0
     D, B = _tridiagonal_blocks(A)
@@ -107,9 +141,9 @@ def residuals(problem, offsets, scales, path, f_scale):
         others = np.nonzero(problem.anchor != a)[0]
         if not len(mine) or len(others) < 4:
             continue
-        path_a, _, _, _, _, jac = self_calibration.solve(problem, None, others, model=(offsets, scales),
-                                                         f_scale=f_scale, start=path.reshape(-1, 2),
-                                                         tolerance=SOLVE_TOLERANCE, max_nfev=SOLVE_EVALUATIONS)
+        path_a = self_calibration.solve(problem, None, others, model=(offsets, scales), f_scale=f_scale,
+                                        start=path.reshape(-1, 2), tolerance=SOLVE_TOLERANCE,
+                                        max_nfev=SOLVE_EVALUATIONS)[0]
         used = np.unique(np.concatenate([problem.left[others], problem.left[others] + 1]))
         index = -np.ones(len(problem.knot_stamp), int)
         index[used] = np.arange(len(used))
@@ -121,10 +155,7 @@ def residuals(problem, offsets, scales, path, f_scale):
         tag = np.column_stack([xy, np.full(len(xy), problem.tag_height)])
         d = np.linalg.norm(tag - problem.anchor_positions[a], axis=1)
         r[mine] = problem.range[mine] - ((1.0 + scales[a]) * d + offsets[a])
-        bearing = (1.0 + scales[a]) * (xy - problem.anchor_positions[a][:2]) / np.maximum(d, 1e-9)[:, None]
-        f = problem.frac[mine][:, None]
-        u = np.column_stack([(1.0 - f) * bearing, f * bearing])
-        h[mine] = _leverage(jac, index[problem.left[mine]], u)
+        h[mine] = _leverage(problem, path_a, others, scales, index, mine)
     return r, h
 
 

@@ -40,22 +40,32 @@ def problem(anchors, path_of, sigma, t=np.arange(0.0, 120.0, 0.2), shift=None, s
     return p, error
 
 
-def solved(p):
+def solved(p, f_scale=1.0):
     zero = np.zeros(p.n)
-    path, _, _, residual, _, _ = self_calibration.solve(p, None, np.arange(len(p.range)), model=(zero, zero))
+    path, _, _, residual, _, _ = self_calibration.solve(p, None, np.arange(len(p.range)), model=(zero, zero),
+                                                        f_scale=f_scale)
     return path, residual
+
+
+def robust_scale(p):
+    """The soft-L1 scale the calibration gives its solves: the robust sd of a first fit's
+    residuals (a typical range then has its loss well away from quadratic)."""
+    return self_calibration._robust_sigma(solved(p)[1])
 
 
 @pytest.mark.parametrize("anchors, path_of", [(SITE, wander), (COMPACT, outside)], ids=["60 m site", "compact array"])
 def test_the_scaled_residuals_have_the_spread_of_the_ranges_error(anchors, path_of):
     p, error = problem(anchors, path_of, 0.3)
-    path, _ = solved(p)
+    f_scale = robust_scale(p)
+    path, _ = solved(p, f_scale)
     zero = np.zeros(p.n)
-    r, h = held_out_anchors.residuals(p, zero, zero, path, 1.0)
+    r, h = held_out_anchors.residuals(p, zero, zero, path, f_scale)
     scaled = held_out_anchors.scaled(r, h)
     assert np.mean(np.isfinite(scaled)) > 0.9
     true = self_calibration._robust_sigma(error)
-    assert self_calibration._robust_sigma(scaled) == pytest.approx(true, rel=0.1)
+    # within 6 % (seeds 1-3: 0.96-1.02 of the truth; with least_squares' loss-weighted
+    # Jacobian for h, 0.87-0.90 on the 60 m site)
+    assert self_calibration._robust_sigma(scaled) == pytest.approx(true, rel=0.06)
     # unscaled, the other anchors' path error is in them: wider by a fifth at least here
     assert self_calibration._robust_sigma(r) > 1.2 * true
     assert np.nanmedian(h) > 0.3
@@ -77,6 +87,25 @@ def test_an_anchors_own_ranges_do_not_move_the_path_it_is_judged_against():
     mine = before.anchor == 2
     assert np.nanmedian(r1[mine] - r0[mine]) == pytest.approx(1.0, abs=0.02)
     assert abs(np.median(in1[mine] - in0[mine])) < 0.8  # solve's residual: model minus range
+
+
+def test_knots_only_the_left_out_anchor_touches_are_not_measured():
+    """A 10 s stretch in which only anchor 0 ranges: the other anchors' path has no knots
+    there, so its ranges there get no residual (NaN), and the rest are measured as before."""
+    p_all, error = problem(SITE, wander, 0.3)
+    alone = (p_all.stamp > 50.0) & (p_all.stamp < 60.0)
+    keep = ~alone | (p_all.anchor == 0)
+    t = np.unique(p_all.stamp[p_all.anchor == 0])
+    p = self_calibration.Problem(np.zeros(keep.sum(), int), p_all.stamp[keep], p_all.anchor[keep],
+                                 p_all.range[keep], SITE, TAG_HEIGHT, {0: t}, {0: wander(t) + 0.3})
+    f_scale = robust_scale(p)
+    path, _ = solved(p, f_scale)
+    zero = np.zeros(p.n)
+    scaled = held_out_anchors.scaled(*held_out_anchors.residuals(p, zero, zero, path, f_scale))
+    gap = (p.stamp > 50.5) & (p.stamp < 59.5)
+    assert gap.sum() > 40 and np.all(np.isnan(scaled[gap]))
+    assert np.mean(np.isfinite(scaled[~gap])) > 0.9
+    assert self_calibration._robust_sigma(scaled) == pytest.approx(self_calibration._robust_sigma(error[keep]), rel=0.1)
 
 
 def test_the_block_tridiagonal_inverse_is_the_dense_one():
