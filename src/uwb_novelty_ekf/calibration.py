@@ -114,8 +114,9 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
     model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
                                        inflation_of=correlation_inflation)
     residuals = model["residuals"] * np.sqrt(model["dof_factor"])
+    capped = []
     held_out, leverage = held_out_anchors.residuals(problem, model["offsets"], model["scales"], model["path"],
-                                                    model["f_scale"])
+                                                    model["f_scale"], capped=capped)
     held_out = held_out_anchors.scaled(held_out, leverage)
     for b, (rows, sel) in enumerate(zip(scored, used)):
         for key, values in (("self_residual", residuals), ("held_out_residual", held_out)):
@@ -127,6 +128,11 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
         % (ok.sum(), len(held_out), ", ".join("%s %d %%" % (a, 100.0 * np.mean(ok[data["anchor"] == i]))
                                                for a, i in sorted(index.items(), key=lambda kv: kv[1])),
            float(np.median(leverage[ok])) if ok.any() else float("nan")))
+    if capped:
+        names = sorted(index, key=index.get)
+        log("out-of-sample residuals: the path without %s stopped at %d evaluations, not at its tolerance (a flat "
+            "valley: the anchors left determine it weakly there; the residuals are those of that path)"
+            % (", ".join(names[a] for a in capped), held_out_anchors.SOLVE_EVALUATIONS))
     return model
 
 

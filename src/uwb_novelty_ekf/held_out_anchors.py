@@ -56,7 +56,9 @@ MIN_RANGES = 20         # an anchor needs this many out-of-sample residuals to b
 # sd 0.052 m there against 0.147 m converged, the cost 6.03 against 3.59). The price: some
 # 200 trust-region steps per anchor where the others leave a valley (112 s of CPU for the
 # campus's 14 anchors, 60 s for all its candidates' fits; a Levenberg-Marquardt with exact
-# steps, tried, converged no faster along the valleys' curve).
+# steps, tried, converged no faster along the valleys' curve). On a compact array every
+# solve stops at the cap, its result the same from 100 to 3000 evaluations (the review's
+# measurement); the trainer logs which anchors' solves did.
 SOLVE_TOLERANCE = 1e-12
 SOLVE_EVALUATIONS = 300
 
@@ -130,10 +132,11 @@ def _leverage(problem, path, others, scales, index, mine):
     return np.einsum("ri,rij,rj->r", u, block, u)
 
 
-def residuals(problem, offsets, scales, path, f_scale):
+def residuals(problem, offsets, scales, path, f_scale, capped=None):
     """Per range of the problem (self_calibration.Problem): range minus the calibrated model's
     prediction from the path solved without its anchor, and the leverage h of that path
-    along it (module docstring); NaN where it is not measured."""
+    along it (module docstring); NaN where it is not measured. `capped` (a list) gets the
+    anchors whose solve stopped at SOLVE_EVALUATIONS rather than by its tolerance."""
     r = np.full(len(problem.range), np.nan)
     h = np.full(len(problem.range), np.nan)
     for a in range(problem.n):
@@ -141,9 +144,12 @@ def residuals(problem, offsets, scales, path, f_scale):
         others = np.nonzero(problem.anchor != a)[0]
         if not len(mine) or len(others) < 4:
             continue
+        outcome = {}
         path_a = self_calibration.solve(problem, None, others, model=(offsets, scales), f_scale=f_scale,
                                         start=path.reshape(-1, 2), tolerance=SOLVE_TOLERANCE,
-                                        max_nfev=SOLVE_EVALUATIONS)[0]
+                                        max_nfev=SOLVE_EVALUATIONS, report=outcome)[0]
+        if capped is not None and outcome["status"] == 0:
+            capped.append(a)
         used = np.unique(np.concatenate([problem.left[others], problem.left[others] + 1]))
         index = -np.ones(len(problem.knot_stamp), int)
         index[used] = np.arange(len(used))

@@ -143,11 +143,12 @@ class Problem:
         return np.linalg.norm(tag - self.anchor_positions[self.anchor[rows]], axis=1)
 
 
-def solve(problem, columns, rows, model=None, f_scale=1.0, start=None, tolerance=1e-8, max_nfev=100):
+def solve(problem, columns, rows, model=None, f_scale=1.0, start=None, tolerance=1e-8, max_nfev=100, report=None):
     """Solves the path (and, without `model`, the parameters of the candidate whose
     parameters -> [offsets, scales] matrix is `columns`, range_error_model.design_columns)
     on `rows`, from the path `start` (default: the problem's), to least_squares' ftol, xtol
-    and gtol `tolerance` in at most `max_nfev` evaluations. Returns (path, offsets,
+    and gtol `tolerance` in at most `max_nfev` evaluations (`report`, a dict, gets
+    least_squares' status and nfev: status 0 is the evaluation cap). Returns (path, offsets,
     scales, residuals, unknowns, the Jacobian at the solution: the path's columns, then
     the parameters')."""
     n, K = problem.n, len(problem.knot_stamp)
@@ -186,6 +187,8 @@ def solve(problem, columns, rows, model=None, f_scale=1.0, start=None, tolerance
     x0 = np.concatenate([initial[used_knots].ravel(), np.zeros(P)])
     sol = least_squares(residual, x0, jac_sparsity=J, loss="soft_l1", f_scale=f_scale, x_scale="jac",
                         method="trf", max_nfev=max_nfev, ftol=tolerance, xtol=tolerance, gtol=tolerance)
+    if report is not None:
+        report.update(status=int(sol.status), nfev=int(sol.nfev))
     path, offsets, scales = unpack(sol.x)
     return path, offsets, scales, residual(sol.x), 2 * len(used_knots) + P, sol.jac
 

@@ -162,3 +162,16 @@ def test_the_scaled_residuals_carry_the_errors_time_constant():
     assert held_out["time_constant"] == pytest.approx(truth["time_constant"], rel=0.15)
     assert held_out["sigma"] == pytest.approx(truth["sigma"], rel=0.1)
     assert held_out["white_sigma"] == pytest.approx(truth["white_sigma"], rel=0.15)
+
+
+def test_a_solve_stopped_by_its_evaluation_cap_is_named(monkeypatch):
+    p, _ = problem(SITE, wander, 0.3, t=np.arange(0.0, 60.0, 0.2))
+    f_scale = robust_scale(p)
+    path, _ = solved(p, f_scale)
+    zero = np.zeros(p.n)
+    capped = []
+    held_out_anchors.residuals(p, zero, zero, path, f_scale, capped=capped)
+    assert capped == []  # five anchors round the site: every path converges by its tolerance
+    monkeypatch.setattr(held_out_anchors, "SOLVE_EVALUATIONS", 1)
+    held_out_anchors.residuals(p, zero, zero, path, f_scale, capped=capped)
+    assert capped == list(range(p.n))
