@@ -223,7 +223,9 @@ def _nominal_arrays(rows_by_bag, residual_key, distance_key, index, nominal):
     for b, rows in enumerate(rows_by_bag):
         idx = _anchor_index(rows, index)
         distance = rows[distance_key] if distance_key else np.full(len(idx), np.nan)
-        sel = (idx >= 0) & np.isfinite(rows[residual_key]) & (np.isfinite(distance) | (not distance_key)) & nominal(rows)
+        sel = (idx >= 0) & np.isfinite(rows[residual_key]) & nominal(rows)
+        if distance_key:
+            sel &= np.isfinite(distance)
         parts["anchor"].append(idx[sel])
         parts["distance"].append(distance[sel])
         parts["residual"].append(rows[residual_key][sel])

@@ -157,10 +157,7 @@ def residuals(problem, offsets, scales, path, f_scale, capped=None):
         mine = mine[(left >= 0) & (right >= 0)]
         if not len(mine):
             continue
-        xy = problem.positions(path_a, mine)
-        tag = np.column_stack([xy, np.full(len(xy), problem.tag_height)])
-        d = np.linalg.norm(tag - problem.anchor_positions[a], axis=1)
-        r[mine] = problem.range[mine] - ((1.0 + scales[a]) * d + offsets[a])
+        r[mine] = problem.range[mine] - ((1.0 + scales[a]) * problem.distances(path_a, mine) + offsets[a])
         h[mine] = _leverage(problem, path_a, others, scales, index, mine)
     return r, h
 

@@ -39,6 +39,7 @@ magnitude to stay honest.
 import os
 
 import numpy as np
+import yaml
 
 from . import bag_io, evaluation, odometry_error_states, range_error_model
 
@@ -191,8 +192,6 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
         return {}
     base = dict(_range_model_overrides(range_calibration), motion_model="odometry")
     noise, row = _odometry_noise_sweep(bags, gts, cfg_path, base, work, log, "odometry")
-    import yaml
-
     with open(cfg_path) as f:
         tag_offset = (yaml.safe_load(f) or {}).get("tag_offset", [0.0, 0.0])
     states = odometry_error_states.calibrate(bags, gts, log, tag_offset=tuple(float(v) for v in tag_offset[:2]))

@@ -15,7 +15,8 @@ class LeastSquaresFix
 {
 public:
   /// Uses params.tag_height, max_range, init_window (the window), static_variance (plus
-  /// range_error_sigma^2: the range's whole variance), static_bias and anchor_bias. Throws ConfigError for invalid parameters.
+  /// range_error_sigma^2: the range's whole variance), static_bias and anchor_bias.
+  /// Throws ConfigError for invalid parameters.
   LeastSquaresFix(AnchorSet anchors, const PipelineParams& params);
 
   /// Adds the message's valid ranges and solves; `ok` is false until 3 anchors have a
