@@ -80,15 +80,16 @@ def range_truth(lab, anchor_ids, gt):
     return {"white_sigma": float(m["los_sigma"]), "anchors": anchors}
 
 
-def odometry_truth(lab, seed):
+def odometry_truth(lab, seed, errors=True):
     """The odometry section: the run's systematic errors (draw_errors) in the terms of the
-    header, and the spreads they were drawn from."""
+    header, and the spreads they were drawn from (errors=False: exact odometry, its errors
+    0 and `exact: true`)."""
     p = lab["odometry"]
-    e, _ = draw_errors(p, seed)
+    e, _ = draw_errors(p, seed, errors)
     b = float(p["wheelbase"])
     turn = e["radius"] * e["wheelbase"] * (1.0 - e["ratio"] ** 2 / 4.0)
     drift_sd = float(p.get("heading_drift_sigma", 0.0))
-    return {
+    doc = {
         "drawn_per": "vehicle" if "vehicle_seed" in p else "run",
         "distance_scale": e["radius"] - 1.0, "distance_factor": 1.0 / e["radius"],
         "turn_scale": turn - 1.0, "turn_factor": 1.0 / turn,
@@ -99,12 +100,14 @@ def odometry_truth(lab, seed):
         "turn_scale_sd": math.hypot(p["wheel_radius_sigma"], p["wheelbase_sigma"]),
         "heading_drift_deg_per_m_sd": math.degrees(p["wheel_ratio_sigma"] / b),
         "heading_drift_deg_per_s_sd": drift_sd,
-        "slip_rate_per_s": float(p["slip_rate"]),
+        "slip_rate_per_s": float(p["slip_rate"]) if errors else 0.0,
     }
+    return doc if errors else dict(doc, exact=True)
 
 
-def run_truth(scenario, anchor_ids, gt, seed, odometry=False):
-    """The whole document of one run (seed: the one its ranges and odometry were drawn with)."""
+def run_truth(scenario, anchor_ids, gt, seed, odometry=False, odometry_errors=True):
+    """The whole document of one run (seed: the one its ranges and odometry were drawn with;
+    odometry_errors=False: its odometry exact)."""
     duration = float(gt[-1, 0] - gt[0, 0])
     distance = _path_length(gt)
     doc = {"run": {"scenario": scenario["name"], "site": scenario["lab"]["name"], "seed": int(seed),
@@ -112,7 +115,7 @@ def run_truth(scenario, anchor_ids, gt, seed, odometry=False):
                    "mean_speed_mps": distance / duration if duration > 0 else 0.0},
            "range": range_truth(scenario["lab"], anchor_ids, gt)}
     if odometry:
-        doc["odometry"] = odometry_truth(scenario["lab"], seed)
+        doc["odometry"] = odometry_truth(scenario["lab"], seed, odometry_errors)
     return doc
 
 

@@ -150,6 +150,39 @@ def test_replay_counts():
     assert campus_report.replay_counts("") is None
 
 
+def _results(path, rows):
+    import json
+    with open(path, "w") as f:
+        json.dump([{"label": bag, "bag": bag + ".bag", "method": method, "replay_summary": "",
+                    "metrics": {"rmse_tot": r, "mean_nees": n, "inside_95": p}}
+                   for (method, bag), (r, n, p) in rows.items()], f)
+    return path
+
+
+def test_the_campus_report_gives_the_odometry_targets_bound_from_exact_odometry(tmp_path):
+    bags = ("campus_1", "campus_2")
+    measured = {("static_oracle", b): (300.0, 10.0, 0.7) for b in bags}
+    measured.update({("novelty_full", "campus_1"): (200.0, 1.5, 0.95), ("novelty_full", "campus_2"): (300.0, 2.0, 0.93),
+                     ("novelty_full_odometry", "campus_1"): (180.0, 1.6, 0.96),
+                     ("novelty_full_odometry", "campus_2"): (220.0, 1.8, 0.94)})
+    exact = {("novelty_full", "campus_1"): (100.0, 2.0, 0.91), ("novelty_full", "campus_2"): (150.0, 4.0, 0.80),
+             ("novelty_full_odometry", "campus_1"): (170.0, 1.5, 0.97), ("novelty_full_odometry", "campus_2"): (210.0, 1.7, 0.95)}
+    paths = [_results(str(tmp_path / (name + ".json")), rows)
+             for name, rows in (("gt", measured), ("ng", measured), ("exact_gt", exact), ("exact_ng", exact))]
+    campus_report.report(*paths, output_dir=str(tmp_path))
+    text = open(tmp_path / "campus.md").read()
+    # 125 cm against the constant-velocity default's 250 cm: 0.50x; the simulated odometry 0.80x misses 0.6x.
+    assert ("| Nov-EKF + exact odometry, odometry noise 0 (the bound) | ground truth | 100.0 / 2.00 / 91 % | "
+            "150.0 / 4.00 / 80 % | 125.0 / 3.00 / 86 % | 0.50x |") in text
+    assert "| Nov-EKF + exact odometry, the trainer's odometry noise | none (self-calibration) |" in text
+    assert ("| Nov-EKF + odometry <= 0.6x the constant-velocity default (calibration: ground truth) | 0.80x; with "
+            "exact odometry and odometry noise 0 0.50x | **no** |") in text
+    # Without the exact-odometry results: the tables as before, no bound.
+    campus_report.report(*paths[:2], output_dir=str(tmp_path))
+    text = open(tmp_path / "campus.md").read()
+    assert "exact odometry" not in text and "| 0.80x | **no** |" in text
+
+
 # The first ranges of existing scenarios, computed before the campus's terms were added:
 # a site without them must simulate exactly as before (repr-exact floats).
 BEFORE = {

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from uwb_novelty_ekf import simulated_odometry, simulation_truth, simulator
+from uwb_novelty_ekf import bag_io, simulated_odometry, simulation_truth, simulator
 
 SCENARIOS = os.path.join(REPO, "cfg", "scenarios")
 PE_LAB = os.path.join(SCENARIOS, "persistent_errors", "lab", "site.yaml")
@@ -172,6 +172,42 @@ def test_simulate_writes_the_runs_truth_beside_its_bag(tmp_path):
         _simulate(tmp_path, os.path.join(SCENARIOS, "s1_line.yaml"), "s1.bag", "--duration", "5")))
     assert "odometry" not in plain
     assert all(a["field_sigma"] == 0.0 and a["field_time_constant_s"] == 0.0 for a in plain["range"]["anchors"].values())
+
+
+def _ranges_and_odometry(bag):
+    import rosbag
+    with rosbag.Bag(bag) as b:
+        ranges = [(m.header.stamp.to_sec(), tuple((r.anchor_id, r.range) for r in m.ranges))
+                  for _, m, _ in b.read_messages(topics=["/uwb/ranges"])]
+    return ranges, bag_io.read_odometry(bag), bag_io.read_ground_truth(bag), bag_io.read_ground_truth_yaw(bag)
+
+
+def _odometry_error(odometry, gt, gt_yaw):
+    """Largest distance (m) between the odometry's pose composed with the first true pose
+    and the true pose at the odometry's stamps."""
+    yaw0 = np.interp(odometry[0, 0], gt_yaw[:, 0], np.unwrap(gt_yaw[:, 1]))
+    x0, y0 = (np.interp(odometry[0, 0], gt[:, 0], gt[:, k]) for k in (1, 2))
+    x = x0 + math.cos(yaw0) * odometry[:, 1] - math.sin(yaw0) * odometry[:, 2]
+    y = y0 + math.sin(yaw0) * odometry[:, 1] + math.cos(yaw0) * odometry[:, 2]
+    return float(np.max(np.hypot(x - np.interp(odometry[:, 0], gt[:, 0], gt[:, 1]),
+                                 y - np.interp(odometry[:, 0], gt[:, 0], gt[:, 2]))))
+
+
+def test_exact_odometry_is_the_ground_truth_with_the_same_ranges(tmp_path):
+    scenario = os.path.join(SCENARIOS, "persistent_errors", "large", "p1_rectangle.yaml")
+    args = ("--anchors", "4", "--odometry", "--duration", "30")
+    with_errors = _ranges_and_odometry(_simulate(tmp_path, scenario, "errors.bag", *args))
+    exact_bag = _simulate(tmp_path, scenario, "exact.bag", *args, "--exact-odometry")
+    exact = _ranges_and_odometry(exact_bag)
+    assert exact[0] == with_errors[0] and len(exact[0]) > 100  # the ranges are the same draws
+    assert _odometry_error(*exact[1:]) < 0.03  # the integration's own error (8 mm over these 30 s at up to 4 m/s)
+    assert _odometry_error(*with_errors[1:]) > 0.2  # the site's errors (2 % distance, 1 % turn, drift, slip)
+    truth = simulation_truth.read_truth(simulation_truth.truth_path(exact_bag))["odometry"]
+    assert truth["exact"] is True and truth["slip_rate_per_s"] == 0.0
+    assert truth["distance_scale"] == truth["turn_scale"] == truth["heading_drift_deg_per_s"] == 0.0
+    refused = subprocess.run(["/usr/bin/python3", os.path.join(REPO, "scripts", "simulate"), "--scenario", scenario,
+                              "--output", str(tmp_path / "x.bag"), "--exact-odometry"], capture_output=True, text=True)
+    assert refused.returncode == 2 and "--exact-odometry needs --odometry" in refused.stderr
 
 
 def test_a_site_on_a_base_merges_its_sections_and_null_removes_a_key(tmp_path):
