@@ -13,7 +13,8 @@ float64[] range_error
 # m, the standard deviation of range_error (the square root of the filter's variance, not
 # scaled by covariance_scaling); its prior is range_error_sigma. NaN where not estimated.
 float64[] range_error_sd
-# false: the anchor has no state (not heard since the error states were switched on)
+# false: the anchor has no state (not heard since the error states were switched on, or
+# not for 5 x range_error_time_constant: its state then left the filter, back at its prior)
 bool[] range_error_estimated
 
 # The wheel odometry's own errors (motion_model odometry, once it drives the filter, with

@@ -5,7 +5,8 @@ inside the 95 % ellipse, the filter's initialisations and resets (replay_bag's s
 line), and issue 33's targets as measured. Optionally two more results of the same runs
 simulated with exact odometry (simulate --exact-odometry; methods novelty_full with
 motion_model odometry and the odometry noise 0, and novelty_full_odometry with the
-trainer's noise): what odometry could give at best, the bound of the odometry target."""
+calibration's noise: the trainer's with ground truth, the core's defaults without): what
+exact odometry gives with the calibrated range model, beside the odometry target."""
 import re
 
 from .errors_report import _label, site_table
@@ -19,8 +20,8 @@ RESET_ROWS = [ORACLE, "static_robust", DEFAULT, "static_robust_odometry", ODOMET
 ODOMETRY_RATIO, ORACLE_RATIO, INSIDE = 0.6, 1.2, 0.90
 # The exact-odometry runs' rows: evaluate --set motion_model=odometry and the four
 # odometry_noise_* = 0 makes the default Nov-EKF trust the exact odometry fully.
-EXACT_ROWS = ((DEFAULT, "Nov-EKF + exact odometry, odometry noise 0 (the bound)"),
-              (ODOMETRY, "Nov-EKF + exact odometry, the trainer's odometry noise"))
+EXACT_ROWS = ((DEFAULT, "Nov-EKF + exact odometry, odometry noise 0 (trusted fully)"),
+              (ODOMETRY, "Nov-EKF + exact odometry, the calibration's odometry noise"))
 
 
 def replay_counts(summary):
@@ -98,6 +99,11 @@ def report(with_gt_json, without_gt_json, exact_gt_json=None, exact_ng_json=None
     gt, ng = _by(with_gt_json), _by(without_gt_json)
     exact_gt, exact_ng = (_by(p) if p else {} for p in (exact_gt_json, exact_ng_json))
     bags = sorted({b for rows in gt.values() for b in rows})
+    for exact in (exact_gt, exact_ng):
+        other = sorted({b for rows in exact.values() for b in rows})
+        if exact and other != bags:
+            raise ValueError("campus report: the exact-odometry results hold bags %s, the others %s: the same runs "
+                             "are needed" % (", ".join(other), ", ".join(bags)))
     text = ["#### Simulated campus (300 m, 14 anchors heard within 110-140 m and not through the buildings, a "
             "vehicle at 2-7 m/s): RMSE_tot (cm) / mean NEES (ideal 2) / inside the 95 % ellipse, trainer-calibrated",
             ""] + site_table(gt, ng, bags)
@@ -107,7 +113,7 @@ def report(with_gt_json, without_gt_json, exact_gt_json=None, exact_ng_json=None
     if exact_gt or exact_ng:
         text += ["", "The same test runs simulated with exact odometry (`simulate --exact-odometry`: the same ranges, "
                  "the odometry without any error), RMSE_tot (cm) / mean NEES / inside the 95 % ellipse: what "
-                 "odometry can give at best with the calibrated range model", ""]
+                 "exact odometry gives with the calibrated range model", ""]
         text += exact_odometry_table(gt, ng, exact_gt, exact_ng, bags)
     text += ["", "| target (issue 33) | measured | met |", "|---|---|---|"] + targets(gt, ng, exact_gt, exact_ng) + [""]
     write_markdown(output_dir, "campus.md", "\n".join(text))

@@ -41,7 +41,7 @@ def simulate_odometry(gt, lab, seed, errors=True):
     diameter-ratio errors, wheel noise and slip, and integrated with the nominal wheelbase
     (see lab.yaml's `odometry`); a heading drift (`heading_drift_sigma`) adds the run's
     yaw-rate bias x dt to every step's turn, standing still too (a gyro-aided base's
-    heading, or an IMU's). errors=False: perfect odometry (for tests). The random draws
+    heading, or an IMU's). errors=False: exact odometry (tests, simulate --exact-odometry). The random draws
     come from their own stream (seed, ODOMETRY_SEED_STREAM; draw_errors). With
     `vehicle_seed` in the lab's `odometry` the systematic errors (radius, diameter ratio,
     wheelbase) are the vehicle's, the same in every run (drawn from that seed), and only

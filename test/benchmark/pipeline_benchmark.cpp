@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <opencv2/core/utility.hpp>
 #include <optional>
+#include <string>
 #include <vector>
 
 namespace
@@ -138,12 +139,14 @@ std::vector<std::vector<RangeInput>> makeWideSiteMessages(const Config& cfg, std
   return messages;
 }
 
-void BM_PipelineNoveltyFullWideSite(benchmark::State& state)
+/// The pipeline over the wide site's lap, the site's configuration read from the file the
+/// environment variable `site_variable` names.
+void runWideSite(benchmark::State& state, const char* site_variable)
 {
-  const char* site = std::getenv("UWB_BENCH_WIDE_SITE");
+  const char* site = std::getenv(site_variable);
   if (!site || !*site)
   {
-    state.SkipWithError("UWB_BENCH_WIDE_SITE not set (scripts/dev/benchmark writes the site)");
+    state.SkipWithError((std::string(site_variable) + " not set (scripts/dev/benchmark writes the site)").c_str());
     return;
   }
   const Config cfg = loadConfigFile(site);
@@ -161,6 +164,18 @@ void BM_PipelineNoveltyFullWideSite(benchmark::State& state)
   if (pipeline.counters().internal_errors != 0 || !pipeline.initialised())
     state.SkipWithError("the pipeline did not track the trajectory");
   state.counters["resets"] = static_cast<double>(pipeline.counters().gap_resets + pipeline.counters().divergence_resets);
+}
+
+void BM_PipelineNoveltyFullWideSite(benchmark::State& state) { runWideSite(state, "UWB_BENCH_WIDE_SITE"); }
+// The same with range error states as the trainer calibrates them for a campus (2.5 m, 14 s),
+// and the same site with 6 of its anchors known: what 20 known cost against 6 with the states.
+void BM_PipelineNoveltyFullWideSiteErrorStates(benchmark::State& state)
+{
+  runWideSite(state, "UWB_BENCH_WIDE_SITE_STATES");
+}
+void BM_PipelineNoveltyFullSixAnchorSiteErrorStates(benchmark::State& state)
+{
+  runWideSite(state, "UWB_BENCH_SIX_SITE_STATES");
 }
 
 void BM_BareForwardPass(benchmark::State& state)
@@ -182,6 +197,11 @@ BENCHMARK(BM_PipelineNoveltyFull)->Repetitions(15)->ReportAggregatesOnly(true)->
 BENCHMARK(BM_PipelineStatic)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineNoveltyFullOdometry)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PipelineNoveltyFullWideSite)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineNoveltyFullWideSiteErrorStates)->Repetitions(15)->ReportAggregatesOnly(true)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PipelineNoveltyFullSixAnchorSiteErrorStates)
+    ->Repetitions(15)
+    ->ReportAggregatesOnly(true)
+    ->Unit(benchmark::kMicrosecond);
 }  // namespace
 
 int main(int argc, char** argv)

@@ -158,6 +158,73 @@ TEST(RangeErrorStates, GaussMarkovPredictionReturnsToThePrior)
   EXPECT_EQ(constant.rangeError(0).variance, c.variance);
 }
 
+// An anchor unheard for range_error_retire_after time constants leaves the state: the rest
+// then evolve exactly as in a filter that keeps it (marginalisation; the ranges heard do not
+// observe it and its process is its own), and heard again it comes back at its prior, close
+// to the kept one (which has forgotten all but exp(-5) of what it knew). tau = 0: never.
+TEST(RangeErrorStates, AnAnchorUnheardForFiveTimeConstantsLeavesTheStateAndComesBackAtItsPrior)
+{
+  const EkfParams p = params(0.2, 1.0);
+  EkfParams keep = p;
+  keep.range_error_retire_after = std::numeric_limits<double>::infinity();
+  RangeErrorEkf retiring(p), kept(keep);
+  const Eigen::Vector2d at(3.0, 1.0);
+  for (RangeErrorEkf* f : {&retiring, &kept})
+    f->reset(Eigen::Vector4d(at.x(), at.y(), 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  // Anchors 1 and 4 fall silent: features in the middle of the state leave, the others
+  // move to new indices.
+  const auto epoch = [&](bool all) {
+    for (RangeErrorEkf* f : {&retiring, &kept})
+    {
+      f->beginEpoch(0.1);
+      for (std::size_t i = 0; i < kAnchors.size(); ++i)
+        if (all || (i != 1 && i != 4))
+          f->update(kAnchors[i], distance(at, kAnchors[i]) + 0.05 * static_cast<double>(i) - 0.1, 1e-3, 0.0, {}, i);
+    }
+  };
+  for (int k = 0; k < 10; ++k)
+    epoch(true);
+  ASSERT_GT(std::abs(kept.rangeError(4).error), 0.01);
+  for (int k = 0; k < 49; ++k)  // 4.9 s unheard: still there
+    epoch(false);
+  EXPECT_EQ(retiring.errorStateCount(), 6u);
+  for (int k = 0; k < 2; ++k)  // past 5 s: anchors 1 and 4 leave
+    epoch(false);
+  EXPECT_EQ(retiring.errorStateCount(), 4u);
+  EXPECT_EQ(kept.errorStateCount(), 6u);
+  EXPECT_FALSE(retiring.rangeError(1).estimated);
+  EXPECT_FALSE(retiring.rangeError(4).estimated);
+  for (int k = 0; k < 30; ++k)
+    epoch(false);
+  for (RangeErrorEkf* f : {&retiring, &kept})  // an epoch without ranges after the retirement
+  {
+    f->beginEpoch(0.1);
+    f->predictOnly();
+  }
+  EXPECT_LT((retiring.state() - kept.state()).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((retiring.covariance() - kept.covariance()).cwiseAbs().maxCoeff(), 1e-12);
+  for (std::size_t i : {0u, 2u, 3u, 5u})
+  {
+    EXPECT_NEAR(retiring.rangeError(i).error, kept.rangeError(i).error, 1e-12) << "anchor " << i;
+    EXPECT_NEAR(retiring.rangeError(i).variance, kept.rangeError(i).variance, 1e-12) << "anchor " << i;
+  }
+  // Heard again: back at its prior, the kept one within exp(-5) of it.
+  EXPECT_LT(std::abs(kept.rangeError(4).error), 0.01 * 0.2);
+  epoch(true);
+  EXPECT_EQ(retiring.errorStateCount(), 6u);
+  EXPECT_NEAR(retiring.rangeError(4).error, kept.rangeError(4).error, 1e-3);
+  EXPECT_LT((retiring.state() - kept.state()).head<2>().norm(), 1e-3);
+
+  RangeErrorEkf constant(params(0.2, 0.0));  // tau = 0: a constant per anchor, never forgotten
+  constant.reset(Eigen::Vector4d(at.x(), at.y(), 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
+  constant.beginEpoch(0.1);
+  for (std::size_t i = 0; i < kAnchors.size(); ++i)
+    constant.update(kAnchors[i], distance(at, kAnchors[i]), 1e-3, 0.0, {}, i);
+  constant.beginEpoch(1000.0);
+  constant.update(kAnchors[0], distance(at, kAnchors[0]), 1e-3, 0.0, {}, 0);
+  EXPECT_EQ(constant.errorStateCount(), 6u);
+}
+
 // A tag driving a circle, one anchor 0.3 m long: the error state of that anchor finds the
 // offset, the others stay near 0, and the position is better than without error states.
 TEST(RangeErrorStates, APersistentOffsetOfOneAnchorIsEstimatedAndStopsBiasingThePosition)

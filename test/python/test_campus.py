@@ -4,6 +4,7 @@ import copy
 import glob
 import math
 import os
+import subprocess
 
 import numpy as np
 import pytest
@@ -172,15 +173,22 @@ def test_the_campus_report_gives_the_odometry_targets_bound_from_exact_odometry(
     campus_report.report(*paths, output_dir=str(tmp_path))
     text = open(tmp_path / "campus.md").read()
     # 125 cm against the constant-velocity default's 250 cm: 0.50x; the simulated odometry 0.80x misses 0.6x.
-    assert ("| Nov-EKF + exact odometry, odometry noise 0 (the bound) | ground truth | 100.0 / 2.00 / 91 % | "
+    assert ("| Nov-EKF + exact odometry, odometry noise 0 (trusted fully) | ground truth | 100.0 / 2.00 / 91 % | "
             "150.0 / 4.00 / 80 % | 125.0 / 3.00 / 86 % | 0.50x |") in text
-    assert "| Nov-EKF + exact odometry, the trainer's odometry noise | none (self-calibration) |" in text
+    assert "| Nov-EKF + exact odometry, the calibration's odometry noise | none (self-calibration) |" in text
     assert ("| Nov-EKF + odometry <= 0.6x the constant-velocity default (calibration: ground truth) | 0.80x; with "
             "exact odometry and odometry noise 0 0.50x | **no** |") in text
     # Without the exact-odometry results: the tables as before, no bound.
     campus_report.report(*paths[:2], output_dir=str(tmp_path))
     text = open(tmp_path / "campus.md").read()
     assert "exact odometry" not in text and "| 0.80x | **no** |" in text
+    # Exact-odometry results of other runs are refused, and evaluate takes two or four files.
+    other = _results(str(tmp_path / "other.json"), {("novelty_full", "campus_9"): (1.0, 2.0, 0.95)})
+    with pytest.raises(ValueError, match="the same runs are needed"):
+        campus_report.report(paths[0], paths[1], other, paths[3], output_dir=str(tmp_path))
+    refused = subprocess.run(["/usr/bin/python3", os.path.join(REPO, "scripts", "evaluate"), "--campus-report"] + paths[:3]
+                             + ["--output-dir", str(tmp_path)], capture_output=True, text=True)
+    assert refused.returncode == 2 and "takes WITH_GT.json WITHOUT_GT.json" in refused.stderr
 
 
 # The first ranges of existing scenarios, computed before the campus's terms were added:

@@ -65,6 +65,17 @@ struct EkfParams
   double range_error_time_constant = 0.0;
   // Bounds: PipelineParams::validate() (the one table of scalar parameters).
 
+  /// Not a configuration key (it trades cost against an approximation bounded by
+  /// exp(-range_error_retire_after); tests set it): the time constants after which an
+  /// anchor none of whose ranges reached the filter leaves the state. Its error then holds
+  /// less than exp(-5) = 0.7 % of what it knew, in its mean and in its correlation with the
+  /// rest, and dropping it is exact marginalisation; heard again, it comes back at its
+  /// prior. So a site of many anchors, of which the robot hears a few at a time, carries
+  /// the states of the anchors heard lately, not of every anchor ever heard (a range's cost
+  /// grows with the square of the states). Never with range_error_time_constant 0 (a
+  /// constant per anchor is never forgotten: no relief on a large site) or a value <= 0.
+  double range_error_retire_after = 5.0;
+
   bool rangeErrorStates() const { return range_error_sigma > 0.0; }
 };
 
@@ -117,6 +128,7 @@ RangeUpdate weighRange(const EkfParams& params, double innovation, double hph, d
 struct RangeErrorStates
 {
   std::vector<std::size_t> anchors;
+  std::vector<double> idle;  ///< s since each anchor's last range (empty: just heard)
   Eigen::VectorXd mean;
   Eigen::MatrixXd covariance;
   Eigen::Matrix<double, 2, Eigen::Dynamic> position_cross;
@@ -125,7 +137,8 @@ struct RangeErrorStates
 /// An anchor's estimated range error: m, and its variance (m^2).
 struct RangeErrorEstimate
 {
-  bool estimated = false;  ///< the anchor has a state (it has been heard since error states were on)
+  bool estimated = false;  ///< the anchor has a state (heard since error states were on, and within
+                           ///< EkfParams::range_error_retire_after time constants)
   double error = 0.0;
   double variance = 0.0;
 };

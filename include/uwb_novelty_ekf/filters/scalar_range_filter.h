@@ -79,6 +79,8 @@ Eigen::Matrix<double, N, N> symmetricPositiveDefinite(const Eigen::Matrix<double
 /// holds features as static landmarks: their Gauss-Markov decay, the block of F and Q MRPT
 /// does not know, is applied here when an epoch begins (propagateErrorStates: the vehicle's
 /// block and the errors' commute, so doing it before MRPT's vehicle prediction is exact).
+/// A feature whose anchor has not been heard for EkfParams::range_error_retire_after time
+/// constants is dropped there (retireErrorStates).
 /// FEAT = 0: no features, today's filter (MRPT's non-SLAM path, which needs no association).
 template <int VEH, int ACT, int FEAT = 0>
 class ScalarRangeFilter : public mrpt::bayes::CKalmanFilterCapable<VEH, 1, FEAT, ACT>
@@ -150,6 +152,7 @@ protected:
   void runPredictionOnly()
   {
     has_observation_ = false;
+    current_feature_ = -1;  // MRPT asks for the current feature's prediction even without a range
     this->runOneKalmanIteration();
   }
 
@@ -232,6 +235,48 @@ protected:
     P.block(VEH, 0, n, VEH) *= phi;
     P.block(VEH, VEH, n, n) *= phi * phi;
     P.block(VEH, VEH, n, n).diagonal().array() += q;
+    for (double& idle : feature_idle_)
+      idle += dt;
+    if (tau > 0.0 && params.range_error_retire_after > 0.0)
+      retireErrorStates(params.range_error_retire_after * tau);
+  }
+
+  /// Drops the features unheard for longer than `idle_limit` s: their rows and columns
+  /// leave the state (marginalisation: the rest's mean and covariance are unchanged).
+  void retireErrorStates(double idle_limit)
+  {
+    if (std::none_of(feature_idle_.begin(), feature_idle_.end(), [&](double idle) { return idle > idle_limit; }))
+      return;
+    current_feature_ = -1;  // the indices change
+    std::vector<int> kept;  // indices into the state: the vehicle's, then the features kept
+    for (int i = 0; i < VEH; ++i)
+      kept.push_back(i);
+    for (std::size_t f = 0; f < feature_anchor_.size(); ++f)
+      if (!(feature_idle_[f] > idle_limit))
+        kept.push_back(VEH + static_cast<int>(f));
+    const int m = static_cast<int>(kept.size());
+    const Eigen::MatrixXd P = this->m_pkk.asEigen();
+    const Eigen::VectorXd x = this->m_xkk.asEigen();
+    this->m_xkk.resize(m);
+    this->m_pkk.setSize(m, m);
+    std::vector<std::size_t> anchors;
+    std::vector<double> idle;
+    for (int i = 0; i < m; ++i)
+    {
+      this->m_xkk[i] = x[kept[i]];
+      for (int j = 0; j < m; ++j)
+        this->m_pkk(i, j) = P(kept[i], kept[j]);
+      if (kept[i] >= VEH)
+      {
+        anchors.push_back(feature_anchor_[kept[i] - VEH]);
+        idle.push_back(feature_idle_[kept[i] - VEH]);
+      }
+    }
+    std::fill(feature_of_anchor_.begin(), feature_of_anchor_.end(), -1);
+    feature_anchor_ = anchors;
+    feature_idle_ = idle;
+    for (std::size_t f = 0; f < feature_anchor_.size(); ++f)
+      featureSlot(feature_anchor_[f]) = static_cast<int>(f);
   }
 
   /// The error states with their covariance with the tag's position, d tag / d vehicle =
@@ -241,6 +286,7 @@ protected:
     RangeErrorStates e;
     const int n = static_cast<int>(feature_anchor_.size());
     e.anchors = feature_anchor_;
+    e.idle = feature_idle_;
     const auto P = this->m_pkk.asEigen();
     e.mean.resize(n);
     for (int i = 0; i < n; ++i)
@@ -270,6 +316,8 @@ protected:
       P.block(0, VEH, VEH, n) = vehicle_cross;
       P.block(VEH, 0, n, VEH) = vehicle_cross.transpose();
       feature_anchor_ = errors.anchors;
+      feature_idle_ = errors.idle.size() == errors.anchors.size() ? errors.idle : std::vector<double>(n, 0.0);
+      current_feature_ = -1;
       feature_of_anchor_.clear();
       for (int i = 0; i < n; ++i)
         featureSlot(errors.anchors[i]) = i;
@@ -282,7 +330,9 @@ protected:
     this->m_xkk.resize(VEH);  // keeps the vehicle's state and covariance
     this->m_pkk.setSize(VEH, VEH);
     feature_anchor_.clear();
+    feature_idle_.clear();
     feature_of_anchor_.clear();
+    current_feature_ = -1;
   }
 
   void OnGetObservationNoise(typename Base::KFMatrix_OxO& out_R) const override { out_R(0, 0) = obs_variance_; }
@@ -292,7 +342,7 @@ protected:
   {
     // Only the range's own anchor: MRPT then builds the Jacobians of that one.
     out_LM_indices_to_predict.clear();
-    if (kErrorStates && current_feature_ >= 0)
+    if (kErrorStates && current_feature_ >= 0 && current_feature_ < static_cast<int>(feature_anchor_.size()))
       out_LM_indices_to_predict.push_back(static_cast<size_t>(current_feature_));
   }
 
@@ -380,7 +430,10 @@ private:
   {
     int& f = featureSlot(anchor);
     if (f >= 0)
+    {
+      feature_idle_[f] = 0.0;
       return f;
+    }
     const int n = VEH + static_cast<int>(feature_anchor_.size());
     this->m_xkk.resize(n + 1);  // keeps the values
     this->m_pkk.setSize(n + 1, n + 1, /*zeroNewElements=*/true);
@@ -388,6 +441,7 @@ private:
     this->m_pkk(n, n) = params.range_error_sigma * params.range_error_sigma;
     f = n - VEH;
     feature_anchor_.push_back(anchor);
+    feature_idle_.push_back(0.0);
     return f;
   }
 
@@ -399,6 +453,7 @@ private:
   // FEAT = 1: the anchor of each feature, and the feature of each anchor index (-1: none).
   std::vector<std::size_t> feature_anchor_;
   std::vector<int> feature_of_anchor_;
+  std::vector<double> feature_idle_;  // s since each feature's anchor was last heard
 };
 
 // The filters the pipeline holds, instantiated once (range_ekf.cpp, odometry_ekf.cpp):
