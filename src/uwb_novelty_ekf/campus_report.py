@@ -9,7 +9,7 @@ calibration's noise: the trainer's with ground truth, the core's defaults withou
 exact odometry gives with the calibrated range model, beside the odometry target."""
 import re
 
-from .errors_report import _label, site_table
+from .errors_report import _label, site_table, table_cell
 from .site_report import DEFAULT, ODOMETRY, ORACLE, _by, _mean, _results, write_markdown
 
 # replay_bag's summary: "initialisations N, resets N (time jump) N (divergence) N (recovery) N (gap)"
@@ -56,7 +56,6 @@ def resets_table(counts_gt, counts_ng, bags):
 def exact_odometry_table(gt, ng, exact_gt, exact_ng, bags):
     """The exact-odometry runs per bag (RMSE_tot / mean NEES / inside), with their ratio to
     the constant-velocity default of the same calibration on the bags as simulated."""
-    cell = lambda m: "%.1f / %.2f / %.0f %%" % (m["rmse_tot"], m["mean_nees"], 100 * m["inside_95"]) if m else "-"
     lines = ["| method | calibration | " + " | ".join(bags) + " | average | / constant velocity |",
              "|---|---|" + "---|" * (len(bags) + 2)]
     for label, by, exact in (("ground truth", gt, exact_gt), ("none (self-calibration)", ng, exact_ng)):
@@ -65,7 +64,7 @@ def exact_odometry_table(gt, ng, exact_gt, exact_ng, bags):
                 continue
             average = {k: _mean(exact, method, k) for k in ("rmse_tot", "mean_nees", "inside_95")}
             lines.append("| %s | %s | %s | %s | %.2fx |" % (
-                text, label, " | ".join(cell(exact[method].get(b)) for b in bags), cell(average),
+                text, label, " | ".join(table_cell(exact[method].get(b)) for b in bags), table_cell(average),
                 average["rmse_tot"] / _mean(by, DEFAULT, "rmse_tot")))
     return lines
 

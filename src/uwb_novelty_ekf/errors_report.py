@@ -54,19 +54,26 @@ def truth_table(truth):
     return lines
 
 
+def table_cell(metrics):
+    """RMSE_tot (cm) / mean NEES / share inside the 95 % ellipse of one bag's metrics, "-" without."""
+    if not metrics:
+        return "-"
+    return "%.1f / %.2f / %.0f %%" % (metrics["rmse_tot"], metrics["mean_nees"], 100 * metrics["inside_95"])
+
+
 def site_table(gt, ng, bags):
     """RMSE_tot (cm) / mean NEES / inside the 95 % ellipse per bag, both calibrations."""
     lines = ["| method | calibration | " + " | ".join(bags) + " | average |", "|---|---|" + "---|" * (len(bags) + 1)]
     methods = ROWS + sorted(m for m in set(gt) | set(ng) if m not in ROWS)
-    cell = lambda m: "%.1f / %.2f / %.0f %%" % (m["rmse_tot"], m["mean_nees"], 100 * m["inside_95"]) if m else "-"
     for label, by in (("ground truth", gt), ("none (self-calibration)", ng)):
         for method in methods:
             true_model = method == ORACLE or method in ERROR_ORACLE_ROWS
             if method not in by or (true_model and by is ng):
                 continue
             average = {k: _mean(by, method, k) for k in ("rmse_tot", "mean_nees", "inside_95")}
-            lines.append("| %s | %s | %s | %s |" % (_label(method), "true model" if true_model else label,
-                                                    " | ".join(cell(by[method].get(b)) for b in bags), cell(average)))
+            cells = " | ".join(table_cell(by[method].get(b)) for b in bags)
+            lines.append("| %s | %s | %s | %s |" % (_label(method), "true model" if true_model else label, cells,
+                                                    table_cell(average)))
     return lines
 
 
