@@ -71,7 +71,7 @@ def exact_odometry_table(gt, ng, exact_gt, exact_ng, bags):
 
 def targets(gt, ng, exact_gt=None, exact_ng=None):
     """Issue 33's targets on the simulated campus, today's figures: table rows (with the
-    exact-odometry runs, the odometry target's bound beside it)."""
+    exact-odometry runs, their figure beside the odometry target)."""
     checks = []  # (target, measured, met)
     for label, by, exact in (("ground truth", gt, exact_gt or {}), ("none", ng, exact_ng or {})):
         default, oracle = _mean(by, DEFAULT, "rmse_tot"), _mean(gt, ORACLE, "rmse_tot")

@@ -77,28 +77,72 @@ def site_table(gt, ng, bags):
     return lines
 
 
+# Each motion model's oracle given the true error processes (the reachability column).
+ORACLE_OF = {DEFAULT: "error_oracle", ODOMETRY: "error_oracle_odometry"}
+WITHIN_ORACLE = 1.15  # issue 30: the new scenario set within 1.15x its oracle row
+ODOMETRY_RATIO = 0.55  # ... and odometry <= 0.55x constant velocity
+
+
+def _runs(by, method):
+    """{bag: metrics} of `method`'s bags with metrics."""
+    return {b: m for b, m in by.get(method, {}).items() if m}
+
+
+def _honesty(by, method):
+    """(whether every bag is tight and honest, "NEES a-b, c-d %") of `method`, None without it.
+    The shares with one decimal: rounded to whole percent, 98.4 % would read as inside the band."""
+    runs = list(_runs(by, method).values())
+    if not runs:
+        return None
+    nees = [m["mean_nees"] for m in runs]
+    inside = [m["inside_95"] for m in runs]
+    ok = all(TIGHT_NEES[0] <= n <= TIGHT_NEES[1] for n in nees) and \
+        all(TIGHT_INSIDE[0] <= i <= TIGHT_INSIDE[1] for i in inside)
+    return ok, "NEES %.2f-%.2f, %.1f-%.1f %%" % (min(nees), max(nees), 100 * min(inside), 100 * max(inside))
+
+
+def _ratio(numerator, denominator):
+    """Mean RMSE_tot of two {bag: metrics} over the bags both have, None without any."""
+    bags = sorted(set(numerator) & set(denominator))
+    if not bags:
+        return None
+    return float(np.mean([numerator[b]["rmse_tot"] for b in bags]) /
+                 np.mean([denominator[b]["rmse_tot"] for b in bags]))
+
+
 def targets(gt, ng):
-    """Issue 30's targets for this site, today's figures."""
+    """Issue 30's targets for this site, today's figures, and beside each what the oracle
+    given the simulator's true error processes reaches ("-" where evaluate --error-oracle did
+    not run). Each calibration's rows against its own oracle rows (the oracle takes the
+    sidecar's keys other than the range model and the states, e.g. an odometry noise the
+    truth does not give), the ground truth's where a result has none. The oracle is the
+    filter's model set from the truth, not a bound (a first-order Gauss-Markov state is not
+    the smooth field the simulator draws, and its true parameters are not the model's best
+    ones): a target it misses says the model at its true setting does not reach it."""
     rows = []
 
-    def target(text, value, ok):
-        rows.append("| %s | %s | %s |" % (text, value, "yes" if ok else "**no**"))
+    def target(text, value, ok, oracle):
+        reach = "-" if oracle is None else "%s (%s)" % (oracle[1], "meets it" if oracle[0] else "misses it")
+        rows.append("| %s | %s | %s | %s |" % (text, value, "yes" if ok else "**no**", reach))
+
+    def ratio_target(text, value, bound, oracle_value):
+        if value is not None:
+            target(text, "%.2fx" % value, value <= bound,
+                   None if oracle_value is None else (oracle_value <= bound, "%.2fx" % oracle_value))
 
     for label, by in (("ground truth", gt), ("none", ng)):
+        oracles = by if any(ORACLE_OF[m] in by for m in ORACLE_OF) else gt
         for method in (DEFAULT, ODOMETRY):
-            if method not in by:
-                continue
-            runs = [m for m in by[method].values() if m]
-            nees = [m["mean_nees"] for m in runs]
-            inside = [m["inside_95"] for m in runs]
-            ok = all(TIGHT_NEES[0] <= n <= TIGHT_NEES[1] for n in nees) and \
-                all(TIGHT_INSIDE[0] <= i <= TIGHT_INSIDE[1] for i in inside)
-            target("tight and honest in every bag (mean NEES 1.3-3.0, 90-98 %% inside): %s (calibration: %s)"
-                   % (_label(method), label), "NEES %.2f-%.2f, %.0f-%.0f %%" % (
-                       min(nees), max(nees), 100 * min(inside), 100 * max(inside)), ok)
-        if DEFAULT in by and ODOMETRY in by:
-            r = _mean(by, ODOMETRY, "rmse_tot") / _mean(by, DEFAULT, "rmse_tot")
-            target("odometry <= 0.55x constant velocity (Nov-EKF, calibration: %s)" % label, "%.2fx" % r, r <= 0.55)
+            honesty = _honesty(by, method)
+            if honesty is not None:
+                target("tight and honest in every bag (mean NEES 1.3-3.0, 90-98 %% inside): %s (calibration: %s)"
+                       % (_label(method), label), honesty[1], honesty[0], _honesty(oracles, ORACLE_OF[method]))
+            ratio_target("within %.2fx its oracle row (%s / %s, calibration: %s)" % (
+                WITHIN_ORACLE, _label(method), _label(ORACLE_OF[method]), label),
+                _ratio(_runs(by, method), _runs(oracles, ORACLE_OF[method])), WITHIN_ORACLE, None)
+        ratio_target("odometry <= %.2fx constant velocity (Nov-EKF, calibration: %s)" % (ODOMETRY_RATIO, label),
+                     _ratio(_runs(by, ODOMETRY), _runs(by, DEFAULT)), ODOMETRY_RATIO,
+                     _ratio(_runs(oracles, ORACLE_OF[ODOMETRY]), _runs(oracles, ORACLE_OF[DEFAULT])))
     return rows
 
 
@@ -119,7 +163,8 @@ def report(pairs, output_dir):
         if ORACLE in gt and DEFAULT in gt:  # not the issue's oracle: that one is given the error processes
             r = _mean(gt, DEFAULT, "rmse_tot") / _mean(gt, ORACLE, "rmse_tot")
             rows.append("| (for reference) default, constant velocity / the static oracle (true bias and scale, no "
-                        "field, no multipath) | %.2fx | - |" % r)
-        text += ["| target (issue 30) | measured | met |", "|---|---|---|"] + rows + [""]
+                        "field, no multipath) | %.2fx | - | - |" % r)
+        text += ["| target (issue 30) | measured | met | the oracle given the true error processes |",
+                 "|---|---|---|---|"] + rows + [""]
     write_markdown(output_dir, "persistent_errors.md", "\n".join(text))
     return 0

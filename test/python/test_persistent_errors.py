@@ -248,23 +248,54 @@ def test_the_errors_report_tables_rmse_nees_and_inside_per_bag_with_the_runs_tru
     gt_rows = {("static_oracle", 1): (5.0, 2.0, 0.95), ("static_oracle", 2): (7.0, 2.2, 0.93),
                ("novelty_full", 1): (6.0, 1.2, 0.94), ("novelty_full", 2): (8.0, 2.0, 0.92),
                ("novelty_full_odometry", 1): (3.0, 2.0, 0.95), ("novelty_full_odometry", 2): (4.0, 1.5, 0.91),
-               ("a_future_oracle", 1): (2.0, 2.0, 0.95), ("a_future_oracle", 2): (2.0, 2.0, 0.95)}
-    ng_rows = {k: v for k, v in gt_rows.items() if k[0] != "static_oracle"}
+               ("a_future_oracle", 1): (2.0, 2.0, 0.95), ("a_future_oracle", 2): (2.0, 2.0, 0.95),
+               ("error_oracle", 1): (4.0, 2.0, 0.95), ("error_oracle", 2): (6.0, 3.5, 0.85),
+               ("error_oracle_odometry", 1): (2.0, 2.0, 0.95), ("error_oracle_odometry", 2): (3.0, 2.5, 0.93)}
+    oracles = ("static_oracle", "error_oracle", "error_oracle_odometry")
+    # Without ground truth twice the error, and no oracle rows of its own: the ground truth's.
+    ng_rows = {k: (2 * r, n, p) for k, (r, n, p) in gt_rows.items() if k[0] not in oracles}
     pair = (results(str(tmp_path / "gt.json"), gt_rows), results(str(tmp_path / "ng.json"), ng_rows))
     errors_report.report([pair], str(tmp_path))
     text = open(tmp_path / "persistent_errors.md").read()
     assert text.startswith("#### pe_lab_sim:")
     assert "| Nov-EKF (default, constant velocity) | ground truth | 6.0 / 1.20 / 94 % | 8.0 / 2.00 / 92 % | " \
            "7.0 / 1.60 / 93 % |" in text
-    assert text.count("true model") == 1 and text.count("a_future_oracle") == 2  # unknown methods follow
+    assert text.count("true model") == 3 and text.count("a_future_oracle") == 2  # unknown methods follow
     assert text.index("static EKF, true range error model") < text.index("Nov-EKF (default")
     o = truth["odometry"]
     assert "| run_1 | %+.2f %% | %+.2f %% |" % (100 * o["distance_scale"], 100 * o["turn_scale"]) in text
     assert "run_2 |" not in text.split("true errors")[1].split("| target")[0]  # no sidecar, no row
     # Odometry 0.5x constant velocity meets the 0.55x target; a mean NEES of 1.2 is not tight.
-    assert "| odometry <= 0.55x constant velocity (Nov-EKF, calibration: ground truth) | 0.50x | yes |" in text
-    assert "Nov-EKF (default, constant velocity) (calibration: ground truth) | NEES 1.20-2.00, 92-94 % | **no** |" in text
-    assert "Nov-EKF + odometry (calibration: ground truth) | NEES 1.50-2.00, 91-95 % | yes |" in text
+    # Beside each target what the oracle given the true error processes reaches: the
+    # odometry oracle 2.5 / 5 = 0.50x, the constant-velocity one 85 % inside in one run.
+    assert "| odometry <= 0.55x constant velocity (Nov-EKF, calibration: ground truth) | 0.50x | yes | " \
+           "0.50x (meets it) |" in text
+    assert "Nov-EKF (default, constant velocity) (calibration: ground truth) | NEES 1.20-2.00, 92.0-94.0 % | **no** | " \
+           "NEES 2.00-3.50, 85.0-95.0 % (misses it) |" in text
+    assert "Nov-EKF + odometry (calibration: ground truth) | NEES 1.50-2.00, 91.0-95.0 % | yes | " \
+           "NEES 2.00-2.50, 93.0-95.0 % (meets it) |" in text
+    # Within 1.15x the oracle row: 7.0 / 5.0 = 1.40x (no); odometry 3.5 / 2.5 = 1.40x; the
+    # self-calibrated rows against the same oracle (it is in the ground-truth results only).
+    assert "| within 1.15x its oracle row (Nov-EKF (default, constant velocity) / static EKF, true error model and " \
+           "processes (oracle), calibration: ground truth) | 1.40x | **no** | - |" in text
+    assert "static EKF + odometry, true error model and processes (oracle), calibration: none) | 2.80x | **no** | - |" \
+        in text
+    # A calibration with oracle rows of its own is judged against them (they take its other
+    # keys); the ranges are rounded to one decimal, so that 98.4 % does not read as 98 %.
+    ng_rows.update({("error_oracle", 1): (14.0, 2.0, 0.95), ("error_oracle", 2): (14.0, 2.0, 0.984),
+                    ("error_oracle_odometry", 1): (7.0, 2.0, 0.95), ("error_oracle_odometry", 2): (7.0, 2.0, 0.95)})
+    errors_report.report([(pair[0], results(str(tmp_path / "ng.json"), ng_rows))], str(tmp_path))
+    text = open(tmp_path / "persistent_errors.md").read()
+    assert "(oracle), calibration: none) | 1.00x | yes | - |" in text  # 14 / 14 and 7 / 7
+    assert "Nov-EKF (default, constant velocity) (calibration: none) | NEES 1.20-2.00, 92.0-94.0 % | **no** | " \
+           "NEES 2.00-2.00, 95.0-98.4 % (misses it) |" in text
+    # Without any oracle rows: "-" beside the targets, no row against an oracle.
+    keep = {k: v for k, v in gt_rows.items() if k[0] not in oracles}
+    errors_report.report([(results(str(tmp_path / "gt.json"), keep), results(str(tmp_path / "ng.json"), keep))],
+                         str(tmp_path))
+    text = open(tmp_path / "persistent_errors.md").read()
+    assert "| odometry <= 0.55x constant velocity (Nov-EKF, calibration: ground truth) | 0.50x | yes | - |" in text
+    assert "within 1.15x" not in text
 
 
 def test_the_error_oracle_is_given_the_truths_processes_and_the_default_odometry_noise(tmp_path):
