@@ -44,12 +44,16 @@ const char* kAbout =
     "nodelet; without it, they are the tag's.\n"
     "NOVELTY.csv: one row per range: stamp,anchor_id,range,reconstructed,score,variance,\n"
     "  bias,nis,used,rejection,innovation,down_weighted,effective_score\n"
+    "ERRORS.csv: one row per message, the error states' estimates (the ErrorEstimates topic's):\n"
+    "  stamp,distance_scale,distance_scale_sd,turn_scale,turn_scale_sd,heading_drift,\n"
+    "  heading_drift_sd (rad/s), then range_error_ID,range_error_sd_ID (m) per configured\n"
+    "  anchor; NaN where a state is not modelled or not yet estimated\n"
     "The model's site calibration (its sidecar) applies in every mode unless the\n"
     "configuration sets a key itself or paper_defaults is true.\n";
 
 struct Options
 {
-  std::string bag, config, mode, model, output, novelty_output, topic, odom_topic;
+  std::string bag, config, mode, model, output, novelty_output, errors_output, topic, odom_topic;
   std::vector<std::string> overrides;  // KEY=VALUE
   bool quiet = false, least_squares = false, no_odom = false;
 };
@@ -70,6 +74,8 @@ Options parse(int argc, char** argv)
       "config", po::value(&o.config)->required()->value_name("CFG.yaml"), "the configuration file")(
       "output", po::value(&o.output)->required()->value_name("OUT.csv"), "one row per message")(
       "novelty-output", po::value(&o.novelty_output)->value_name("NOVELTY.csv"), "one row per range")(
+      "errors-output", po::value(&o.errors_output)->value_name("ERRORS.csv"),
+      "one row per message: the error states' estimates")(
       "mode", po::value(&o.mode)->value_name("MODE"), "static | novelty_cov | novelty_full (overrides the key)")(
       "model", po::value(&o.model)->value_name("PATH.onnx"), "the model (overrides the key)")(
       "set", po::value(&o.overrides)->composing()->value_name("KEY=VALUE"),
@@ -96,6 +102,8 @@ Options parse(int argc, char** argv)
   {
     fail(e.what(), 2);
   }
+  if (o.least_squares && !o.errors_output.empty())
+    fail("--errors-output: the least-squares baseline has no error states", 2);
   return o;
 }
 
@@ -111,6 +119,12 @@ struct File
   ~File() { std::fclose(f); }
   std::FILE* f;
 };
+
+/// A File at `path`, none for an empty path (an output not asked for).
+std::unique_ptr<File> optionalFile(const std::string& path, const std::string& header)
+{
+  return path.empty() ? nullptr : std::make_unique<File>(path, header.c_str());
+}
 
 /// The configuration with the command line's overrides, and its pipeline.
 struct Filter
@@ -203,6 +217,35 @@ void writeNovelty(std::FILE* out, double stamp, const PipelineOutput& o)
                  r.innovation, r.down_weighted ? 1 : 0, r.effective_score);
 }
 
+/// The header of ERRORS.csv for the configured anchors.
+std::string errorsHeader(const std::vector<Anchor>& anchors)
+{
+  std::string h = "stamp,distance_scale,distance_scale_sd,turn_scale,turn_scale_sd,heading_drift,heading_drift_sd";
+  for (const Anchor& a : anchors)
+    h += ",range_error_" + a.id + ",range_error_sd_" + a.id;
+  return h + "\n";
+}
+
+void writeErrors(std::FILE* out, std::size_t anchors, double stamp, const PipelineOutput& o)
+{
+  const OdometryErrorEstimate& e = o.odometry_errors;
+  // A component with no variance is a state known exactly: one whose prior sd is 0, not
+  // modelled (the three are estimated together, with one flag).
+  const auto modelled = [&](double variance) { return e.estimated && variance > 0.0; };
+  const auto value = [&](double v, double variance) { return modelled(variance) ? v : std::nan(""); };
+  const auto sd = [&](double variance) { return modelled(variance) ? std::sqrt(variance) : std::nan(""); };
+  std::fprintf(out, "%.6f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g", stamp, value(e.distance_scale, e.distance_scale_variance),
+               sd(e.distance_scale_variance), value(e.turn_scale, e.turn_scale_variance), sd(e.turn_scale_variance),
+               value(e.heading_drift, e.heading_drift_variance), sd(e.heading_drift_variance));
+  for (std::size_t a = 0; a < anchors; ++a)
+  {
+    const bool known = a < o.range_errors.size() && o.range_errors[a].estimated;
+    std::fprintf(out, ",%.9g,%.9g", known ? o.range_errors[a].error : std::nan(""),
+                 known ? std::sqrt(o.range_errors[a].variance) : std::nan(""));
+  }
+  std::fputc('\n', out);
+}
+
 // The drift monitor's verdict, one line (the evaluation reads it: "drift: none" or each
 // anchor that drifted, with its first alarm, the alarms and the largest mean innovation).
 void printDrift(const NoveltyPipeline& pipeline)
@@ -257,7 +300,7 @@ void printSummary(const NoveltyPipeline& pipeline, std::size_t messages, double 
 }
 // One message through the filter (or the least-squares baseline), its rows written.
 void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, const std::vector<RangeInput>& ranges,
-                   File& out, File* novelty)
+                   File& out, File* novelty, File* errors)
 {
   if (filter.least_squares)
   {
@@ -271,6 +314,8 @@ void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, 
   writeEstimate(out.f, *filter.pipeline, stamp, o);
   if (novelty)
     writeNovelty(novelty->f, stamp, o);
+  if (errors)
+    writeErrors(errors->f, filter.config.anchors.size(), stamp, o);
 }
 // The bag's range messages as the nodelet receives them: a zero stamp or one more than
 // max_stamp_ahead after the bag's record time (the ROS time at which the recorder received
@@ -352,17 +397,16 @@ int main(int argc, char** argv)
     std::fprintf(stderr, "replay_bag: heading from %zu odometry messages on %s\n", odometry.size(),
                  opt.odom_topic.c_str());
   File out(opt.output, "stamp,x,y,vx,vy,var_x,cov_xy,var_y,resets,yaw,var_yaw,motion\n");
-  std::unique_ptr<File> novelty;
-  if (!opt.novelty_output.empty())
-    novelty = std::make_unique<File>(opt.novelty_output,
-                                     "stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection,"
-                                     "innovation,down_weighted,effective_score\n");
+  const auto novelty = optionalFile(opt.novelty_output,
+                                    "stamp,anchor_id,range,reconstructed,score,variance,bias,nis,used,rejection,"
+                                    "innovation,down_weighted,effective_score\n");
+  const auto errors = optionalFile(opt.errors_output, errorsHeader(filter.config.anchors));
   Stream stream(filter.config);
   std::size_t messages = 0;
   double first_stamp = 0.0, last_stamp = 0.0;
   const auto start = std::chrono::steady_clock::now();
   const auto replay = [&](double stamp, const std::vector<RangeInput>& ranges) {
-    replayMessage(filter, odometry, stamp, ranges, out, novelty.get());
+    replayMessage(filter, odometry, stamp, ranges, out, novelty.get(), errors.get());
     first_stamp = messages++ == 0 ? stamp : first_stamp;
     last_stamp = stamp;
   };

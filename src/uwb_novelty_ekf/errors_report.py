@@ -7,16 +7,22 @@ import os
 
 import numpy as np
 
-from . import evaluation, simulation_truth
+from . import error_estimates, evaluation, simulation_truth
 from .site_report import DEFAULT, LABELS, ODOMETRY, ORACLE, STATIC, _by, _mean, _results, write_markdown
 
 # Issue 30: the oracle given the simulator's true error processes as error states
 # (evaluate --error-oracle), one row each; like ORACLE shown once, with the true model.
 ERROR_ORACLE_ROWS = ["error_oracle", "error_oracle_odometry"]
 ERROR_ORACLE_LABELS = {"error_oracle": "static EKF, true error model and processes (oracle)",
-                       "error_oracle_odometry": "static EKF + odometry, true error model and processes (oracle)"}
+                       "error_oracle_odometry": "static EKF + odometry, true error model and processes (oracle)",
+                       "odometry_states_oracle": "Nov-EKF + odometry, its calibration + the true odometry error "
+                                                 "processes as states"}
+# The default filter given the true odometry error processes on top of each calibration
+# (evaluate --error-oracle): in each calibration's rows, after the odometry filter.
+STATES_ORACLE = "odometry_states_oracle"
 # The rows in order (a method of the results not listed follows them).
-ROWS = [ORACLE] + ERROR_ORACLE_ROWS + [STATIC, DEFAULT, "least_squares", "static_robust_odometry", ODOMETRY]
+ROWS = [ORACLE] + ERROR_ORACLE_ROWS + [STATIC, DEFAULT, "least_squares", "static_robust_odometry", ODOMETRY,
+                                       STATES_ORACLE]
 TIGHT_NEES, TIGHT_INSIDE = (1.3, 3.0), (0.90, 0.98)
 
 
@@ -110,6 +116,31 @@ def _ratio(numerator, denominator):
                  np.mean([denominator[b]["rmse_tot"] for b in bags]))
 
 
+DISTANCE_SCALE_WITHIN = 0.005  # issue 30: the estimated distance scale within 0.5 % ... after 60 s of driving
+
+
+def _distance_scale(by, method, estimated_only=False):
+    """(whether every bag's estimate is within DISTANCE_SCALE_WITHIN of its truth, "...") after
+    error_estimates.DRIVING_S of driving (evaluation.evaluate_bag's metrics; the runs' true
+    scales beside: a run whose scale is within the bound passes with the state at its prior),
+    None without the method or the runs' truth; "not estimated" where the filter has no
+    distance scale state (with estimated_only: None)."""
+    runs = _runs(by, method)
+    if not runs or not any("distance_scale" in m for m in runs.values()):
+        return None
+    found = [m["distance_scale"] for m in runs.values() if m.get("distance_scale")]
+    if len(found) < len(runs):
+        return None if estimated_only else (False, "not estimated in %d of %d runs (no distance scale state)" % (
+            len(runs) - len(found), len(runs)))
+    def span(key, scale=100.0):
+        values = [scale * abs(f[key]) for f in found]
+        return "%.2f-%.2f" % (min(values), max(values))
+    return max(abs(f["distance_scale_error"]) for f in found) <= DISTANCE_SCALE_WITHIN, \
+        "|error| %s %% (reported sd %s %%; the runs' true |scale| %s %%, after %s s of driving)" % (
+            span("distance_scale_error"), span("distance_scale_sd"), span("true_distance_scale"),
+            span("driving_s", 1.0))
+
+
 def targets(gt, ng):
     """Issue 30's targets for this site, today's figures, and beside each what the oracle
     given the simulator's true error processes reaches ("-" where evaluate --error-oracle did
@@ -140,6 +171,14 @@ def targets(gt, ng):
             ratio_target("within %.2fx its oracle row (%s / %s, calibration: %s)" % (
                 WITHIN_ORACLE, _label(method), _label(ORACLE_OF[method]), label),
                 _ratio(_runs(by, method), _runs(oracles, ORACLE_OF[method])), WITHIN_ORACLE, None)
+        for method in (ODOMETRY, STATES_ORACLE):
+            scale = _distance_scale(by, method)
+            if scale is not None:
+                target("the estimated distance scale within %.1f %% of the run's true one after %.0f s of driving (%s, "
+                       "calibration: %s)" % (100 * DISTANCE_SCALE_WITHIN, error_estimates.DRIVING_S, _label(method),
+                                             label),
+                       scale[1], scale[0],
+                       _distance_scale(oracles, ORACLE_OF[ODOMETRY], estimated_only=True) if method == ODOMETRY else None)
         ratio_target("odometry <= %.2fx constant velocity (Nov-EKF, calibration: %s)" % (ODOMETRY_RATIO, label),
                      _ratio(_runs(by, ODOMETRY), _runs(by, DEFAULT)), ODOMETRY_RATIO,
                      _ratio(_runs(oracles, ORACLE_OF[ODOMETRY]), _runs(oracles, ORACLE_OF[DEFAULT])))

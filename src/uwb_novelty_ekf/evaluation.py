@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 
-from . import bag_io
+from . import bag_io, error_estimates, simulation_truth
 
 # Methods compared: the paper's filters (its constants: paper_defaults), the baselines,
 # and the default filter. name -> (replay mode, config overrides, label). Every method
@@ -84,9 +84,10 @@ def core_parameters():
     return _CORE_PARAMETERS
 
 
-def run_replay_bag(bag, config, mode, overrides, base, novelty=False):
+def run_replay_bag(bag, config, mode, overrides, base, novelty=False, errors=False):
     """Runs replay_bag (mode "least_squares": its --least-squares baseline) with
-    `overrides` as --set KEY=VALUE, writing base.csv and, with novelty, base_novelty.csv.
+    `overrides` as --set KEY=VALUE, writing base.csv and, with novelty, base_novelty.csv,
+    with errors base_errors.csv (the error states' estimates; not for the baseline).
     Returns (estimates CSV path, novelty CSV path or None, replay_bag's summary line)."""
     cmd = [find_tool("replay_bag"), "--bag", bag, "--config", config, "--output", base + ".csv"]
     cmd += ["--least-squares", "--mode", "static"] if mode == "least_squares" else ["--mode", mode]
@@ -95,6 +96,8 @@ def run_replay_bag(bag, config, mode, overrides, base, novelty=False):
     novelty = novelty and mode != "least_squares"
     if novelty:
         cmd += ["--novelty-output", base + "_novelty.csv"]
+    if errors and mode != "least_squares":
+        cmd += ["--errors-output", base + "_errors.csv"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError("replay_bag failed on %s (%s): %s" % (bag, mode, proc.stderr.strip()))
@@ -102,11 +105,11 @@ def run_replay_bag(bag, config, mode, overrides, base, novelty=False):
     return base + ".csv", (base + "_novelty.csv" if novelty else None), (summary[0] if summary else "")
 
 
-def replay(bag, config, method, work_dir, novelty=False):
+def replay(bag, config, method, work_dir, novelty=False, errors=False):
     """run_replay_bag for one of METHODS."""
     mode, overrides, _ = METHODS[method]
     base = os.path.join(work_dir, "%s__%s" % (os.path.splitext(os.path.basename(bag))[0], method))
-    return run_replay_bag(bag, config, mode, overrides, base, novelty)
+    return run_replay_bag(bag, config, mode, overrides, base, novelty, errors)
 
 
 def read_ranges(path):
@@ -154,13 +157,31 @@ def oracle_method(site, anchor_ids):
     METHODS["static_oracle"] = ("static", overrides, "static EKF, true range error model (oracle)")
 
 
+def _odometry_state_priors(odometry, default_noise=True):
+    """--set overrides: the truth's spreads of the odometry errors as the odometry error
+    states' priors, with default_noise the core's default odometry noise (a calibration's,
+    inflated for the errors the states now carry, would count them twice); {} without the
+    truth's."""
+    if "distance_scale_sd" not in odometry:
+        return {}
+    out = {"odometry_scale_sigma": "%.6g" % odometry["distance_scale_sd"],
+           "odometry_turn_scale_sigma": "%.6g" % odometry["turn_scale_sd"],
+           "odometry_drift_sigma": "%.6g" % np.radians(odometry["heading_drift_deg_per_s_sd"])}
+    for key in ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift"):
+        if default_noise:
+            out[key] = "%.8g" % core_parameters()[key]["default"]
+    return out
+
+
 def error_oracle_methods(site, anchor_ids, truth_paths):
     """Issue 30's oracle: static_oracle's true range error model with the error states
     given the simulator's true processes: each anchor's error-field sd and its time constant
     (length scale / the run's mean speed, averaged over the runs' truth files), and, where
     the odometry errors are drawn per run, their spreads as the odometry error states'
     priors with the core's default odometry noise (a calibration's inflated one stood in for
-    them). Adds error_oracle and error_oracle_odometry."""
+    them). Adds error_oracle and error_oracle_odometry, and odometry_states_oracle: the
+    default Nov-EKF + odometry with its calibration (its odometry noise too), given the true
+    odometry error processes as states: what the states add to the calibrated filter."""
     import yaml
 
     oracle_method(site, anchor_ids)
@@ -174,11 +195,10 @@ def error_oracle_methods(site, anchor_ids, truth_paths):
     overrides["range_error_time_constant"] = "%.6g" % np.mean([f["field_time_constant_s"] for f in fields])
     odometry = truths[0].get("odometry") or {}
     if odometry.get("drawn_per") == "run":
-        overrides.update({"odometry_scale_sigma": "%.6g" % odometry["distance_scale_sd"],
-                          "odometry_turn_scale_sigma": "%.6g" % odometry["turn_scale_sd"],
-                          "odometry_drift_sigma": "%.6g" % np.radians(odometry["heading_drift_deg_per_s_sd"])})
-        for key in ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift"):
-            overrides[key] = "%.8g" % core_parameters()[key]["default"]
+        overrides.update(_odometry_state_priors(odometry))
+    METHODS["odometry_states_oracle"] = ("novelty_full", dict(_odometry_state_priors(odometry, default_noise=False),
+                                                              motion_model="odometry"),
+                                         "Nov-EKF + odometry, its calibration + the true odometry error processes as states")
     METHODS["error_oracle"] = ("static", overrides, "static EKF, true error model and processes (oracle)")
     METHODS["error_oracle_odometry"] = ("static", dict(overrides, motion_model="odometry"),
                                         "static EKF + odometry, true error model and processes (oracle)")
@@ -347,10 +367,18 @@ def median_nominal_score(ranges):
     return float(np.median(ranges["score"][used])) if np.any(used) else float("nan")
 
 
+def _truth_odometry(bag):
+    """The run's true odometry errors (simulation_truth.py) when its truth sidecar has them."""
+    path = simulation_truth.truth_path(bag)
+    return (simulation_truth.read_truth(path).get("odometry") or None) if os.path.exists(path) else None
+
+
 def evaluate_bag(job):
     """One (bag, config, method) job for a process pool. Returns a result dict."""
     bag, config, method, work_dir, label = job
-    est_csv, nov_csv, summary = replay(bag, config, method, work_dir, novelty=(method == "novelty_full"))
+    truth_odometry = _truth_odometry(bag)
+    est_csv, nov_csv, summary = replay(bag, config, method, work_dir, novelty=(method == "novelty_full"),
+                                       errors=truth_odometry is not None)
     gt = bag_io.read_ground_truth(bag)
     out = {"bag": bag, "label": label, "method": method, "estimates": est_csv, "novelty": nov_csv,
            "replay_summary": summary}
@@ -368,6 +396,9 @@ def evaluate_bag(job):
             out["metrics"].update({"heading_known": share, "heading_reference": source, "heading_rmse_deg":
                                    float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None,
                                    "odometry_engaged": odometry_engagement(est_csv)})
+            if truth_odometry is not None and os.path.exists(est_csv[:-4] + "_errors.csv"):
+                out["metrics"]["distance_scale"] = error_estimates.distance_scale_after(
+                    error_estimates.read_errors(est_csv[:-4] + "_errors.csv"), gt, truth_odometry["distance_scale"])
     if nov_csv:
         rows = read_novelty(nov_csv)
         out["novelty_summary"] = novelty_summary(rows)

@@ -10,7 +10,8 @@ COLOURS = {"ground_truth": "tab:red", "static": "tab:blue", "static_gated": "tab
            "static_calibrated": "tab:gray", "static_calibrated_gated": "tab:brown", "static_robust": "tab:cyan",
            "least_squares": "tab:pink", "novelty_cov": "tab:orange", "novelty_full_paper": "tab:olive",
            "novelty_full": "tab:green", "static_robust_odometry": "navy", "novelty_full_odometry": "darkgreen",
-           "static_oracle": "black", "error_oracle": "dimgray", "error_oracle_odometry": "darkslategray"}
+           "static_oracle": "black", "error_oracle": "dimgray", "error_oracle_odometry": "darkslategray",
+           "odometry_states_oracle": "olivedrab"}
 
 
 class _Names(dict):

@@ -319,3 +319,13 @@ def test_the_error_oracle_is_given_the_truths_processes_and_the_default_odometry
     assert float(overrides["odometry_drift_sigma"]) == pytest.approx(math.radians(0.1), rel=1e-5)
     defaults = evaluation.core_parameters()
     assert float(overrides["odometry_noise_along"]) == pytest.approx(defaults["odometry_noise_along"]["default"])
+    # The default filter given the true odometry processes on its own calibration: the
+    # same priors, the calibration's range model and odometry noise (what the states add),
+    # and a colour in the figures for every method the oracle adds.
+    mode, states, _ = evaluation.METHODS["odometry_states_oracle"]
+    assert mode == "novelty_full" and states["motion_model"] == "odometry"
+    assert "anchor_bias" not in states and "odometry_noise_along" not in states
+    assert all(states[k] == overrides[k] for k in ("odometry_scale_sigma", "odometry_turn_scale_sigma",
+                                                   "odometry_drift_sigma"))
+    from uwb_novelty_ekf import plots
+    assert {"error_oracle", "error_oracle_odometry", "odometry_states_oracle"} <= set(plots.COLOURS)
