@@ -161,8 +161,8 @@ def _odometry_state_priors(odometry, default_noise=True):
     """--set overrides: the truth's spreads of the odometry errors as the odometry error
     states' priors, with default_noise the core's default odometry noise (a calibration's,
     inflated for the errors the states now carry, would count them twice); {} without the
-    truth's."""
-    if "distance_scale_sd" not in odometry:
+    truth's, and for exact odometry (simulate --exact-odometry: its errors are 0, not drawn)."""
+    if "distance_scale_sd" not in odometry or odometry.get("exact"):
         return {}
     out = {"odometry_scale_sigma": "%.6g" % odometry["distance_scale_sd"],
            "odometry_turn_scale_sigma": "%.6g" % odometry["turn_scale_sd"],

@@ -329,3 +329,9 @@ def test_the_error_oracle_is_given_the_truths_processes_and_the_default_odometry
                                                    "odometry_drift_sigma"))
     from uwb_novelty_ekf import plots
     assert {"error_oracle", "error_oracle_odometry", "odometry_states_oracle"} <= set(plots.COLOURS)
+    # Exact odometry has no error processes: no odometry states for either.
+    exact = [_simulate(tmp_path, scenario, "exact_%d.bag" % i, "--anchors", "4", "--odometry", "--duration", "10",
+                       "--seed", str(40 + i), "--exact-odometry") for i in (1, 2)]
+    evaluation.error_oracle_methods(site, ids, [simulation_truth.truth_path(b) for b in exact])
+    for method in ("error_oracle", "odometry_states_oracle"):
+        assert "odometry_scale_sigma" not in evaluation.METHODS[method][1]
