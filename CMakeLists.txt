@@ -113,7 +113,8 @@ add_executable(list_parameters src/tools/list_parameters.cpp)
 target_link_libraries(list_parameters uwb_novelty_ekf_core Boost::program_options)
 
 add_executable(replay_bag src/tools/replay_bag.cpp)
-target_link_libraries(replay_bag uwb_novelty_ekf_core ${catkin_LIBRARIES} Boost::program_options)
+# uwb_novelty_ekf_ros for errorEstimatesMessage: its CSV of the error states is the topic's.
+target_link_libraries(replay_bag uwb_novelty_ekf_ros ${catkin_LIBRARIES} Boost::program_options)
 add_dependencies(replay_bag ${PROJECT_NAME}_generate_messages_cpp)
 
 catkin_install_python(PROGRAMS scripts/driver_adapter scripts/evaluate scripts/import_dataset scripts/make_default_models scripts/recalibrate scripts/simulate scripts/train_autoencoder

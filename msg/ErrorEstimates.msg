@@ -20,7 +20,8 @@ bool[] range_error_estimated
 # The wheel odometry's own errors (motion_model odometry, once it drives the filter, with
 # odometry_scale_sigma, odometry_turn_scale_sigma or odometry_drift_sigma > 0): the
 # odometry's travel is (1 + distance_scale) x the true travel, its turn (1 + turn_scale)
-# x the true turn + heading_drift x dt. The six values are NaN while this is false.
+# x the true turn + heading_drift x dt. The six values are NaN while this is false, and a
+# component's two NaN when its prior sd is 0 (not modelled beside the others).
 bool odometry_errors_estimated
 float64 distance_scale            # dimensionless (0.02: the odometry reports 2 % more distance than driven)
 float64 distance_scale_sd         # dimensionless, its standard deviation

@@ -58,12 +58,17 @@ ErrorEstimates errorEstimatesMessage(const std_msgs::Header& header, const Ancho
   }
   const OdometryErrorEstimate& o = out.odometry_errors;
   msg.odometry_errors_estimated = o.estimated;
-  msg.distance_scale = o.estimated ? o.distance_scale : kNaN;
-  msg.distance_scale_sd = o.estimated ? std::sqrt(o.distance_scale_variance) : kNaN;
-  msg.turn_scale = o.estimated ? o.turn_scale : kNaN;
-  msg.turn_scale_sd = o.estimated ? std::sqrt(o.turn_scale_variance) : kNaN;
-  msg.heading_drift = o.estimated ? o.heading_drift : kNaN;
-  msg.heading_drift_sd = o.estimated ? std::sqrt(o.heading_drift_variance) : kNaN;
+  // The three are estimated together (one flag); a component with no variance is a state
+  // known exactly, one whose prior sd is 0: not modelled, NaN like the rest without a state.
+  const auto modelled = [&](double variance) { return o.estimated && variance > 0.0; };
+  const auto value = [&](double v, double variance) { return modelled(variance) ? v : kNaN; };
+  const auto sd = [&](double variance) { return modelled(variance) ? std::sqrt(variance) : kNaN; };
+  msg.distance_scale = value(o.distance_scale, o.distance_scale_variance);
+  msg.distance_scale_sd = sd(o.distance_scale_variance);
+  msg.turn_scale = value(o.turn_scale, o.turn_scale_variance);
+  msg.turn_scale_sd = sd(o.turn_scale_variance);
+  msg.heading_drift = value(o.heading_drift, o.heading_drift_variance);
+  msg.heading_drift_sd = sd(o.heading_drift_variance);
   return msg;
 }
 }  // namespace uwb_novelty_ekf

@@ -6,6 +6,7 @@
 #include "uwb_novelty_ekf/geometry/least_squares_fix.h"
 #include "uwb_novelty_ekf/UwbRanges.h"
 #include "uwb_novelty_ekf/pipeline/reorder_buffer.h"
+#include "uwb_novelty_ekf/ros/error_estimates.h"
 
 #include <boost/program_options.hpp>
 #include <nav_msgs/Odometry.h>
@@ -226,23 +227,14 @@ std::string errorsHeader(const std::vector<Anchor>& anchors)
   return h + "\n";
 }
 
-void writeErrors(std::FILE* out, std::size_t anchors, double stamp, const PipelineOutput& o)
+/// One ERRORS.csv row: the values the nodelet publishes on error_estimates (one builder).
+void writeErrors(std::FILE* out, const AnchorSet& anchors, double stamp, const PipelineOutput& o)
 {
-  const OdometryErrorEstimate& e = o.odometry_errors;
-  // A component with no variance is a state known exactly: one whose prior sd is 0, not
-  // modelled (the three are estimated together, with one flag).
-  const auto modelled = [&](double variance) { return e.estimated && variance > 0.0; };
-  const auto value = [&](double v, double variance) { return modelled(variance) ? v : std::nan(""); };
-  const auto sd = [&](double variance) { return modelled(variance) ? std::sqrt(variance) : std::nan(""); };
-  std::fprintf(out, "%.6f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g", stamp, value(e.distance_scale, e.distance_scale_variance),
-               sd(e.distance_scale_variance), value(e.turn_scale, e.turn_scale_variance), sd(e.turn_scale_variance),
-               value(e.heading_drift, e.heading_drift_variance), sd(e.heading_drift_variance));
-  for (std::size_t a = 0; a < anchors; ++a)
-  {
-    const bool known = a < o.range_errors.size() && o.range_errors[a].estimated;
-    std::fprintf(out, ",%.9g,%.9g", known ? o.range_errors[a].error : std::nan(""),
-                 known ? std::sqrt(o.range_errors[a].variance) : std::nan(""));
-  }
+  const ErrorEstimates m = errorEstimatesMessage(std_msgs::Header(), anchors, o);
+  std::fprintf(out, "%.6f,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g", stamp, m.distance_scale, m.distance_scale_sd, m.turn_scale,
+               m.turn_scale_sd, m.heading_drift, m.heading_drift_sd);
+  for (std::size_t a = 0; a < m.anchor_ids.size(); ++a)
+    std::fprintf(out, ",%.9g,%.9g", m.range_error[a], m.range_error_sd[a]);
   std::fputc('\n', out);
 }
 
@@ -315,7 +307,7 @@ void replayMessage(Filter& filter, const OdometryTrack& odometry, double stamp, 
   if (novelty)
     writeNovelty(novelty->f, stamp, o);
   if (errors)
-    writeErrors(errors->f, filter.config.anchors.size(), stamp, o);
+    writeErrors(errors->f, filter.pipeline->anchors(), stamp, o);
 }
 // The bag's range messages as the nodelet receives them: a zero stamp or one more than
 // max_stamp_ahead after the bag's record time (the ROS time at which the recorder received

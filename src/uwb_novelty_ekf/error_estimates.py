@@ -2,10 +2,20 @@
 truth (simulation_truth.py): issue 30's "the estimated distance scale within 0.5 % of the
 run's true one after 60 s of driving". Both in the filter's convention: the odometry's
 travel is (1 + distance_scale) x the true travel."""
+import os
+
 import numpy as np
+
+from . import simulation_truth
 
 DRIVING_S = 60.0     # s of driving after which the distance scale is judged (issue 30)
 MOVING_SPEED = 0.1   # m/s: slower is standing still (evaluation.initialisation_metrics' threshold)
+
+
+def truth_odometry(bag):
+    """The run's true odometry errors when its truth sidecar (simulation_truth.py) has them."""
+    path = simulation_truth.truth_path(bag)
+    return (simulation_truth.read_truth(path).get("odometry") or None) if os.path.exists(path) else None
 
 
 def read_errors(path):

@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 
-from . import bag_io, error_estimates, simulation_truth
+from . import bag_io, error_estimates
 
 # Methods compared: the paper's filters (its constants: paper_defaults), the baselines,
 # and the default filter. name -> (replay mode, config overrides, label). Every method
@@ -167,8 +167,8 @@ def _odometry_state_priors(odometry, default_noise=True):
     out = {"odometry_scale_sigma": "%.6g" % odometry["distance_scale_sd"],
            "odometry_turn_scale_sigma": "%.6g" % odometry["turn_scale_sd"],
            "odometry_drift_sigma": "%.6g" % np.radians(odometry["heading_drift_deg_per_s_sd"])}
-    for key in ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift"):
-        if default_noise:
+    if default_noise:
+        for key in ("odometry_noise_along", "odometry_noise_across", "odometry_noise_turn", "odometry_noise_drift"):
             out[key] = "%.8g" % core_parameters()[key]["default"]
     return out
 
@@ -367,16 +367,10 @@ def median_nominal_score(ranges):
     return float(np.median(ranges["score"][used])) if np.any(used) else float("nan")
 
 
-def _truth_odometry(bag):
-    """The run's true odometry errors (simulation_truth.py) when its truth sidecar has them."""
-    path = simulation_truth.truth_path(bag)
-    return (simulation_truth.read_truth(path).get("odometry") or None) if os.path.exists(path) else None
-
-
 def evaluate_bag(job):
     """One (bag, config, method) job for a process pool. Returns a result dict."""
     bag, config, method, work_dir, label = job
-    truth_odometry = _truth_odometry(bag)
+    truth_odometry = error_estimates.truth_odometry(bag)
     est_csv, nov_csv, summary = replay(bag, config, method, work_dir, novelty=(method == "novelty_full"),
                                        errors=truth_odometry is not None)
     gt = bag_io.read_ground_truth(bag)
@@ -396,9 +390,10 @@ def evaluate_bag(job):
             out["metrics"].update({"heading_known": share, "heading_reference": source, "heading_rmse_deg":
                                    float(np.degrees(np.sqrt(np.mean(heading ** 2)))) if len(heading) else None,
                                    "odometry_engaged": odometry_engagement(est_csv)})
-            if truth_odometry is not None and os.path.exists(est_csv[:-4] + "_errors.csv"):
+            errors_csv = est_csv[:-len(".csv")] + "_errors.csv"  # run_replay_bag's base_errors.csv
+            if truth_odometry is not None and os.path.exists(errors_csv):
                 out["metrics"]["distance_scale"] = error_estimates.distance_scale_after(
-                    error_estimates.read_errors(est_csv[:-4] + "_errors.csv"), gt, truth_odometry["distance_scale"])
+                    error_estimates.read_errors(errors_csv), gt, truth_odometry["distance_scale"])
     if nov_csv:
         rows = read_novelty(nov_csv)
         out["novelty_summary"] = novelty_summary(rows)

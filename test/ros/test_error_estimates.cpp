@@ -93,6 +93,16 @@ TEST(ErrorEstimatesMessage, EveryAnchorInOrderWithItsSdAndNaNWithoutAState)
   EXPECT_DOUBLE_EQ(o.turn_scale_sd, 2e-3);
   EXPECT_DOUBLE_EQ(o.heading_drift, 1.7e-3);
   EXPECT_DOUBLE_EQ(o.heading_drift_sd, 3e-4);
+
+  // A component whose prior sd is 0 is a state known exactly (0, no variance): not
+  // modelled, NaN, beside the others that are.
+  out.odometry_errors.heading_drift = 0.0;
+  out.odometry_errors.heading_drift_variance = 0.0;
+  const ErrorEstimates d = errorEstimatesMessage(header, anchors, out);
+  EXPECT_TRUE(std::isnan(d.heading_drift));
+  EXPECT_TRUE(std::isnan(d.heading_drift_sd));
+  EXPECT_DOUBLE_EQ(d.distance_scale, 0.02);
+  EXPECT_DOUBLE_EQ(d.turn_scale_sd, 2e-3);
 }
 
 TEST(ErrorEstimatesMessage, PublishedOnlyWhenTheOutputCarriesAnErrorState)

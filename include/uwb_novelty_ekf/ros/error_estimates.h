@@ -40,8 +40,9 @@ bool hasErrorStates(const PipelineOutput& out);
 
 /// The estimate's ErrorEstimates: every anchor in the anchors' order (range_error_estimated
 /// false and NaN values for one without a state, or every one when the range errors are
-/// not modelled); the odometry's errors, NaN unless estimated. Standard deviations are the
-/// square roots of the core's variances.
+/// not modelled); the odometry's errors, NaN unless estimated, and each NaN whose prior sd
+/// is 0 (not modelled beside the others). Standard deviations are the square roots of the
+/// core's variances. replay_bag --errors-output writes the same values.
 ErrorEstimates errorEstimatesMessage(const std_msgs::Header& header, const AnchorSet& anchors,
                                      const PipelineOutput& out);
 }  // namespace uwb_novelty_ekf
