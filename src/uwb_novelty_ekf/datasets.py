@@ -7,7 +7,11 @@
   is z-down, while the README's tag offsets read as z-up. Which of the two readings is
   right is decided from the data (the one whose tag track explains the ranges better;
   see lias_tag_track). The UWB and mocap PCs' clocks differ: the offset is estimated from
-  the data (see estimate_clock_offset) and applied to the UWB stamps.
+  the data (see estimate_clock_offset) and applied to the UWB stamps. The README's tag
+  offset is not where the tag's antenna ranges from: a fixed offset of a few cm in the
+  body frame remains, fitted from the ranges with the mocap's heading (see
+  estimate_tag_and_clock_offset, fitted jointly with the clock offset) and added to the
+  ground truth.
 * TU Chemnitz Labyrinth dataset (libRSF; CC BY-SA 4.0): one anchor per message, 4 anchors
   with 2D positions, differential-drive odometry, 2D ground truth.
 """
@@ -96,6 +100,59 @@ def estimate_clock_offset(uwb_t, ranges, mocap_t, tag, span=2.0):
     return float(grid[k]), grid, cost
 
 
+def _body_to_world(yaw, offset):
+    """A body-frame planar offset [2] turned into the world frame at each heading [N]: [N x 2]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.column_stack([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1]])
+
+
+def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset, max_iterations=30):
+    """The planar offset (m, body frame) of the point the ranges measure from relative to
+    `tag`, and the clock offset (s, refined from `clock_offset`), fitted together: least
+    squares over every range of (range - distance) in the two offsets and one constant bias
+    per anchor; ranges more than 5 robust sd from their anchor's median are left out. A
+    wrong tag offset is a residual that turns with the robot's heading, the same for every
+    anchor seen in the same direction; a clock error one along the motion that grows with
+    the speed. Driving forward the two look alike (a body-x offset of v * dt), so they are
+    fitted jointly: fitted in turn, the clock absorbs the offset's along-track part and
+    the split depends on the order; fitted together they still trade along the motion
+    (Gauss-Newton converges slowly along that valley: iterated until a step moves less
+    than 0.1 mm and 0.1 ms). Returns (clock offset, tag offset [2], robust sd of the
+    residuals, ranges used)."""
+    def track(times):
+        return np.column_stack([np.interp(times, mocap_t, tag[:, k]) for k in range(3)])
+    offset, clock = np.zeros(2), clock_offset
+    for _ in range(max_iterations):
+        t = uwb_t + clock
+        inside = (t >= mocap_t[0] + 0.05) & (t <= mocap_t[-1] - 0.05)
+        t = t[inside]
+        pos, velocity = track(t), (track(t + 0.05) - track(t - 0.05))[:, :2] / 0.1
+        heading = np.interp(t, mocap_t, np.unwrap(yaw))
+        pos[:, :2] += _body_to_world(heading, offset)
+        blocks, rhs, sd = [], [], []
+        for a, anchor in enumerate(LIAS_ANCHORS):
+            k = np.flatnonzero(np.isfinite(ranges[inside, a]))
+            d = pos[k] - np.array(anchor)
+            dist = np.linalg.norm(d, axis=1)
+            res = ranges[inside, a][k] - dist
+            mad = 1.4826 * np.median(np.abs(res - np.median(res)))
+            keep = np.abs(res - np.median(res)) < 5 * mad
+            u, c, s = d[keep, :2] / dist[keep, None], np.cos(heading[k][keep]), np.sin(heading[k][keep])
+            jac = np.zeros((keep.sum(), 3 + len(LIAS_ANCHORS)))
+            jac[:, 0] = u[:, 0] * c + u[:, 1] * s  # d distance / d tag offset (body x)
+            jac[:, 1] = -u[:, 0] * s + u[:, 1] * c  # (body y)
+            jac[:, 2] = np.sum(u * velocity[k][keep], axis=1)  # / d clock offset
+            jac[:, 3 + a] = 1.0  # the anchor's bias
+            blocks.append(jac)
+            rhs.append(res[keep])
+            sd.append(mad)
+        step = np.linalg.lstsq(np.vstack(blocks), np.concatenate(rhs), rcond=None)[0]
+        offset, clock = offset + step[:2], clock + step[2]
+        if np.max(np.abs(step[:2])) < 1e-4 and abs(step[2]) < 1e-4:
+            break
+    return float(clock), offset, float(np.median(sd)), int(sum(len(r) for r in rhs))
+
+
 LABYRINTH_FULL_FILE = "Data_Indoor_UWB.txt"
 
 
@@ -168,7 +225,11 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
         spreads[z_down] = range_residual_spread(uwb_t, ranges, mocap_t, track, 0.0)
     z_down = spreads[True] < spreads[False]
     tag, yaw = lias_tag_track(centroid, rotations, z_down)
-    offset, _, _ = estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
+    coarse_offset, _, _ = estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
+    spread_before = range_residual_spread(uwb_t, ranges, mocap_t, tag, coarse_offset)
+    offset, tag_offset, _, _ = estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse_offset)
+    tag = tag.copy()
+    tag[:, :2] += _body_to_world(yaw, tag_offset)
     spread = range_residual_spread(uwb_t, ranges, mocap_t, tag, offset)
     ids = ["A%d" % i for i in range(8)]
     t0 = mocap_t[0]
@@ -187,9 +248,11 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
     if config_path:
         write_config(config_path, list(zip(ids, LIAS_ANCHORS)), tag_height, model,
                      "LIAS-CUHKSZ planar dynamic dataset (MIT licence), tag 0; written by import_dataset.")
-    return {"run": run, "clock_offset_s": offset, "uwb_rows": int(len(uwb_t)), "mocap_rows": int(len(mocap_t)),
+    return {"run": run, "clock_offset_s": offset, "clock_offset_before_tag_offset_s": coarse_offset, "uwb_rows": int(len(uwb_t)), "mocap_rows": int(len(mocap_t)),
             "body_frame_z_down": bool(z_down),
-            "mean_range_mad_m": {"z_up": spreads[False] / 8, "z_down": spreads[True] / 8, "chosen_after_offset": spread / 8},
+            "tag_offset_body_m": [float(v) for v in tag_offset],
+            "mean_range_mad_m": {"z_up": spreads[False] / 8, "z_down": spreads[True] / 8,
+                                 "after_clock_offset": spread_before / 8, "after_tag_offset": spread / 8},
             "tag_height": tag_height,
             "range_messages": sum(1 for e in out if e[1] == "/uwb/ranges")}
 

@@ -34,6 +34,35 @@ def test_lias_tag_track_and_clock_offset(lias_mid):
 
 
 @needs_data
+def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
+    """The README's tag offset leaves a residual that turns with the heading: a body-frame
+    offset of a few cm (fitted on fast and mid alike), fitted jointly with the clock."""
+    uwb_t, ranges, mocap_t, centroid, rotations = lias_mid
+    tag, yaw = datasets.lias_tag_track(centroid, rotations, True)
+    coarse, _, _ = datasets.estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
+    clock, offset, sd, used = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse)
+    assert used > 0.95 * np.isfinite(ranges).sum()
+    assert -0.06 < offset[0] < -0.02 and -0.05 < offset[1] < -0.02  # measured -3.6, -3.6 cm
+    assert 0.1 < clock < 0.3 and sd < 0.07
+    moved = tag.copy()
+    moved[:, :2] += datasets._body_to_world(yaw, offset)
+    assert (datasets.range_residual_spread(uwb_t, ranges, mocap_t, moved, clock)
+            < datasets.range_residual_spread(uwb_t, ranges, mocap_t, tag, coarse) - 8 * 0.002)
+    # The fit recovers a tag offset and a clock shift we add ourselves: the clock to 5 ms,
+    # the offset across the motion to 2 mm; along it the offset and the clock trade (a
+    # body-x offset of speed x clock error; measured 4.5 cm of an added 5 and 24 ms
+    # less at 0.21 m/s), so to 1 cm.
+    moved = tag.copy()
+    moved[:, :2] += datasets._body_to_world(yaw, np.array([0.05, -0.02]))
+    _, offset2, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
+    assert offset2[1] == pytest.approx(offset[1] + 0.02, abs=0.002)
+    assert offset2[0] == pytest.approx(offset[0] - 0.05, abs=0.01)
+    clock3, offset3, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse + 0.3)
+    assert clock3 == pytest.approx(clock + 0.3, abs=0.005)
+    assert offset3 == pytest.approx(offset, abs=0.002)
+
+
+@needs_data
 def test_labyrinth_bag(tmp_path):
     import rosbag
 
