@@ -370,7 +370,10 @@ def median_nominal_score(ranges):
 def evaluate_bag(job):
     """One (bag, config, method) job for a process pool. Returns a result dict."""
     bag, config, method, work_dir, label = job
-    truth_odometry = error_estimates.truth_odometry(bag)
+    # The error states' CSV only where its distance scale is judged: odometry rows of a bag
+    # whose truth has the run's odometry errors.
+    truth_odometry = (error_estimates.truth_odometry(bag)
+                      if METHODS[method][1].get("motion_model") == "odometry" else None)
     est_csv, nov_csv, summary = replay(bag, config, method, work_dir, novelty=(method == "novelty_full"),
                                        errors=truth_odometry is not None)
     gt = bag_io.read_ground_truth(bag)

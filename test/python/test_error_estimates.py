@@ -101,6 +101,18 @@ def test_replay_bag_writes_the_error_states_and_finds_the_runs_distance_scale(tm
                            str(tmp_path / "ls.csv"), "--least-squares", "--errors-output", str(tmp_path / "e.csv")],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "least-squares baseline has no error states" in proc.stderr
+    # evaluate judges the distance scale on the odometry rows and writes the error states'
+    # CSV for them only.
+    calibrated = str(tmp_path / "calibrated.yaml")
+    with open(calibrated, "w") as f:
+        f.write(open(site).read() + "".join("%s: %s\n" % kv for kv in dict(model, **states).items()
+                                            if kv[0] != "motion_model"))
+    for method, judged in (("static_robust_odometry", True), ("static_robust", False)):
+        out = evaluation.evaluate_bag((bag, calibrated, method, str(tmp_path), "pe_lab_2"))
+        assert os.path.exists(out["estimates"][:-len(".csv")] + "_errors.csv") == judged
+        assert ("distance_scale" in out["metrics"]) == judged
+        if judged:
+            assert abs(out["metrics"]["distance_scale"]["distance_scale_error"]) < 0.005
 
 
 def test_the_errors_report_judges_the_distance_scale_beside_the_oracles(tmp_path):
