@@ -114,21 +114,24 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
     wrong tag offset is a residual that turns with the robot's heading, the same for every
     anchor seen in the same direction; a clock error one along the motion that grows with
     the speed. Driving forward the two look alike (a body-x offset of v * dt), so they are
-    fitted jointly: fitted in turn, the clock absorbs the offset's along-track part and
-    the split depends on the order; fitted together they still trade along the motion
-    (Gauss-Newton converges slowly along that valley: iterated until a step moves less
-    than 0.1 mm and 0.1 ms). Returns (clock offset, tag offset [2], robust sd of the
-    residuals, ranges used)."""
-    def track(times):
-        return np.column_stack([np.interp(times, mocap_t, tag[:, k]) for k in range(3)])
+    fitted jointly (fitted in turn, the clock takes the offset's along-track part and the
+    split depends on the order); only the speed's changes, the turns and the reversing
+    tell them apart, so the valley between them is flat (Gauss-Newton iterated until a
+    step moves less than 0.1 mm and 0.1 ms). Returns (clock offset, tag offset [2],
+    robust sd of the residuals, ranges used)."""
+    unwrapped = np.unwrap(yaw)
+    def moved(times, offset):  # the point at `offset` in the body frame
+        p = np.column_stack([np.interp(times, mocap_t, tag[:, k]) for k in range(3)])
+        p[:, :2] += _body_to_world(np.interp(times, mocap_t, unwrapped), offset)
+        return p
     offset, clock = np.zeros(2), clock_offset
     for _ in range(max_iterations):
         t = uwb_t + clock
         inside = (t >= mocap_t[0] + 0.05) & (t <= mocap_t[-1] - 0.05)
         t = t[inside]
-        pos, velocity = track(t), (track(t + 0.05) - track(t - 0.05))[:, :2] / 0.1
-        heading = np.interp(t, mocap_t, np.unwrap(yaw))
-        pos[:, :2] += _body_to_world(heading, offset)
+        # The velocity of the moved point, its turn included (the clock's column).
+        pos, velocity = moved(t, offset), (moved(t + 0.05, offset) - moved(t - 0.05, offset))[:, :2] / 0.1
+        heading = np.interp(t, mocap_t, unwrapped)
         blocks, rhs, sd = [], [], []
         for a, anchor in enumerate(LIAS_ANCHORS):
             k = np.flatnonzero(np.isfinite(ranges[inside, a]))

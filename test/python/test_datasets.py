@@ -42,24 +42,46 @@ def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
     coarse, _, _ = datasets.estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
     clock, offset, sd, used = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse)
     assert used > 0.95 * np.isfinite(ranges).sum()
-    assert -0.06 < offset[0] < -0.02 and -0.05 < offset[1] < -0.02  # measured -3.6, -3.6 cm
-    assert 0.1 < clock < 0.3 and sd < 0.07
+    assert -0.06 < offset[0] < -0.02 and -0.05 < offset[1] < -0.02  # measured -4.1, -3.5 cm
+    assert 0.15 < clock < 0.35 and sd < 0.07  # measured 0.250 s
     moved = tag.copy()
     moved[:, :2] += datasets._body_to_world(yaw, offset)
     assert (datasets.range_residual_spread(uwb_t, ranges, mocap_t, moved, clock)
             < datasets.range_residual_spread(uwb_t, ranges, mocap_t, tag, coarse) - 8 * 0.002)
-    # The fit recovers a tag offset and a clock shift we add ourselves: the clock to 5 ms,
-    # the offset across the motion to 2 mm; along it the offset and the clock trade (a
-    # body-x offset of speed x clock error; measured 4.5 cm of an added 5 and 24 ms
-    # less at 0.21 m/s), so to 1 cm.
+    # The fit recovers a tag offset we add ourselves (a least-squares fit with the exact
+    # Jacobian moves by exactly that), and a clock shift of 0.3 s from the same start
+    # (converged: one iteration is 1.3 cm and 65 ms short).
     moved = tag.copy()
     moved[:, :2] += datasets._body_to_world(yaw, np.array([0.05, -0.02]))
-    _, offset2, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
-    assert offset2[1] == pytest.approx(offset[1] + 0.02, abs=0.002)
-    assert offset2[0] == pytest.approx(offset[0] - 0.05, abs=0.01)
-    clock3, offset3, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse + 0.3)
-    assert clock3 == pytest.approx(clock + 0.3, abs=0.005)
-    assert offset3 == pytest.approx(offset, abs=0.002)
+    clock2, offset2, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
+    assert offset2 == pytest.approx(offset - np.array([0.05, -0.02]), abs=0.0005)
+    assert clock2 == pytest.approx(clock, abs=0.001)
+    clock3, offset3, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse)
+    assert clock3 == pytest.approx(clock + 0.3, abs=0.002)
+    assert offset3 == pytest.approx(offset, abs=0.0005)
+
+
+@needs_data
+def test_lias_bag_carries_the_fitted_offsets(tmp_path, lias_mid):
+    """The bag's ground truth is the tag's track moved by the fitted offset, its ranges'
+    stamps the UWB stamps moved by the fitted clock offset (both on the mocap's clock, from
+    1 s)."""
+    bag = str(tmp_path / "mid.bag")
+    summary = datasets.write_lias_bag(os.path.join(DATA, "lias_planar"), "mid", bag)
+    uwb_t, ranges, mocap_t, centroid, rotations = lias_mid
+    tag, yaw = datasets.lias_tag_track(centroid, rotations, True)
+    assert summary["body_frame_z_down"] and summary["clock_offset_s"] != summary["clock_offset_before_tag_offset_s"]
+    expected = tag[:, :2] + datasets._body_to_world(yaw, np.array(summary["tag_offset_body_m"]))
+    gt = bag_io.read_ground_truth(bag)
+    order = np.argsort(mocap_t, kind="stable")
+    assert len(gt) == len(mocap_t)
+    np.testing.assert_allclose(gt[:, 0], mocap_t[order] - mocap_t[0] + 1.0, atol=1e-6)
+    np.testing.assert_allclose(gt[:, 1:3], expected[order], atol=1e-6)
+    t = uwb_t + summary["clock_offset_s"]
+    inside = (t >= mocap_t[0]) & (t <= mocap_t[-1]) & np.isfinite(ranges).any(axis=1)
+    stamps = np.array([s for s, _ in bag_io.read_range_messages(bag)])
+    assert len(stamps) == inside.sum() == summary["range_messages"]
+    np.testing.assert_allclose(stamps, np.sort(t[inside]) - mocap_t[0] + 1.0, atol=1e-6)
 
 
 @needs_data
