@@ -129,7 +129,9 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
         t = uwb_t + clock
         inside = (t >= mocap_t[0] + 0.05) & (t <= mocap_t[-1] - 0.05)
         t = t[inside]
-        # The velocity of the moved point, its turn included (the clock's column).
+        # The clock's column: the velocity of the moved point, its turn included (a central
+        # difference over 0.1 s of the interpolated track: a shorter one stops in the
+        # interpolation's ripples along the flat body-x / clock valley).
         pos, velocity = moved(t, offset), (moved(t + 0.05, offset) - moved(t - 0.05, offset))[:, :2] / 0.1
         heading = np.interp(t, mocap_t, unwrapped)
         blocks, rhs, sd = [], [], []
@@ -139,7 +141,7 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
             dist = np.linalg.norm(d, axis=1)
             res = ranges[inside, a][k] - dist
             mad = 1.4826 * np.median(np.abs(res - np.median(res)))
-            keep = np.abs(res - np.median(res)) < 5 * mad
+            keep = np.abs(res - np.median(res)) <= 5 * mad  # (<=: an anchor with a zero spread keeps its ranges)
             u, c, s = d[keep, :2] / dist[keep, None], np.cos(heading[k][keep]), np.sin(heading[k][keep])
             jac = np.zeros((keep.sum(), 3 + len(LIAS_ANCHORS)))
             jac[:, 0] = u[:, 0] * c + u[:, 1] * s  # d distance / d tag offset (body x)
@@ -251,7 +253,8 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
     if config_path:
         write_config(config_path, list(zip(ids, LIAS_ANCHORS)), tag_height, model,
                      "LIAS-CUHKSZ planar dynamic dataset (MIT licence), tag 0; written by import_dataset.")
-    return {"run": run, "clock_offset_s": offset, "clock_offset_before_tag_offset_s": coarse_offset, "uwb_rows": int(len(uwb_t)), "mocap_rows": int(len(mocap_t)),
+    return {"run": run, "clock_offset_s": offset, "clock_offset_before_tag_offset_s": coarse_offset,
+            "uwb_rows": int(len(uwb_t)), "mocap_rows": int(len(mocap_t)),
             "body_frame_z_down": bool(z_down),
             "tag_offset_body_m": [float(v) for v in tag_offset],
             "mean_range_mad_m": {"z_up": spreads[False] / 8, "z_down": spreads[True] / 8,

@@ -48,9 +48,10 @@ def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
     moved[:, :2] += datasets._body_to_world(yaw, offset)
     assert (datasets.range_residual_spread(uwb_t, ranges, mocap_t, moved, clock)
             < datasets.range_residual_spread(uwb_t, ranges, mocap_t, tag, coarse) - 8 * 0.002)
-    # The fit recovers a tag offset we add ourselves (a least-squares fit with the exact
-    # Jacobian moves by exactly that), and a clock shift of 0.3 s from the same start
-    # (converged: one iteration is 1.3 cm and 65 ms short).
+    # The fit recovers a tag offset we add ourselves (with the moved point's velocity in the
+    # clock's column it moves by that; with the track's own velocity, 4.8 mm and 24 ms off),
+    # and a clock shift of 0.3 s from the same start (converged: one iteration is 1.3 cm
+    # and 65 ms short).
     moved = tag.copy()
     moved[:, :2] += datasets._body_to_world(yaw, np.array([0.05, -0.02]))
     clock2, offset2, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
