@@ -17,6 +17,7 @@
 """
 import datetime
 import os
+import sys
 
 import numpy as np
 
@@ -118,13 +119,13 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
     split depends on the order); only the speed's changes, the turns and the reversing
     tell them apart, so the valley between them is flat (Gauss-Newton iterated until a
     step moves less than 0.1 mm and 0.1 ms). Returns (clock offset, tag offset [2],
-    robust sd of the residuals, ranges used)."""
+    robust sd of the residuals, ranges used, whether it converged within max_iterations)."""
     unwrapped = np.unwrap(yaw)
     def moved(times, offset):  # the point at `offset` in the body frame
         p = np.column_stack([np.interp(times, mocap_t, tag[:, k]) for k in range(3)])
         p[:, :2] += _body_to_world(np.interp(times, mocap_t, unwrapped), offset)
         return p
-    offset, clock = np.zeros(2), clock_offset
+    offset, clock, converged = np.zeros(2), clock_offset, False
     for _ in range(max_iterations):
         t = uwb_t + clock
         inside = (t >= mocap_t[0] + 0.05) & (t <= mocap_t[-1] - 0.05)
@@ -154,8 +155,9 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
         step = np.linalg.lstsq(np.vstack(blocks), np.concatenate(rhs), rcond=None)[0]
         offset, clock = offset + step[:2], clock + step[2]
         if np.max(np.abs(step[:2])) < 1e-4 and abs(step[2]) < 1e-4:
+            converged = True
             break
-    return float(clock), offset, float(np.median(sd)), int(sum(len(r) for r in rhs))
+    return float(clock), offset, float(np.median(sd)), int(sum(len(r) for r in rhs)), converged
 
 
 LABYRINTH_FULL_FILE = "Data_Indoor_UWB.txt"
@@ -232,7 +234,11 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
     tag, yaw = lias_tag_track(centroid, rotations, z_down)
     coarse_offset, _, _ = estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
     spread_before = range_residual_spread(uwb_t, ranges, mocap_t, tag, coarse_offset)
-    offset, tag_offset, _, _ = estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse_offset)
+    offset, tag_offset, _, _, converged = estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse_offset)
+    if not converged:
+        print("import_dataset: WARNING: LIAS run %s: the tag and clock offsets' fit did not converge (last values "
+              "used: (%+.1f, %+.1f) cm, %+.3f s)" % (run, 100 * tag_offset[0], 100 * tag_offset[1], offset),
+              file=sys.stderr)
     tag = tag.copy()
     tag[:, :2] += _body_to_world(yaw, tag_offset)
     spread = range_residual_spread(uwb_t, ranges, mocap_t, tag, offset)
@@ -256,7 +262,7 @@ def write_lias_bag(folder, run, bag_path, config_path=None, model=None):
     return {"run": run, "clock_offset_s": offset, "clock_offset_before_tag_offset_s": coarse_offset,
             "uwb_rows": int(len(uwb_t)), "mocap_rows": int(len(mocap_t)),
             "body_frame_z_down": bool(z_down),
-            "tag_offset_body_m": [float(v) for v in tag_offset],
+            "tag_offset_body_m": [float(v) for v in tag_offset], "tag_offset_converged": bool(converged),
             "mean_range_mad_m": {"z_up": spreads[False] / 8, "z_down": spreads[True] / 8,
                                  "after_clock_offset": spread_before / 8, "after_tag_offset": spread / 8},
             "tag_height": tag_height,

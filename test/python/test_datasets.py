@@ -40,8 +40,9 @@ def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
     uwb_t, ranges, mocap_t, centroid, rotations = lias_mid
     tag, yaw = datasets.lias_tag_track(centroid, rotations, True)
     coarse, _, _ = datasets.estimate_clock_offset(uwb_t, ranges, mocap_t, tag)
-    clock, offset, sd, used = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse)
-    assert used > 0.95 * np.isfinite(ranges).sum()
+    clock, offset, sd, used, converged = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw,
+                                                                                coarse)
+    assert converged and used > 0.95 * np.isfinite(ranges).sum()
     assert -0.06 < offset[0] < -0.02 and -0.05 < offset[1] < -0.02  # measured -4.1, -3.5 cm
     assert 0.15 < clock < 0.35 and sd < 0.07  # measured 0.250 s
     moved = tag.copy()
@@ -54,11 +55,13 @@ def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
     # and 65 ms short).
     moved = tag.copy()
     moved[:, :2] += datasets._body_to_world(yaw, np.array([0.05, -0.02]))
-    clock2, offset2, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
+    clock2, offset2, _, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, moved, yaw, coarse)
     assert offset2 == pytest.approx(offset - np.array([0.05, -0.02]), abs=0.0005)
     assert clock2 == pytest.approx(clock, abs=0.001)
-    clock3, offset3, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse)
+    clock3, offset3, _, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse)
     assert clock3 == pytest.approx(clock + 0.3, abs=0.002)
+    # Too few iterations: not converged, and it says so.
+    assert not datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse, max_iterations=1)[4]
     assert offset3 == pytest.approx(offset, abs=0.0005)
 
 
@@ -71,7 +74,8 @@ def test_lias_bag_carries_the_fitted_offsets(tmp_path, lias_mid):
     summary = datasets.write_lias_bag(os.path.join(DATA, "lias_planar"), "mid", bag)
     uwb_t, ranges, mocap_t, centroid, rotations = lias_mid
     tag, yaw = datasets.lias_tag_track(centroid, rotations, True)
-    assert summary["body_frame_z_down"] and summary["clock_offset_s"] != summary["clock_offset_before_tag_offset_s"]
+    assert summary["body_frame_z_down"] and summary["tag_offset_converged"]
+    assert summary["clock_offset_s"] != summary["clock_offset_before_tag_offset_s"]
     expected = tag[:, :2] + datasets._body_to_world(yaw, np.array(summary["tag_offset_body_m"]))
     gt = bag_io.read_ground_truth(bag)
     order = np.argsort(mocap_t, kind="stable")
