@@ -21,6 +21,8 @@ import sys
 
 import numpy as np
 
+from .range_error_states import robust_sigma
+
 LIAS_ANCHORS = [  # Planar_Dataset/Dynamic README: anchors in the global frame (m)
     (-3.4203, 3.0053, 1.0442), (0.0016, 3.0110, 1.0446), (3.6056, 2.9795, 1.0463), (3.6011, -0.0008, 1.0422),
     (3.5674, -3.0087, 1.0443), (-0.0072, -2.9652, 1.0444), (-3.4673, -2.9587, 1.0445), (-3.4858, -0.0098, 1.0457)]
@@ -141,7 +143,7 @@ def estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, clock_offset
             d = pos[k] - np.array(anchor)
             dist = np.linalg.norm(d, axis=1)
             res = ranges[inside, a][k] - dist
-            mad = 1.4826 * np.median(np.abs(res - np.median(res)))
+            mad = robust_sigma(res)
             keep = np.abs(res - np.median(res)) <= 5 * mad  # (<=: an anchor with a zero spread keeps its ranges)
             u, c, s = d[keep, :2] / dist[keep, None], np.cos(heading[k][keep]), np.sin(heading[k][keep])
             jac = np.zeros((keep.sum(), 3 + len(LIAS_ANCHORS)))

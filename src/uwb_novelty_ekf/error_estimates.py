@@ -9,7 +9,7 @@ import numpy as np
 from . import simulation_truth
 
 DRIVING_S = 60.0     # s of driving after which the distance scale is judged (issue 30)
-MOVING_SPEED = 0.1   # m/s: slower is standing still (evaluation.initialisation_metrics' threshold)
+MOVING_SPEED = 0.1   # m/s: slower is standing still (evaluation.initialisation_metrics' too)
 
 
 def truth_odometry(bag):

@@ -247,7 +247,7 @@ def consistency(err):
             else float("nan")}
 
 
-def initialisation_metrics(err, gt, moving_speed=0.1):
+def initialisation_metrics(err, gt, moving_speed=error_estimates.MOVING_SPEED):
     """How the filter started: the longest stretch (s) of published estimates whose error
     lies outside their own 99 % ellipse (a confident wrong fix), and the time (s) from the
     robot's first motion (ground-truth speed above `moving_speed` m/s, a standing robot's

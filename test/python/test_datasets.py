@@ -60,9 +60,9 @@ def test_lias_tag_offset_is_fitted_with_the_clock_offset(lias_mid):
     assert clock2 == pytest.approx(clock, abs=0.001)
     clock3, offset3, _, _, _ = datasets.estimate_tag_and_clock_offset(uwb_t - 0.3, ranges, mocap_t, tag, yaw, coarse)
     assert clock3 == pytest.approx(clock + 0.3, abs=0.002)
+    assert offset3 == pytest.approx(offset, abs=0.0005)
     # Too few iterations: not converged, and it says so.
     assert not datasets.estimate_tag_and_clock_offset(uwb_t, ranges, mocap_t, tag, yaw, coarse, max_iterations=1)[4]
-    assert offset3 == pytest.approx(offset, abs=0.0005)
 
 
 @needs_data
