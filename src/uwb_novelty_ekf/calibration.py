@@ -14,6 +14,9 @@ bags through the C++ filter (replay_bag, the same pipeline as the nodelet) and d
   robot's path and the model solved together from the ranges (self_calibration.py), the
   noise then from each anchor's out-of-sample residuals against the path of the other
   anchors (held_out_anchors.py: the solved path absorbs the errors it should measure);
+  with wheel odometry in every bag the choice is judged a second time by the
+  odometry-aided filter's innovations, and a freer model kept only when both judges keep
+  it (odometry_model_choice.py: a free path also bends to a wrong model);
 - the variance is inflated for the residuals' correlation in time (a filter averages its
   ranges as if they were independent; multipath errors are not), measured as the variance
   of block means over CORRELATION_WINDOW seconds;
@@ -37,7 +40,7 @@ import tempfile
 
 import numpy as np
 
-from . import (bag_io, evaluation, held_out_anchors, noise_calibration, range_error_model,
+from . import (bag_io, evaluation, held_out_anchors, noise_calibration, odometry_model_choice, range_error_model,
                range_error_states, self_calibration)
 from .autoencoder_model import write_yaml
 
@@ -93,7 +96,9 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
     """The range error model without ground truth (self_calibration.py); its residuals, with
     the share the path absorbed put back (m / (m - p)), go into each row as
     rows["self_residual"] (NaN for the ranges it did not use) for _residual_statistics. The
-    starting path is the static filter's, uncalibrated (the configuration's defaults)."""
+    starting path is the static filter's, uncalibrated (the configuration's defaults).
+    Returns (the model, a function that puts another fitted candidate's residuals into the
+    rows instead, by its name in model["fits"])."""
     parts = {"bag": [], "stamp": [], "anchor": [], "range": []}
     start_stamps, start_xy, used = {}, {}, []
     for b, (bag, rows) in enumerate(zip(bags, scored)):
@@ -113,6 +118,12 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
                                        bag_names=[os.path.basename(b) for b in bags])
     model = self_calibration.calibrate(problem, range_error_model.folds_of(data["bag"], data["stamp"]), log=log,
                                        inflation_of=correlation_inflation)
+    _attach_residuals(problem, model, data, scored, used, index, log)
+    return model, lambda choice: _attach_residuals(problem, model["fits"][choice], data, scored, used, index, log)
+
+
+def _attach_residuals(problem, model, data, scored, used, index, log):
+    """The model's in-sample and out-of-sample residuals into each row (see _self_calibrate)."""
     residuals = model["residuals"] * np.sqrt(model["dof_factor"])
     capped = []
     held_out, leverage = held_out_anchors.residuals(problem, model["offsets"], model["scales"], model["path"],
@@ -133,7 +144,6 @@ def _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height,
         log("out-of-sample residuals: the path without %s stopped at %d evaluations, not at its tolerance (a flat "
             "valley: the anchors left determine it weakly there; the residuals are those of that path)"
             % (", ".join(names[a] for a in capped), held_out_anchors.SOLVE_EVALUATIONS))
-    return model
 
 
 def _self_calibration_noise(scored, anchor_ids, is_nominal, log):
@@ -327,9 +337,16 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         log("residuals: %s; calibrating by self-calibration (the path and the range error model solved together "
             "from the ranges alone)"
             % ("ground truth not used (--no-ground-truth)" if not use_ground_truth else "no ground truth in every bag"))
-        model = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal, work, log)
-        bias, scale = model["offsets"], model["scales"]
+        model, switch_to = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal,
+                                           work, log)
         sigma, inflation, in_sample_sigma = _self_calibration_noise(scored, anchor_ids, is_nominal, log)
+        choice = odometry_model_choice.choose(bags, cfg_path, model, float(np.median(sigma ** 2) * np.median(inflation)),
+                                              work, log)
+        if choice != model["choice"]:  # the noise, the states and the report from the model in force
+            switch_to(choice)
+            model = dict(model["fits"][choice], candidates=model["candidates"])
+            sigma, inflation, in_sample_sigma = _self_calibration_noise(scored, anchor_ids, is_nominal, log)
+        bias, scale = model["offsets"], model["scales"]
         a = _nominal_arrays(scored, "held_out_residual", None, index, is_nominal)
         states = range_error_states.calibrate(a["bag"], a["anchor"], a["stamp"], a["residual"], a["fold"],
                                               len(anchor_ids), log=log, source=range_error_states.HELD_OUT_SOURCE)

@@ -263,7 +263,8 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     """Chooses and fits the range error model (module docstring). Returns a dict: choice,
     offsets, scales, residuals (per range, of the chosen model's solve on all data),
     dof_factor m / (m - p), path (knots x 2), uncertainty (the chosen candidate's held
-    combinations, held_combinations) and the candidates' held-out RMS.
+    combinations, held_combinations), the candidates' held-out RMS, and fits: the same
+    dict (choice to uncertainty) for every fitted candidate.
     `inflation_of(stamps, residuals)`: ranges per independent one, for the scales' support."""
     everything = np.arange(len(problem.range))
     # The scale of the robust loss: the spread of the simplest model's residuals.
@@ -290,10 +291,16 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     choice = range_error_model.one_standard_error_choice(table, candidates)
     log("range error model (no ground truth: self-calibration of the path and the model, held-out RMS over %d "
         "contiguous folds): %s -> %s" % (len(np.unique(fold)), range_error_model.describe(table, candidates), choice))
-    o, s, e, p, path = table[choice]["fit"]
     m = len(problem.range)
-    return {"choice": choice, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),
-            "f_scale": f_scale,
-            "path": path.reshape(-1, 2), "uncertainty": table[choice]["uncertainty"],
-            "candidates": {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty")}
-                           for c in candidates}}
+
+    def fitted(c):
+        o, s, e, p, path = table[c]["fit"]
+        return {"choice": c, "offsets": o, "scales": s, "residuals": e, "dof_factor": m / max(m - p, 1.0),
+                "f_scale": f_scale, "path": path.reshape(-1, 2), "uncertainty": table[c]["uncertainty"]}
+
+    model = fitted(choice)
+    model["candidates"] = {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty")}
+                           for c in candidates}
+    # Every fitted candidate, for a second judge of the choice (calibration.py: the wheels').
+    model["fits"] = {c: fitted(c) for c in candidates if table[c]["fit"] is not None}
+    return model

@@ -1,0 +1,99 @@
+"""The wheels' judge of the range error model without ground truth
+(odometry_model_choice.py): real replays of a simulated run with wheel odometry."""
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import REPO
+from uwb_novelty_ekf import odometry_model_choice, simulator
+
+# Anchors whose true offsets differ by 0.3 m in turn: one common offset is 0.15 m off each.
+TRUE_BIAS = np.array([0.0, 0.3, 0.0, 0.3, 0.0, 0.3])
+WRONG = np.array([0.25, -0.25, 0.25, -0.25, 0.25, -0.25])
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    work = tmp_path_factory.mktemp("wheels")
+    s = simulator.load_scenario(os.path.join(REPO, "cfg", "scenarios", "train_random_2.yaml"))
+    s["trajectory"]["duration"] = 40.0
+    for a, b in zip(s["lab"]["anchors"], TRUE_BIAS):
+        a["bias"] = float(b)
+    gt, epochs = simulator.simulate(s)
+    with_odom, without_odom = str(work / "odometry.bag"), str(work / "ranges_only.bag")
+    simulator.write_bag(with_odom, gt, epochs, odometry=simulator.simulate_odometry(gt, s["lab"], seed=4))
+    simulator.write_bag(without_odom, gt, epochs)
+    config = work / "site.yaml"
+    config.write_text(yaml.safe_dump({
+        "world_frame": "map", "tag_height": s["lab"]["tag_height"],
+        "model": os.path.join(REPO, "test", "data", "test_autoencoder.onnx"),
+        "anchors": [{"id": a["id"], "position": a["position"]} for a in s["lab"]["anchors"]]}))
+    return with_odom, without_odom, str(config), work
+
+
+def model_with(choice):
+    """A self-calibration result whose time folds chose `choice`: one common offset 0.15 m
+    off every anchor, the true per-anchor offsets, and per-anchor affine models with
+    alternating 0.25 m errors."""
+    zeros = np.zeros(len(TRUE_BIAS))
+    fits = {"common_offset": np.full(len(TRUE_BIAS), TRUE_BIAS.mean()), "per_anchor_offset": TRUE_BIAS,
+            "per_anchor_affine": TRUE_BIAS + WRONG}
+    return {"choice": choice, "fits": {c: {"offsets": o, "scales": zeros} for c, o in fits.items()}}
+
+
+def judged(bag, config, work, folds_choice):
+    """(the choice in force when the time folds chose folds_choice, the judge's last log line)"""
+    logs = []
+    return odometry_model_choice.choose([bag], config, model_with(folds_choice), 0.01, str(work), logs.append), logs[-1]
+
+
+def test_the_wheels_keep_the_true_per_anchor_offsets(run):
+    bag, _, config, work = run
+    choice, line = judged(bag, config, work, "per_anchor_offset")
+    assert choice == "per_anchor_offset" and "the wheels' judge" in line
+
+
+def test_a_freer_model_the_wheels_reject_gives_way_to_the_simpler_one_they_keep(run):
+    """The time folds chose per-anchor affine models with wrong offsets; the wheels' innovations
+    are smallest with the true offsets: the simpler of the two choices is taken."""
+    bag, _, config, work = run
+    spreads = {c: np.mean(odometry_model_choice.innovation_spreads(
+        [bag], config, f["offsets"], f["scales"], 0.01, str(work), "t_" + c))
+        for c, f in model_with("per_anchor_affine")["fits"].items()}
+    assert spreads["per_anchor_offset"] < 0.9 * min(spreads["common_offset"], spreads["per_anchor_affine"])
+    choice, line = judged(bag, config, work, "per_anchor_affine")
+    assert choice == "per_anchor_offset" and "the simpler of the two" in line
+
+
+def test_without_odometry_the_time_folds_choice_stands(run):
+    _, bag, config, work = run
+    choice, line = judged(bag, config, work, "per_anchor_affine")
+    assert choice == "per_anchor_affine" and "not every training bag has /odom" in line
+
+
+def test_a_choice_the_wheels_change_is_the_calibration_in_force(run, monkeypatch):
+    """When the wheels' judge changes the choice, the sidecar's model, its out-of-sample
+    noise and its report are the new candidate's (here forced to one common offset, 0.15 m
+    off every anchor: its out-of-sample residuals carry the offsets' error, 1.45x the true
+    model's sigma when this was written; the same as it without the switch)."""
+    from uwb_novelty_ekf import training
+
+    bag, _, config, work = run
+    cfg = yaml.safe_load(open(config))
+    ids = [a["id"] for a in cfg["anchors"]]
+    pos = np.array([a["position"] for a in cfg["anchors"]], float)
+    cal = {}
+    for forced in (None, "common_offset"):
+        if forced:
+            monkeypatch.setattr(odometry_model_choice, "choose", lambda *args, **kwargs: forced)
+        cal[forced] = training.train([bag], ids, pos, cfg["tag_height"], str(work / ("m_%s.onnx" % forced)), epochs=2,
+                                     use_ground_truth=False, log=lambda *_: None)["calibration"]
+    assert cal[None]["report"]["range_error_model"]["choice"] == "per_anchor_offset"
+    assert np.allclose(cal[None]["anchor_bias"] - np.mean(cal[None]["anchor_bias"]),
+                       TRUE_BIAS - TRUE_BIAS.mean(), atol=0.05)
+    assert cal["common_offset"]["report"]["range_error_model"]["choice"] == "common_offset"
+    assert np.ptp(cal["common_offset"]["anchor_bias"]) < 1e-9
+    assert (np.median(cal["common_offset"]["report"]["range_sigma_per_anchor"])
+            > 1.25 * np.median(cal[None]["report"]["range_sigma_per_anchor"]))
