@@ -319,6 +319,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
 
     # 2. The range error model and the noise: against the ground truth, or self-calibrated.
     gts = [bag_io.read_ground_truth(b) for b in bags]
+    wheels = {}  # the wheels' judge of the model choice, without ground truth (odometry_model_choice.py)
     if use_ground_truth and all(len(g) >= 2 for g in gts):
         source = "ground_truth"
         for rows, gt in zip(scored, gts):
@@ -340,8 +341,8 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         model, switch_to = _self_calibrate(bags, scored, cfg_path, index, anchor_positions, tag_height, is_nominal,
                                            work, log)
         sigma, inflation, in_sample_sigma = _self_calibration_noise(scored, anchor_ids, is_nominal, log)
-        choice = odometry_model_choice.choose(bags, cfg_path, model, float(np.median(sigma ** 2) * np.median(inflation)),
-                                              work, log)
+        choice, wheels = odometry_model_choice.choose(bags, cfg_path, model,
+                                                      float(np.median(sigma ** 2) * np.median(inflation)), work, log)
         if choice != model["choice"]:  # the noise, the states and the report from the model in force
             switch_to(choice)
             model = dict(model["fits"][choice], candidates=model["candidates"])
@@ -400,7 +401,7 @@ def calibrate(bags, config, model_path, anchor_ids, anchor_positions, tag_height
         "anchor_bias": [float(v) for v in anchor_bias],
         "report": {
             "range_error_model": {"choice": model["choice"], "held_out_rms_per_candidate": {
-                c: v["held_out_rms"] for c, v in model["candidates"].items()}},
+                c: v["held_out_rms"] for c, v in model["candidates"].items()}, **wheels},
             "range_sigma_per_anchor": [float(v) for v in sigma],
             "correlation_inflation_per_anchor": [float(v) for v in inflation],
             "correlation_inflation": inflation_all,

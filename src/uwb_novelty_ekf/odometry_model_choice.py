@@ -11,12 +11,18 @@ a path. On a compact array seen from outside, a relative offset between its mast
 turn of the bearing that changes with the bearing; a free path takes it, so the error
 field's mean over the places the runs went makes relative offsets win the time folds
 (measured on the persistent_errors compact array: per-anchor offsets of -0.13 to +0.13 m
-against true ones within 0.05 m of each other, 0.0778 m held out against 0.0840 m for
-one common offset; the filter 2.9x less accurate with them). Wheel odometry is a rigid
-path over seconds: a filter that follows it cannot bend to the wrong offsets, and pays
-for them in its innovations (there: 0.131 m with the per-anchor offsets, 0.121 m with one
-common offset). The one-step innovations are out of sample for the path (the prediction
-has not seen the range), not for the model's few parameters, which all the ranges fitted.
+against true ones of 0.05-0.15 m, 0.0778 m held out against 0.0840 m for one common
+offset; the filter 2.9x less accurate with them). Wheel odometry is a rigid path over
+seconds: a filter that follows it cannot bend to the wrong offsets, and pays for them in
+its innovations (there: 0.131 m with the per-anchor offsets, 0.121 m with one common
+offset). The one-step innovations are out of sample for the path (the prediction has not
+seen the range), not for the model's few parameters, which all the ranges fitted. The
+replays trust the wheels as the core's default odometry noise does: the more noise, the
+more the filter follows the ranges as a free path would (measured there, the review's: at
+x4 and x16 of the defaults 0.124 against 0.126-0.125 m, at x56, the ground-truth
+calibration's noise for that vehicle, 0.130 against 0.127 m: the wheels then no longer
+prefer the common offset, and the rule below keeps the time folds' choice only where both
+agree).
 
 What the wheels cannot judge: what they do not measure. A common offset of every range
 on a compact array is the robot further out along the same bearing (held at 0 by the
@@ -25,11 +31,13 @@ scale, which differs from run to run. And a filter that trusts the ranges more t
 wheels follows the ranges as a free path would: with the constant-velocity model instead
 of the odometry the same innovations preferred the wrong per-anchor affine model there.
 
-The rule: a freer candidate is kept only when both judges keep it, i.e. the simpler (in
-range_error_model.CANDIDATES' order) of the time folds' choice and this judge's, which is
+The rule: a term is kept only when both judges keep it, i.e. the candidate with the terms
+the time folds' choice and this judge's share (range_error_model.shared_terms: per-anchor
+offsets and one common scale share one common offset); this judge's choice is
 range_error_model.one_standard_error_choice over the runs' stretches (paired: the same
-stretches for every candidate). Without odometry in every training bag, or with fewer than
-two stretches, the time folds' choice stands. The replays carry the range variance the
+stretches, by the bag's own range stamps, for every candidate). Without odometry in every
+training bag, or with fewer than two stretches every candidate was scored on, the time
+folds' choice stands. The replays carry the range variance the
 calibration found for the time folds' choice (every candidate the same) and the core's
 odometry noise (without ground truth nothing calibrates it). Cost: one replay per
 candidate and bag (about 0.2 s each).
@@ -41,6 +49,7 @@ import numpy as np
 from . import bag_io, evaluation, range_error_model
 
 MAD_TO_SIGMA = 1.4826
+MIN_STRETCH_RANGES = 20  # a stretch's robust sd needs this many innovations
 
 
 def _yaml_list(values):
@@ -50,48 +59,51 @@ def _yaml_list(values):
 def innovation_spreads(bags, cfg_path, offsets, scales, variance, work, tag):
     """The odometry-aided static filter with the range model (offsets, scales) and range
     variance over `bags`: the robust sd (MAD) of its one-step innovations in each
-    contiguous stretch of each bag (range_error_model.folds_of), as a list."""
+    contiguous stretch of each bag (range_error_model.folds_of over the bag's range
+    stamps, the same for every model), {(bag index, stretch): sd} for the stretches with
+    at least MIN_STRETCH_RANGES innovations."""
     overrides = {"motion_model": "odometry", "anchor_bias": _yaml_list(offsets), "anchor_scale": _yaml_list(scales),
                  "static_variance": "%.8g" % variance, "range_error_sigma": "0", "range_error_time_constant": "0",
                  "range_model_uncertainty": "[]"}
-    spreads = []
+    spreads = {}
     for i, bag in enumerate(bags):
         _, ranges_csv, _ = evaluation.run_replay_bag(bag, cfg_path, "static", overrides,
                                                      os.path.join(work, "wheels_%s_%d" % (tag, i)), novelty=True)
         rows = evaluation.read_ranges(ranges_csv)
-        ok = np.isfinite(rows["innovation"])
-        innovation, stamps = rows["innovation"][ok], rows["stamp"][ok]
-        folds = range_error_model.folds_of(np.zeros(len(stamps), int), stamps)
+        folds = range_error_model.folds_of(np.zeros(len(rows["stamp"]), int), rows["stamp"])
         for f in np.unique(folds):
-            e = innovation[folds == f]
-            if len(e) >= 20:
-                spreads.append(float(MAD_TO_SIGMA * np.median(np.abs(e - np.median(e)))))
+            e = rows["innovation"][(folds == f) & np.isfinite(rows["innovation"])]
+            if len(e) >= MIN_STRETCH_RANGES:
+                spreads[(i, int(f))] = float(MAD_TO_SIGMA * np.median(np.abs(e - np.median(e))))
     return spreads
 
 
 def choose(bags, cfg_path, model, variance, work, log):
-    """The range error model's choice with the wheels' judge (module docstring): the name
-    of a candidate in model["fits"] (self_calibration.calibrate's result), model["choice"]
-    when the bags cannot say."""
+    """The range error model's choice with the wheels' judge (module docstring): (the name
+    of a candidate in model["fits"], self_calibration.calibrate's result, or model["choice"]
+    when the bags cannot say; the judge's report for the sidecar, {} when it did not run)."""
     if not all(bag_io.has_topic(b, "/odom") for b in bags):
         log("range error model, the wheels' judge: not run (not every training bag has /odom): the time folds' choice")
-        return model["choice"]
-    table = {}
-    for name in range_error_model.CANDIDATES:
-        fit = model["fits"].get(name)
-        scores = innovation_spreads(bags, cfg_path, fit["offsets"], fit["scales"], variance, work, name) if fit else []
-        table[name] = {"held_out_rms": float(np.mean(scores)) if len(scores) >= 2 else None, "scores": scores}
-    judged = [c for c in range_error_model.CANDIDATES if table[c]["held_out_rms"] is not None]
-    if not judged or any(len(table[c]["scores"]) != len(table[judged[0]]["scores"]) for c in judged):
-        log("range error model, the wheels' judge: too few stretches to compare the candidates: the time folds' choice")
-        return model["choice"]
+        return model["choice"], {}
+    spreads = {c: innovation_spreads(bags, cfg_path, model["fits"][c]["offsets"], model["fits"][c]["scales"],
+                                     variance, work, c) for c in range_error_model.CANDIDATES if c in model["fits"]}
+    common = sorted(set.intersection(*(set(v) for v in spreads.values()))) if spreads else []
+    if len(common) < 2:
+        log("range error model, the wheels' judge: fewer than two stretches every candidate was scored on: the time "
+            "folds' choice")
+        return model["choice"], {}
+    table = {c: {"scores": [v[k] for k in common]} for c, v in spreads.items()}
+    for entry in table.values():
+        entry["held_out_rms"] = float(np.mean(entry["scores"]))
+    judged = [c for c in range_error_model.CANDIDATES if c in table]
     wheels = range_error_model.one_standard_error_choice(table, judged)
-    order = range_error_model.CANDIDATES
-    choice = min(model["choice"], wheels, key=order.index)
+    choice = range_error_model.shared_terms(model["choice"], wheels)
+    if choice not in model["fits"]:
+        choice = model["choice"]
     log("range error model, the wheels' judge (the odometry-aided static filter's one-step innovations, robust sd over "
         "%d stretches): %s -> %s; the time folds chose %s -> %s%s"
-        % (len(table[judged[0]]["scores"]),
-           ", ".join("%s %.4f m" % (c, table[c]["held_out_rms"]) for c in judged), wheels, model["choice"], choice,
-           "" if choice == model["choice"] else " (the simpler of the two: the freer model's terms are kept only "
-           "when both judges keep them)"))
-    return choice
+        % (len(common), ", ".join("%s %.4f m" % (c, table[c]["held_out_rms"]) for c in judged), wheels,
+           model["choice"], choice,
+           "" if choice == model["choice"] else " (the terms both judges keep: a term is kept only when both keep it)"))
+    return choice, {"wheels_innovation_sd_per_candidate": {c: table[c]["held_out_rms"] for c in judged},
+                    "wheels_choice": wheels, "time_folds_choice": model["choice"]}

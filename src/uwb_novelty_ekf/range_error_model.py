@@ -57,6 +57,19 @@ def design_columns(name, n):
     return np.eye(2 * n)
 
 
+# Each candidate's terms as (offsets, scales), each 0 none, 1 one common to every anchor,
+# 2 one per anchor; CANDIDATES holds every combination two of them share (shared_terms).
+TERMS = {"common_offset": (1, 0), "per_anchor_offset": (2, 0), "common_affine": (1, 1), "per_anchor_affine": (2, 2)}
+
+
+def shared_terms(a, b):
+    """The candidate with the terms candidates a and b both have (per-anchor offsets and one
+    common scale share one common offset and no scale): not the simpler in CANDIDATES'
+    order, since per_anchor_offset and common_affine do not nest."""
+    both = tuple(min(x, y) for x, y in zip(TERMS[a], TERMS[b]))
+    return next(c for c, t in TERMS.items() if t == both)
+
+
 def split_parameters(full, n):
     """(offsets, scales) from design_columns(name, n) @ parameters."""
     return np.array(full[:n]), np.array(full[n:])
