@@ -14,7 +14,7 @@ field's mean over the places the runs went makes relative offsets win the time f
 against true ones of 0.05-0.15 m, 0.0778 m held out against 0.0840 m for one common
 offset; the filter 2.9x less accurate with them). Wheel odometry is a rigid path over
 seconds: a filter that follows it cannot bend to the wrong offsets, and pays for them in
-its innovations (there: 0.131 m with the per-anchor offsets, 0.121 m with one common
+its innovations (there: 0.130 m with the per-anchor offsets, 0.121 m with one common
 offset). The one-step innovations are out of sample for the path (the prediction has not
 seen the range), not for the model's few parameters, which all the ranges fitted. The
 replays trust the wheels as the core's default odometry noise does: the more noise, the
