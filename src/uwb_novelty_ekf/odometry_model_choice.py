@@ -18,11 +18,11 @@ its innovations (there: 0.130 m with the per-anchor offsets, 0.121 m with one co
 offset). The one-step innovations are out of sample for the path (the prediction has not
 seen the range), not for the model's few parameters, which all the ranges fitted. The
 replays trust the wheels as the core's default odometry noise does: the more noise, the
-more the filter follows the ranges as a free path would (measured there, the review's: at
-x4 and x16 of the defaults 0.124 against 0.126-0.125 m, at x56, the ground-truth
-calibration's noise for that vehicle, 0.130 against 0.127 m: the wheels then no longer
-prefer the common offset, and the rule below keeps the time folds' choice only where both
-agree).
+more the filter follows the ranges as a free path would (measured there by the reviews:
+one common offset against the per-anchor offsets 0.123 / 0.127 m at x4 of the defaults,
+0.125 / 0.126 m at x16, and at x56, the ground-truth calibration's noise for that vehicle,
+0.129 / 0.127 m: the order flips, though within MIN_IMPROVEMENT, so the rule still takes
+the common offset there).
 
 What the wheels cannot judge: what they do not measure. A common offset of every range
 on a compact array is the robot further out along the same bearing (held at 0 by the
@@ -97,9 +97,8 @@ def choose(bags, cfg_path, model, variance, work, log):
         entry["held_out_rms"] = float(np.mean(entry["scores"]))
     judged = [c for c in range_error_model.CANDIDATES if c in table]
     wheels = range_error_model.one_standard_error_choice(table, judged)
+    # Always fitted: one of the two, or one common offset, which no scale refusal touches.
     choice = range_error_model.shared_terms(model["choice"], wheels)
-    if choice not in model["fits"]:
-        choice = model["choice"]
     log("range error model, the wheels' judge (the odometry-aided static filter's one-step innovations, robust sd over "
         "%d stretches): %s -> %s; the time folds chose %s -> %s%s"
         % (len(common), ", ".join("%s %.4f m" % (c, table[c]["held_out_rms"]) for c in judged), wheels,
