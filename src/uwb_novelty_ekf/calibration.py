@@ -43,6 +43,7 @@ import numpy as np
 from . import (bag_io, evaluation, held_out_anchors, noise_calibration, odometry_model_choice, range_error_model,
                range_error_states, self_calibration)
 from .autoencoder_model import write_yaml
+from .range_error_model import robust_sigma
 
 PAPER_SLOPE = 0.885            # m per unit score (the paper's fit, in its lab and its normalisation)
 UNFITTED_SLOPE = 0.0           # without evidence, no novelty bias (the paper's slope does not transfer)
@@ -52,13 +53,6 @@ VARIANCE_RANGE = 100.0         # variance_max / variance_min (paper: 0.1 / 0.001
 CORRELATION_WINDOW = 1.0       # s, block length of the correlation inflation (~ the filter's memory)
 MAX_INFLATION = 50.0
 MIN_NOVEL_RANGES = 30          # a bias slope needs at least this many ranges above score_saturation
-MAD_TO_SIGMA = 1.4826
-
-
-def robust_sigma(x):
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
 
 def replay(bag, config, mode, overrides, work_dir):

@@ -21,7 +21,7 @@ import sys
 
 import numpy as np
 
-from .range_error_states import robust_sigma
+from .range_error_model import robust_sigma
 
 LIAS_ANCHORS = [  # Planar_Dataset/Dynamic README: anchors in the global frame (m)
     (-3.4203, 3.0053, 1.0442), (0.0016, 3.0110, 1.0446), (3.6056, 2.9795, 1.0463), (3.6011, -0.0008, 1.0422),

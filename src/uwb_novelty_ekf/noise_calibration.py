@@ -115,7 +115,7 @@ def calibrate_accel_noise(bags, gts, cfg_path, range_calibration, work, log, hon
         log("accel_noise_density: not calibrated (needs ground truth in every training bag): the core's default")
         return {}
     default = float(evaluation.core_parameters()["accel_noise_density"]["default"])
-    base = _range_model_overrides(range_calibration)
+    base = range_model_overrides(range_calibration)
     table = [(q,) + _training_consistency(bags, gts, cfg_path, dict(base, accel_noise_density="%.8g" % q), work,
                                           "accel_%g" % q) for q in ACCEL_NOISE_DENSITIES]
     q, why = choose_accel_noise(table, default)
@@ -127,7 +127,7 @@ def calibrate_accel_noise(bags, gts, cfg_path, range_calibration, work, log, hon
     return {"accel_noise_density": q}
 
 
-def _range_model_overrides(range_calibration):
+def range_model_overrides(range_calibration):
     """--set overrides that give a replay the calibrated range model and variance."""
     base = {"static_variance": "%.8g" % range_calibration["static_variance"],
             "anchor_bias": _yaml_list(range_calibration["anchor_bias"])}
@@ -190,7 +190,7 @@ def calibrate_odometry_noise(bags, gts, cfg_path, range_calibration, work, log):
     if not all(len(g) >= 2 for g in gts):
         log("odometry noise: not calibrated (needs ground truth in every training bag): the core's defaults")
         return {}
-    base = dict(_range_model_overrides(range_calibration), motion_model="odometry")
+    base = dict(range_model_overrides(range_calibration), motion_model="odometry")
     noise, row = _odometry_noise_sweep(bags, gts, cfg_path, base, work, log, "odometry")
     with open(cfg_path) as f:
         tag_offset = (yaml.safe_load(f) or {}).get("tag_offset", [0.0, 0.0])

@@ -46,14 +46,9 @@ import os
 
 import numpy as np
 
-from . import bag_io, evaluation, range_error_model
+from . import bag_io, evaluation, noise_calibration, range_error_model
 
-MAD_TO_SIGMA = 1.4826
 MIN_STRETCH_RANGES = 20  # a stretch's robust sd needs this many innovations
-
-
-def _yaml_list(values):
-    return "[" + ",".join("%.8g" % v for v in values) + "]"
 
 
 def innovation_spreads(bags, cfg_path, offsets, scales, variance, work, tag):
@@ -62,9 +57,9 @@ def innovation_spreads(bags, cfg_path, offsets, scales, variance, work, tag):
     contiguous stretch of each bag (range_error_model.folds_of over the bag's range
     stamps, the same for every model), {(bag index, stretch): sd} for the stretches with
     at least MIN_STRETCH_RANGES innovations."""
-    overrides = {"motion_model": "odometry", "anchor_bias": _yaml_list(offsets), "anchor_scale": _yaml_list(scales),
-                 "static_variance": "%.8g" % variance, "range_error_sigma": "0", "range_error_time_constant": "0",
-                 "range_model_uncertainty": "[]"}
+    overrides = dict(noise_calibration.range_model_overrides(
+        {"static_variance": variance, "anchor_bias": offsets, "anchor_scale": scales, "range_error_sigma": 0.0,
+         "range_error_time_constant": 0.0}), motion_model="odometry", range_model_uncertainty="[]")
     spreads = {}
     for i, bag in enumerate(bags):
         _, ranges_csv, _ = evaluation.run_replay_bag(bag, cfg_path, "static", overrides,
@@ -74,7 +69,7 @@ def innovation_spreads(bags, cfg_path, offsets, scales, variance, work, tag):
         for f in np.unique(folds):
             e = rows["innovation"][(folds == f) & np.isfinite(rows["innovation"])]
             if len(e) >= MIN_STRETCH_RANGES:
-                spreads[(i, int(f))] = float(MAD_TO_SIGMA * np.median(np.abs(e - np.median(e))))
+                spreads[(i, int(f))] = range_error_model.robust_sigma(e)
     return spreads
 
 

@@ -38,7 +38,10 @@ MAD_TO_SIGMA = 1.4826
 LAD_ITERATIONS = 50
 
 
-def _robust_sigma(x):
+def robust_sigma(x):
+    """The robust (MAD) standard deviation of the finite values of x; NaN without any: the
+    one the calibration modules share."""
+    x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
@@ -116,7 +119,7 @@ def fit(name, anchor, distance, residual, n):
     X = X[:, keep]
     # Iteratively reweighted least squares for the L1 fit, the weights floored at a small
     # share of the residuals' own spread (the L1 weight 1/|r| diverges at a data point).
-    floor = max(1e-3 * _robust_sigma(residual), 1e-9)
+    floor = max(1e-3 * robust_sigma(residual), 1e-9)
     w = np.ones(len(residual))
     p = np.zeros(X.shape[1])
     for _ in range(LAD_ITERATIONS):
@@ -144,7 +147,7 @@ def scale_support(anchor, distance, residual, n, inflation=1.0):
             continue
         spread = float(np.std(distance[sel]))
         if spread > 0.0:
-            out[a] = _robust_sigma(residual[sel]) / (spread * np.sqrt(sel.sum() / max(inflation, 1.0)))
+            out[a] = robust_sigma(residual[sel]) / (spread * np.sqrt(sel.sum() / max(inflation, 1.0)))
     return out
 
 
@@ -189,7 +192,7 @@ def select(anchor, distance, residual, fold, n, inflation=1.0, log=print):
     table of every candidate's held-out RMS (m), its standard error and why one was refused."""
     ok = np.isfinite(distance) & np.isfinite(residual)
     anchor, distance, residual, fold = anchor[ok], distance[ok], residual[ok], fold[ok]
-    clip = CLIP_SIGMAS * _robust_sigma(residual - fit("per_anchor_offset", anchor, distance, residual, n)[0][anchor])
+    clip = CLIP_SIGMAS * robust_sigma(residual - fit("per_anchor_offset", anchor, distance, residual, n)[0][anchor])
     support = scale_support(anchor, distance, residual, n, inflation)
     table = {}
     for name in CANDIDATES:

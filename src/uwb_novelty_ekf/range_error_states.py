@@ -58,6 +58,7 @@ import math
 import numpy as np
 
 from . import range_error_model
+from .range_error_model import robust_sigma
 
 MAX_LAG = 30.0         # s, the longest lag fitted
 MAX_LAG_SHARE = 0.25   # ... and at most this share of the median run's span
@@ -67,16 +68,9 @@ MIN_SERIES = 20        # ranges of one anchor and run, at least, to enter
 TAU_GRID = 300         # log-spaced time constants tried, from the shortest lag fitted ...
 TAU_SPAN = 10.0        # ... to this many times the longest
 CLIP_SIGMAS = range_error_model.CLIP_SIGMAS
-MAD_TO_SIGMA = 1.4826
 GROUND_TRUTH_SOURCE = "ground-truth residuals of the range error model"
 HELD_OUT_SOURCE = ("out-of-sample residuals of the self-calibration (each anchor against the path of the others, "
                    "held_out_anchors.py)")
-
-
-def robust_sigma(x):
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
 
 def series_of(bag, anchor, stamp, residual, select):

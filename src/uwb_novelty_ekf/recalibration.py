@@ -304,7 +304,7 @@ def refit_anchor(obs, position, bias, scale, tag_height, candidates=CANDIDATES):
             d = (1.0 + scale) * np.sqrt(np.sum((obs["tag"][test_on] - p[:2]) ** 2, axis=1) + (tag_height - p[2]) ** 2)
             errors.append(obs["range"][test_on] - d - b)
         e = np.concatenate(errors)
-        limit = range_error_model.CLIP_SIGMAS * max(range_error_model._robust_sigma(e), 1e-9)
+        limit = range_error_model.CLIP_SIGMAS * max(range_error_model.robust_sigma(e), 1e-9)
         table[c] = float(np.sqrt(np.mean(np.clip(e, -limit, limit) ** 2)))
     best = min(table.values())
     choice = next(c for c in candidates if table[c] <= best * (1.0 + range_error_model.MIN_IMPROVEMENT))

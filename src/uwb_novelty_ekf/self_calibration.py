@@ -56,17 +56,11 @@ from . import range_error_model
 
 KNOTS_PER_CYCLE = 1.0
 MAX_KNOTS = 4000
-MAD_TO_SIGMA = 1.4826
 # The freest candidate (per_anchor_affine) gives each anchor an offset and a scale: with no
 # more ranges than that they are fitted exactly, nothing is left to tell them from the
 # anchor's noise, and their information (held_combinations) is 0 (no ranges: a standard
 # error of 1e13 m). One range more than its parameters is the least an anchor needs.
 MIN_RANGES_PER_ANCHOR = range_error_model.design_columns("per_anchor_affine", 1).shape[1] + 1
-
-
-def _robust_sigma(x):
-    x = x[np.isfinite(x)]
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x)))) if len(x) else float("nan")
 
 
 class Problem:
@@ -223,7 +217,7 @@ def held_combinations(problem, path, columns, residuals, jac, inflation=1.0):
     # inflation / mu); fewer than one independent range's worth: held.
     mu, U = np.linalg.eigh(Linv @ information @ Linv.T)
     held = mu < max(inflation, 1.0)
-    standard_error = _robust_sigma(residuals) * np.sqrt(max(inflation, 1.0) / np.maximum(mu, 1e-30))
+    standard_error = range_error_model.robust_sigma(residuals) * np.sqrt(max(inflation, 1.0) / np.maximum(mu, 1e-30))
     directions = np.linalg.solve(L.T, U)  # parameter space, unit rms on the ranges
     return (directions[:, ~held], standard_error[held],
             (columns @ (directions[:, held] * standard_error[held])).T)
@@ -256,7 +250,7 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
     return {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
             "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
             "refused": None if scores else "too few folds", "fit": (o, s, e, p, path),
-            "held": [float(v) for v in held], "range_sigma": _robust_sigma(e), "uncertainty": uncertainty}
+            "held": [float(v) for v in held], "range_sigma": range_error_model.robust_sigma(e), "uncertainty": uncertainty}
 
 
 def calibrate(problem, fold, log=print, inflation_of=None):
@@ -270,7 +264,7 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     # The scale of the robust loss: the spread of the simplest model's residuals.
     first_path, _, _, first, _, _ = solve(problem, range_error_model.design_columns("per_anchor_offset", problem.n),
                                            everything, f_scale=1.0)
-    f_scale = max(_robust_sigma(first), 1e-6)
+    f_scale = max(range_error_model.robust_sigma(first), 1e-6)
     clip = range_error_model.CLIP_SIGMAS * f_scale
     # A scale the anchor's distances cannot separate from its offset is not fitted (as with ground truth).
     # Ranges per independent one (inflation_of(stamps, residuals), the calibration's

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from uwb_novelty_ekf import held_out_anchors, self_calibration
+from uwb_novelty_ekf import held_out_anchors, range_error_model, self_calibration
 
 TAG_HEIGHT = 1.2
 SITE = np.array([[-4.0, -4.0, 2.5], [64.0, -4.0, 3.2], [64.0, 64.0, 2.0], [-4.0, 64.0, 2.8], [30.0, 70.0, 2.2]])
@@ -50,7 +50,7 @@ def solved(p, f_scale=1.0):
 def robust_scale(p):
     """The soft-L1 scale the calibration gives its solves: the robust sd of a first fit's
     residuals (a typical range then has its loss well away from quadratic)."""
-    return self_calibration._robust_sigma(solved(p)[1])
+    return range_error_model.robust_sigma(solved(p)[1])
 
 
 @pytest.mark.parametrize("anchors, path_of", [(SITE, wander), (COMPACT, outside)], ids=["60 m site", "compact array"])
@@ -62,12 +62,12 @@ def test_the_scaled_residuals_have_the_spread_of_the_ranges_error(anchors, path_
     r, h = held_out_anchors.residuals(p, zero, zero, path, f_scale)
     scaled = held_out_anchors.scaled(r, h)
     assert np.mean(np.isfinite(scaled)) > 0.9
-    true = self_calibration._robust_sigma(error)
+    true = range_error_model.robust_sigma(error)
     # within 6 % (seeds 1-3: 0.96-1.02 of the truth; with least_squares' loss-weighted
     # Jacobian for h, 0.87-0.90 on the 60 m site)
-    assert self_calibration._robust_sigma(scaled) == pytest.approx(true, rel=0.06)
+    assert range_error_model.robust_sigma(scaled) == pytest.approx(true, rel=0.06)
     # unscaled, the other anchors' path error is in them: wider by a fifth at least here
-    assert self_calibration._robust_sigma(r) > 1.2 * true
+    assert range_error_model.robust_sigma(r) > 1.2 * true
     assert np.nanmedian(h) > 0.3
 
 
@@ -105,7 +105,7 @@ def test_knots_only_the_left_out_anchor_touches_are_not_measured():
     gap = (p.stamp > 50.5) & (p.stamp < 59.5)
     assert gap.sum() > 40 and np.all(np.isnan(scaled[gap]))
     assert np.mean(np.isfinite(scaled[~gap])) > 0.9
-    assert self_calibration._robust_sigma(scaled) == pytest.approx(self_calibration._robust_sigma(error[keep]), rel=0.1)
+    assert range_error_model.robust_sigma(scaled) == pytest.approx(range_error_model.robust_sigma(error[keep]), rel=0.1)
 
 
 def test_the_block_tridiagonal_inverse_is_the_dense_one():

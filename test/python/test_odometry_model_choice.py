@@ -87,8 +87,9 @@ def test_the_judge_replays_the_odometry_aided_filter(run, monkeypatch):
                                                                                                       *a, **k))
     judged(bag, config, work, "per_anchor_offset")
     assert len(seen) == 3 and all(m == "static" and o["motion_model"] == "odometry" for m, o in seen)
-    assert sorted(o["anchor_bias"] for _, o in seen) == sorted(
-        odometry_model_choice._yaml_list(f["offsets"]) for f in model_with("x")["fits"].values())
+    replayed = sorted(tuple(yaml.safe_load(o["anchor_bias"])) for _, o in seen)
+    expected = sorted(tuple(f["offsets"]) for f in model_with("x")["fits"].values())
+    np.testing.assert_allclose(replayed, expected, atol=1e-6)
 
 
 def test_a_freer_model_the_wheels_reject_gives_way_to_the_simpler_one_they_keep(run):

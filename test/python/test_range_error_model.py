@@ -73,7 +73,7 @@ def test_without_ground_truth_the_self_calibration_recovers_the_scales():
     assert np.allclose(out["scales"], scales, atol=0.006)   # the common scale too (5.75 %)
     assert np.allclose(out["offsets"], offsets, atol=0.3)
     # The path absorbs two of four ranges per epoch: the noise comes back with the dof factor.
-    sigma = self_calibration._robust_sigma(out["residuals"]) * np.sqrt(out["dof_factor"])
+    sigma = range_error_model.robust_sigma(out["residuals"]) * np.sqrt(out["dof_factor"])
     assert sigma == pytest.approx(0.3, rel=0.2)
     assert np.sqrt(np.mean(np.sum((out["path"][:len(xy)] - xy) ** 2, axis=1))) < 0.5
 
