@@ -13,9 +13,11 @@ goes later: a model is judged by how well it predicts ranges it was not fitted o
 Without ground truth the same candidates are fitted by self_calibration.py, which solves
 the path together with the model.
 
-The choice is the simplest candidate whose held-out error is within one standard error
-(of the per-fold difference) of the best one (Breiman's one-standard-error rule: a more flexible
-model must earn its parameters on data it has not seen), or within MIN_IMPROVEMENT of it:
+The choice is the simplest candidate (the fewest parameters: a per-anchor term costs one
+per anchor, so one common affine model comes before per-anchor offsets, which do not nest
+in it) whose held-out error is within one standard error (of the per-fold difference) of
+the best one (Breiman's one-standard-error rule: a more flexible model must earn its
+parameters on data it has not seen), or within MIN_IMPROVEMENT of it:
 the folds are stretches of the same runs, and a scale that explains a few percent of the
 error there (LIAS: 2 %) did not hold on another run of the same site (tried: worse there);
 a scale grows with the distance, so the further the robot goes from where it was fitted,
@@ -84,13 +86,21 @@ def anchors_of_columns(C, n):
     return [np.nonzero((C[:n, j] != 0) | (C[n:, j] != 0))[0] for j in range(C.shape[1])]
 
 
+def parameter_order(c):
+    """A sort key by the candidate's number of parameters: a per-anchor term costs one per
+    anchor, a common term one, so with three anchors and more common_offset, common_affine,
+    per_anchor_offset, per_anchor_affine (CANDIDATES' order is not it: the two in the
+    middle do not nest)."""
+    return sum(t == 2 for t in TERMS[c]), sum(t == 1 for t in TERMS[c])
+
+
 def one_standard_error_choice(table, candidates):
-    """The simplest candidate (in the order given) whose held-out RMS exceeds the best's by
-    at most one standard error of their difference over the folds (paired: the folds are
-    the same for every candidate, and a fold that is hard for one is hard for all), or by at
-    most MIN_IMPROVEMENT of its own;
+    """The simplest candidate (fewest parameters, parameter_order) whose held-out RMS exceeds
+    the best's by at most one standard error of their difference over the folds (paired: the
+    folds are the same for every candidate, and a fold that is hard for one is hard for all),
+    or by at most MIN_IMPROVEMENT of its own;
     table[c]["held_out_rms"] None for a refused one, table[c]["scores"] per fold."""
-    scored = [c for c in candidates if table[c]["held_out_rms"] is not None]
+    scored = sorted((c for c in candidates if table[c]["held_out_rms"] is not None), key=parameter_order)
     if not scored:
         raise ValueError("range error model: no candidate could be fitted")
     best = min(scored, key=lambda c: table[c]["held_out_rms"])

@@ -78,6 +78,22 @@ def test_without_ground_truth_the_self_calibration_recovers_the_scales():
     assert np.sqrt(np.mean(np.sum((out["path"][:len(xy)] - xy) ** 2, axis=1))) < 0.5
 
 
+def test_the_one_standard_error_rule_takes_the_fewest_parameters_first():
+    # Per-anchor offsets (one per anchor) and one common affine model (two parameters) do
+    # not nest: both within one standard error of the best, the two-parameter one is taken,
+    # whatever order the candidates are listed in.
+    scores = {"common_offset": [0.30, 0.32, 0.31], "per_anchor_offset": [0.205, 0.215, 0.21],
+              "common_affine": [0.21, 0.20, 0.215], "per_anchor_affine": [0.20, 0.21, 0.205]}
+    table = {c: {"scores": v, "held_out_rms": float(np.mean(v))} for c, v in scores.items()}
+    assert range_error_model.one_standard_error_choice(table, range_error_model.CANDIDATES) == "common_affine"
+    assert range_error_model.one_standard_error_choice(table, ["per_anchor_affine", "per_anchor_offset",
+                                                               "common_affine"]) == "common_affine"
+    table["common_affine"]["held_out_rms"] = None  # refused: the per-anchor offsets are next
+    assert range_error_model.one_standard_error_choice(table, range_error_model.CANDIDATES) == "per_anchor_offset"
+    assert [c for c in sorted(range_error_model.CANDIDATES, key=range_error_model.parameter_order)] == [
+        "common_offset", "common_affine", "per_anchor_offset", "per_anchor_affine"]
+
+
 def test_the_odometry_noise_scale_must_be_honest_overall_and_in_the_worst_stretch():
     from uwb_novelty_ekf import noise_calibration
     # (scale, inside overall, inside in the worst stretch, rms): the 60 m site's pattern,
