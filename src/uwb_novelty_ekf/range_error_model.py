@@ -1,6 +1,7 @@
 """The range error model the trainer calibrates: per anchor,
 range = (1 + scale) x distance + offset (+ noise), the configuration's anchor_scale and
-anchor_bias. Four candidate models of increasing freedom, chosen by blocked
+anchor_bias. Four candidate models (listed in CANDIDATES' order; by their number of
+parameters in parameter_order), chosen by blocked
 cross-validation over time (fit on some stretches of the nominal runs, score on the
 others), because the place the nominal run happened to cover is not the place the robot
 goes later: a model is judged by how well it predicts ranges it was not fitted on.

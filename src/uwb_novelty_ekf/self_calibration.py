@@ -261,7 +261,7 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     dict (choice to uncertainty) for every fitted candidate.
     `inflation_of(stamps, residuals)`: ranges per independent one, for the scales' support."""
     everything = np.arange(len(problem.range))
-    # The scale of the robust loss: the spread of the simplest model's residuals.
+    # The scale of the robust loss: the spread of the per-anchor-offset fit's residuals.
     first_path, _, _, first, _, _ = solve(problem, range_error_model.design_columns("per_anchor_offset", problem.n),
                                            everything, f_scale=1.0)
     f_scale = max(range_error_model.robust_sigma(first), 1e-6)

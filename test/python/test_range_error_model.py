@@ -80,8 +80,8 @@ def test_without_ground_truth_the_self_calibration_recovers_the_scales():
 
 def test_the_one_standard_error_rule_takes_the_fewest_parameters_first():
     # Per-anchor offsets (one per anchor) and one common affine model (two parameters) do
-    # not nest: both within one standard error of the best, the two-parameter one is taken,
-    # whatever order the candidates are listed in.
+    # not nest: both within one standard error of the best (or 5 % of it), the
+    # two-parameter one is taken, whatever order the candidates are listed in.
     scores = {"common_offset": [0.30, 0.32, 0.31], "per_anchor_offset": [0.205, 0.215, 0.21],
               "common_affine": [0.21, 0.20, 0.215], "per_anchor_affine": [0.20, 0.21, 0.205]}
     table = {c: {"scores": v, "held_out_rms": float(np.mean(v))} for c, v in scores.items()}
@@ -90,7 +90,7 @@ def test_the_one_standard_error_rule_takes_the_fewest_parameters_first():
                                                                "common_affine"]) == "common_affine"
     table["common_affine"]["held_out_rms"] = None  # refused: the per-anchor offsets are next
     assert range_error_model.one_standard_error_choice(table, range_error_model.CANDIDATES) == "per_anchor_offset"
-    assert [c for c in sorted(range_error_model.CANDIDATES, key=range_error_model.parameter_order)] == [
+    assert sorted(range_error_model.CANDIDATES, key=range_error_model.parameter_order) == [
         "common_offset", "common_affine", "per_anchor_offset", "per_anchor_affine"]
 
 
