@@ -59,8 +59,8 @@ MIN_RANGES = 20         # an anchor needs this many out-of-sample residuals to b
 # steps, tried, converged no faster along the valleys' curve). On a compact array every
 # solve stops at the cap, its result the same from 100 to 3000 evaluations (the review's
 # measurement); the trainer logs which anchors' solves did.
-SOLVE_TOLERANCE = 1e-12
-SOLVE_EVALUATIONS = 300
+SOLVE_TOLERANCE = self_calibration.VALLEY_TOLERANCE
+SOLVE_EVALUATIONS = self_calibration.VALLEY_EVALUATIONS
 
 
 def _tridiagonal_blocks(A):

@@ -56,6 +56,11 @@ from . import range_error_model
 
 KNOTS_PER_CYCLE = 1.0
 MAX_KNOTS = 4000
+# A solve along a flat valley of the cost (a path with a combination of the parameters
+# held, the path of the other anchors in held_out_anchors.py): least_squares' default
+# tolerance (1e-8 of the cost) stops it early, so it runs to this one or to the cap.
+VALLEY_TOLERANCE = 1e-12
+VALLEY_EVALUATIONS = 300
 # The freest candidate (per_anchor_affine) gives each anchor an offset and a scale: with no
 # more ranges than that they are fitted exactly, nothing is left to tell them from the
 # anchor's noise, and their information (held_combinations) is 0 (no ranges: a standard
@@ -233,8 +238,15 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
     path, o, s, e, p, jac = solve(problem, columns, everything, f_scale=f_scale)
     basis, held, uncertainty = held_combinations(problem, path, columns, e, jac, inflation)
     if len(held):
+        # Solved again from the starting path, not from the path just solved: that path holds
+        # what the held combinations took (on a compact array seen from outside, the common
+        # offset's 2-3 m along the bearing), so with them at 0 every range starts as a gross
+        # outlier, the soft-L1 loss flattens the cost, and the solve stops there (measured:
+        # by the tolerance after 19 evaluations with every offset at 0) or at the cap 2-4 cm
+        # short. To convergence: the combinations are held because the valley is flat.
         columns = columns @ basis
-        path, o, s, e, p, _ = solve(problem, columns, everything, f_scale=f_scale, start=path.reshape(-1, 2))
+        path, o, s, e, p, _ = solve(problem, columns, everything, f_scale=f_scale, tolerance=VALLEY_TOLERANCE,
+                                    max_nfev=VALLEY_EVALUATIONS)
     if np.any(np.abs(s) > range_error_model.MAX_SCALE):
         return {"held_out_rms": None, "stderr": None, "fit": None, "refused": "a fitted scale of %.3f exceeds +-%.2f"
                 % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)}

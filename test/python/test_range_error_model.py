@@ -1,6 +1,8 @@
 """The range error model's candidates and their choice by blocked cross-validation, with
 ground truth (range_error_model) and without (self_calibration: the path solved with the
 model), on synthetic ranges whose true model is known."""
+import os
+
 import numpy as np
 import pytest
 
@@ -156,6 +158,32 @@ def test_without_ground_truth_a_compact_arrays_common_offset_is_held_and_handed_
     # Where the array surrounds the robot nothing is held (the 60 m site's geometry).
     for name in range_error_model.CANDIDATES[:2]:
         assert not _held_on_the_large_site(name)
+
+
+def test_with_a_combination_held_the_model_is_solved_again_from_the_starting_path():
+    # A compact array's nominal ranges and the starting path a trainer had (two simulated
+    # runs', test/data/compact_valley.npz): per-anchor offsets with their common offset
+    # solved free put it at -1 m and the path that far out along the bearing; with it held
+    # at 0, a solve from that path starts with every range a 1 m outlier, and the soft-L1
+    # loss let it stop there with every offset 0. Holding a combination the ranges cannot
+    # tell must cost the fit (almost) nothing.
+    d = np.load(os.path.join(os.path.dirname(__file__), "..", "data", "compact_valley.npz"))
+    bags = np.unique(d["bag"])
+    problem = self_calibration.Problem(d["bag"], d["stamp"], d["anchor"], d["range"], d["anchor_positions"],
+                                       float(d["tag_height"]), {b: d["knot_stamp"][d["knot_bag"] == b] for b in bags},
+                                       {b: d["start"][d["knot_bag"] == b] for b in bags})
+    everything = np.arange(len(problem.range))
+    columns = range_error_model.design_columns("per_anchor_offset", problem.n)
+    # The robust loss's scale as calibrate() sets it.
+    f_scale = range_error_model.robust_sigma(self_calibration.solve(problem, columns, everything, f_scale=1.0)[3])
+    free = self_calibration.solve(problem, columns, everything, f_scale=f_scale)
+    assert free[1].mean() < -0.5  # the common offset walked along the valley
+    one_fold = np.zeros(len(everything), int)  # no held-out scoring: the fits on all data only
+    entry = self_calibration._score_candidate(problem, "per_anchor_offset", one_fold, f_scale, 5 * f_scale, 1.2)
+    offsets, _, residuals = entry["fit"][:3]
+    assert len(entry["held"]) == 1
+    assert range_error_model.robust_sigma(residuals) < 1.05 * range_error_model.robust_sigma(free[3])
+    assert np.ptp(offsets) > 0.1 and abs(offsets.mean()) < 0.01  # relative offsets fitted, the common one 0
 
 
 def _held_on_the_large_site(name):
