@@ -237,16 +237,20 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
     # nuisance the held-out solve re-optimises; the parameters are the training folds').
     path, o, s, e, p, jac = solve(problem, columns, everything, f_scale=f_scale)
     basis, held, uncertainty = held_combinations(problem, path, columns, e, jac, inflation)
+    capped = False
     if len(held):
-        # Solved again from the starting path, not from the path just solved: that path holds
-        # what the held combinations took (on a compact array seen from outside, the common
-        # offset's 2-3 m along the bearing), so with them at 0 every range starts as a gross
-        # outlier, the soft-L1 loss flattens the cost, and the solve stops there (measured:
-        # by the tolerance after 19 evaluations with every offset at 0) or at the cap 2-4 cm
-        # short. To convergence: the combinations are held because the valley is flat.
+        # The path just solved holds what the held combinations took (on a compact array seen
+        # from outside, the common offset's 1-2 m along the bearing), so with them at 0 every
+        # range starts as a gross outlier and the soft-L1 loss flattens the cost: at the
+        # default tolerance the solve stopped after 20 evaluations with every offset at 0, or
+        # at the default cap 1-2.5 cm short. Hence the valley's settings. (From the problem's
+        # starting path instead, tried: a higher cost on the same data, the filters less
+        # accurate.)
         columns = columns @ basis
-        path, o, s, e, p, _ = solve(problem, columns, everything, f_scale=f_scale, tolerance=VALLEY_TOLERANCE,
-                                    max_nfev=VALLEY_EVALUATIONS)
+        outcome = {}
+        path, o, s, e, p, _ = solve(problem, columns, everything, f_scale=f_scale, start=path.reshape(-1, 2),
+                                    tolerance=VALLEY_TOLERANCE, max_nfev=VALLEY_EVALUATIONS, report=outcome)
+        capped = outcome["status"] == 0
     if np.any(np.abs(s) > range_error_model.MAX_SCALE):
         return {"held_out_rms": None, "stderr": None, "fit": None, "refused": "a fitted scale of %.3f exceeds +-%.2f"
                 % (float(np.max(np.abs(s))), range_error_model.MAX_SCALE)}
@@ -262,7 +266,8 @@ def _score_candidate(problem, name, fold, f_scale, clip, inflation):
     return {"held_out_rms": float(np.mean(scores)) if scores else None, "scores": scores,
             "stderr": float(np.std(scores, ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
             "refused": None if scores else "too few folds", "fit": (o, s, e, p, path),
-            "held": [float(v) for v in held], "range_sigma": range_error_model.robust_sigma(e), "uncertainty": uncertainty}
+            "held": [float(v) for v in held], "range_sigma": range_error_model.robust_sigma(e), "uncertainty": uncertainty,
+            "capped": capped}
 
 
 def calibrate(problem, fold, log=print, inflation_of=None):
@@ -297,6 +302,10 @@ def calibrate(problem, fold, log=print, inflation_of=None):
     choice = range_error_model.one_standard_error_choice(table, candidates)
     log("range error model (no ground truth: self-calibration of the path and the model, held-out RMS over %d "
         "contiguous folds): %s -> %s" % (len(np.unique(fold)), range_error_model.describe(table, candidates), choice))
+    capped = [c for c in candidates if table[c].get("capped")]
+    if capped:
+        log("range error model: the solve of %s with the held combinations at 0 stopped at %d evaluations, not at its "
+            "tolerance (a flat valley; its parameters are those of that solve)" % (", ".join(capped), VALLEY_EVALUATIONS))
     m = len(problem.range)
 
     def fitted(c):
@@ -305,7 +314,7 @@ def calibrate(problem, fold, log=print, inflation_of=None):
                 "f_scale": f_scale, "path": path.reshape(-1, 2), "uncertainty": table[c]["uncertainty"]}
 
     model = fitted(choice)
-    model["candidates"] = {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty")}
+    model["candidates"] = {c: {k: v for k, v in table[c].items() if k not in ("fit", "scores", "uncertainty", "capped")}
                            for c in candidates}
     # Every fitted candidate, for a second judge of the choice (calibration.py: the wheels').
     model["fits"] = {c: fitted(c) for c in candidates if table[c]["fit"] is not None}

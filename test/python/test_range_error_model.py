@@ -160,13 +160,14 @@ def test_without_ground_truth_a_compact_arrays_common_offset_is_held_and_handed_
         assert not _held_on_the_large_site(name)
 
 
-def test_with_a_combination_held_the_model_is_solved_again_from_the_starting_path():
+def test_with_a_combination_held_the_reduced_model_is_solved_down_the_valley():
     # A compact array's nominal ranges and the starting path a trainer had (two simulated
-    # runs', test/data/compact_valley.npz): per-anchor offsets with their common offset
-    # solved free put it at -1 m and the path that far out along the bearing; with it held
-    # at 0, a solve from that path starts with every range a 1 m outlier, and the soft-L1
-    # loss let it stop there with every offset 0. Holding a combination the ranges cannot
-    # tell must cost the fit (almost) nothing.
+    # runs', test/data/compact_valley.npz; the nominal ranges of a trainer with an
+    # experimental score scale): per-anchor offsets with their common offset solved free
+    # put it at -1 m and the path that far out along the bearing; with it held at 0 the
+    # solve from that path starts with every range a 1 m outlier, and at least-squares'
+    # default tolerance the soft-L1 loss let it stop there with every offset 0. Holding a
+    # combination the ranges cannot tell must cost the fit (almost) nothing.
     d = np.load(os.path.join(os.path.dirname(__file__), "..", "data", "compact_valley.npz"))
     bags = np.unique(d["bag"])
     problem = self_calibration.Problem(d["bag"], d["stamp"], d["anchor"], d["range"], d["anchor_positions"],
@@ -183,6 +184,7 @@ def test_with_a_combination_held_the_model_is_solved_again_from_the_starting_pat
     offsets, _, residuals = entry["fit"][:3]
     assert len(entry["held"]) == 1
     assert range_error_model.robust_sigma(residuals) < 1.05 * range_error_model.robust_sigma(free[3])
+    assert abs(np.median(residuals)) < 0.01  # the stall left every range 1 m long
     assert np.ptp(offsets) > 0.1 and abs(offsets.mean()) < 0.01  # relative offsets fitted, the common one 0
 
 
