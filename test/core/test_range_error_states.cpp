@@ -1,9 +1,11 @@
 // Range error states (EkfParams::range_error_sigma): each anchor's persistent range error as
 // an MRPT feature of the range filters, against a dense EKF over the augmented state, and
 // through MotionModels' hand-overs.
+#include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/filters/odometry_ekf.h"
 #include "uwb_novelty_ekf/filters/range_ekf.h"
 #include "uwb_novelty_ekf/pipeline/motion_models.h"
+#include "uwb_novelty_ekf/pipeline/pipeline.h"
 
 #include "test_helpers.h"
 
@@ -269,8 +271,8 @@ TEST(RangeErrorStates, APersistentOffsetOfOneAnchorIsEstimatedAndStopsBiasingThe
 }
 
 // The constant-velocity and odometry filters hand the error states to each other (engage,
-// fall back, re-initialisation); a changed range error model forgets them; with the keys
-// at 0 there are none.
+// fall back, re-initialisation, an initial fix's for its anchors); a changed range error
+// model forgets them; with the keys at 0 there are none.
 TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
 {
   PipelineParams pp;
@@ -297,6 +299,18 @@ TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
   EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
   motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
   EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
+  // An initial fix from anchors 0 and 2 restarts their states (prior, correlated with the
+  // fix) and keeps anchor 1's.
+  RangeErrorStates fix;
+  fix.anchors = {0, 2};
+  fix.mean = Eigen::Vector2d::Zero();
+  fix.covariance = Eigen::Matrix2d::Identity() * 0.04;
+  fix.position_cross = Eigen::Matrix2d::Identity() * -0.01;
+  motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01, fix);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).variance, before.variance);
+  EXPECT_DOUBLE_EQ(motion.rangeError(0).error, 0.0);
+  EXPECT_DOUBLE_EQ(motion.rangeError(2).variance, 0.04);
   motion.restartRangeErrors();
   EXPECT_FALSE(motion.rangeError(1).estimated);
 
@@ -307,6 +321,52 @@ TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
   motion.setParams(off, pp.odometry_noise);
   EXPECT_FALSE(motion.rangeError(1).estimated);
   EXPECT_EQ(motion.tagState(), tag);
+}
+
+// The first fix is made from ranges that carry the errors the states model, so its error
+// is the fix's gain times them: the states must start correlated with it, or every later
+// range counts what the fix knew of the errors a second time. The test anchors around the
+// tag, constant per-run errors of 0.1 m (the states' prior) and 2 cm of white noise, the
+// tag standing still (nothing can then tell a common error from the position): the
+// reported covariance must hold the errors' share, mean NEES 2 over the runs (measured
+// 2.1; 5.0 when the states started independent of the fix). Seen from outside a compact
+// array the EKF's relinearisation at each epoch's estimate takes information about the
+// unobservable direction as well (doc/results.md).
+TEST(RangeErrorStates, TheFirstFixStartsTheStatesCorrelatedWithItsPosition)
+{
+  constexpr double kWhite = 0.02;  // m
+  Config cfg = test::testConfig();
+  cfg.model.clear();
+  cfg.params.mode = FilterMode::kStatic;
+  cfg.params.covariance_scaling = 0.0;
+  cfg.params.static_variance = kWhite * kWhite;
+  cfg.params.ekf.range_error_sigma = 0.1;
+  cfg.params.ekf.range_error_time_constant = 0.0;  // constant errors
+  const Eigen::Vector3d tag(3.0, 1.5, cfg.params.ekf.tag_height);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  double nees = 0.0;
+  constexpr int kRuns = 200;
+  for (int run = 0; run < kRuns; ++run)
+  {
+    NoveltyPipeline pipeline = makePipeline(cfg);
+    std::vector<double> error;
+    for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+      error.push_back(0.1 * unit(rng));
+    const PipelineOutput* out = nullptr;
+    for (int k = 0; k < 20; ++k)
+    {
+      std::vector<RangeInput> ranges;
+      for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+        ranges.push_back({cfg.anchors[a].id, (tag - cfg.anchors[a].position).norm() + error[a] + kWhite * unit(rng)});
+      out = &pipeline.process(0.1 * k, ranges);
+    }
+    ASSERT_TRUE(out->initialised);
+    const Eigen::Vector2d e = out->state.head<2>() - tag.head<2>();
+    nees += e.dot(out->covariance.topLeftCorner<2, 2>().inverse() * e) / kRuns;
+  }
+  EXPECT_GT(nees, 1.5);
+  EXPECT_LT(nees, 2.6);
 }
 
 // A NaN or infinite range is gated and leaves the error states as they were.

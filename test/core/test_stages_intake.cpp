@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 
 using namespace uwb_novelty_ekf;
 
@@ -177,6 +178,64 @@ TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
   ASSERT_TRUE(wide);
   const double wide_trace = wide->covariance.block(0, 0, 2, 2).trace();
   EXPECT_GT(wide_trace, 10.0 * fix->covariance.block(0, 0, 2, 2).trace());
+}
+
+// With range error states the fix's ranges carry the anchors' persistent errors e: its
+// error is G (e + white), so the fix reports G (R + sigma^2) G^T and starts the states of
+// its anchors at their prior with the cross-covariance E[(fix - x)(0 - e)^T] = -sigma^2 G.
+// Monte Carlo over a compact array seen from 15 m, where the errors dominate the fix.
+TEST(Initialiser, WithRangeErrorStatesTheFixHoldsTheErrorsAndStartsTheirStatesCorrelated)
+{
+  const AnchorSet anchors({{"C0", {0, 0, 0.5}}, {"C1", {3, 0, 2.0}}, {"C2", {3, 2, 0.5}}, {"C3", {0, 2, 2.0}}});
+  PipelineParams p = staticParams();
+  p.static_variance = 0.02 * 0.02;
+  p.ekf.range_error_sigma = 0.1;
+  const Eigen::Vector2d truth(15.0, 8.0);
+  std::mt19937 rng(4);
+  std::normal_distribution<double> unit(0.0, 1.0);
+  constexpr int kDraws = 4000;
+  Eigen::Matrix2d position = Eigen::Matrix2d::Zero();
+  Eigen::Matrix<double, 2, 4> cross = Eigen::Matrix<double, 2, 4>::Zero();
+  std::optional<InitialFix> fix;
+  for (int k = 0; k < kDraws; ++k)
+  {
+    Initialiser init(anchors.size());
+    std::vector<RangeOutcome> outcomes(4);
+    Eigen::Vector4d e;
+    for (std::size_t a = 0; a < 4; ++a)
+    {
+      e[static_cast<Eigen::Index>(a)] = p.ekf.range_error_sigma * unit(rng);
+      outcomes[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm() +
+                          e[static_cast<Eigen::Index>(a)] + 0.02 * unit(rng);
+    }
+    init.buffer(0.0, {0, 1, 2, 3}, outcomes, 1.0);
+    fix = init.fix(anchors, p);
+    ASSERT_TRUE(fix && fix->range_errors);
+    const Eigen::Vector2d d = fix->state.head<2>() - truth;
+    position += d * d.transpose() / kDraws;
+    cross += d * (-e).transpose() / kDraws;
+  }
+  const RangeErrorStates& states = *fix->range_errors;
+  EXPECT_EQ(states.anchors, (std::vector<std::size_t>{0, 1, 2, 3}));
+  EXPECT_EQ(states.mean, Eigen::VectorXd::Zero(4));
+  EXPECT_LT((states.covariance - Eigen::MatrixXd::Identity(4, 4) * 0.01).norm(), 1e-12);
+  // The fix's own covariance is widened where its residuals exceed what it expects.
+  const Eigen::Matrix2d reported = fix->covariance.topLeftCorner<2, 2>();
+  EXPECT_GT(reported.trace(), 0.9 * position.trace());
+  EXPECT_LT(reported.trace(), 1.5 * position.trace());
+  EXPECT_LT((states.position_cross - cross).norm(), 0.1 * cross.norm()) << states.position_cross << "\n" << cross;
+  // Without the states the fix is that of the white noise alone.
+  p.ekf.range_error_sigma = 0.0;
+  Initialiser init(anchors.size());
+  std::vector<RangeOutcome> exact(4);
+  for (std::size_t a = 0; a < 4; ++a)
+    exact[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm();
+  init.buffer(0.0, {0, 1, 2, 3}, exact, 1.0);
+  const auto white = init.fix(anchors, p);
+  ASSERT_TRUE(white);
+  EXPECT_FALSE(white->range_errors);
+  const double white_trace = white->covariance.topLeftCorner<2, 2>().trace();
+  EXPECT_LT(white_trace, 0.1 * position.trace());
 }
 
 namespace

@@ -14,11 +14,14 @@
 
 namespace uwb_novelty_ekf
 {
-/// A constant-velocity state [x, y, vx, vy] (velocity zero) and its covariance.
+/// A constant-velocity state [x, y, vx, vy] (velocity zero) and its covariance, and with
+/// range error states (range_error_sigma > 0) the states of the fix's anchors: at their
+/// prior, correlated with the position as the fix made them (its ranges carry the errors).
 struct InitialFix
 {
   Eigen::Vector4d state = Eigen::Vector4d::Zero();
   Eigen::Matrix4d covariance = Eigen::Matrix4d::Identity();
+  std::optional<RangeErrorStates> range_errors;
 };
 
 class Initialiser
@@ -42,6 +45,10 @@ public:
   /// seen from outside their hull. Nothing is published as certain then; motion or more
   /// anchors decide (a geometry whose mirror explains every range for ever, anchors
   /// exactly collinear in plan, stays undecided: said in diagnostics).
+  /// With range error states the fix's error is its gain G times the ranges' white noise
+  /// and their persistent errors: its covariance gets sigma^2 G G^T, the errors' states
+  /// their prior sigma^2 with the position's cross-covariance -sigma^2 G (else each later
+  /// range would count what the fix already knew of the errors a second time).
   std::optional<InitialFix> fix(const AnchorSet& anchors, const PipelineParams& params,
                                 bool* ambiguous = nullptr) const;
 

@@ -47,8 +47,11 @@ public:
   /// The tag's offset in the base frame; an engaged odometry model falls back first (its
   /// state is the base's under the old offset).
   void setTagOffset(const Eigen::Vector2d& tag_offset, double init_velocity_stddev, PipelineCounters& counters);
-  /// The constant-velocity filter at `tag_state`, the odometry model disengaged.
-  void reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance);
+  /// The constant-velocity filter at `tag_state`, the odometry model disengaged; the range
+  /// error states go on (not their covariance with the old estimate), those of the anchors
+  /// in `range_errors` (an initial fix's, Initialiser::fix) replaced by them.
+  void reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance,
+             const std::optional<RangeErrorStates>& range_errors = std::nullopt);
   bool odometryActive() const { return odometry_active_; }
 
   /// Starts the epoch `dt` after the last in the model that predicts it: the odometry

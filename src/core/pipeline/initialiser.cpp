@@ -7,6 +7,37 @@
 
 namespace uwb_novelty_ekf
 {
+namespace
+{
+/// d fix / d range (2 x n) of the weighted least-squares fix at `position`, whose
+/// covariance (J^T W J)^-1 is `covariance`: (J^T W J)^-1 J^T W.
+Eigen::Matrix<double, 2, Eigen::Dynamic> fixGain(const std::vector<Eigen::Vector3d>& anchors,
+                                                 const std::vector<double>& variances, const Eigen::Vector2d& position,
+                                                 const Eigen::Matrix2d& covariance, double tag_height)
+{
+  Eigen::Matrix<double, 2, Eigen::Dynamic> weighted_jacobian(2, static_cast<Eigen::Index>(anchors.size()));
+  for (std::size_t i = 0; i < anchors.size(); ++i)
+  {
+    const Eigen::Vector3d d(position.x() - anchors[i].x(), position.y() - anchors[i].y(), tag_height - anchors[i].z());
+    weighted_jacobian.col(static_cast<Eigen::Index>(i)) = d.head<2>() / (d.norm() * variances[i]);
+  }
+  return covariance * weighted_jacobian;
+}
+
+/// The error states a fix from the anchors `used` starts (Initialiser::fix).
+RangeErrorStates errorStatesOfFix(const std::vector<std::size_t>& used,
+                                  const Eigen::Matrix<double, 2, Eigen::Dynamic>& gain, double prior_variance)
+{
+  const Eigen::Index n = static_cast<Eigen::Index>(used.size());
+  RangeErrorStates e;
+  e.anchors = used;
+  e.mean = Eigen::VectorXd::Zero(n);
+  e.covariance = Eigen::MatrixXd::Identity(n, n) * prior_variance;
+  e.position_cross = -prior_variance * gain;  // the fix's error is G (white + e)
+  return e;
+}
+}  // namespace
+
 Initialiser::Initialiser(std::size_t anchor_count) : buffer_(anchor_count)
 {
 }
@@ -39,12 +70,14 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
   const double nominal_bias = RangeWeighting::nominalModeBias(params);
   std::vector<Eigen::Vector3d> positions;
   std::vector<double> ranges, variances;
+  std::vector<std::size_t> used;
   Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
   for (std::size_t a = 0; a < anchors.size(); ++a)
   {
     centroid += anchors[a].position.head<2>() / static_cast<double>(anchors.size());
     if (!buffer_[a].valid)
       continue;
+    used.push_back(a);
     positions.push_back(anchors[a].position);
     ranges.push_back(std::max(params.correctedRange(a, buffer_[a].range, nominal_bias + params.anchorBias(a)), 0.0));
     variances.push_back(params.correctedVariance(a, params.static_variance));
@@ -67,6 +100,16 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
   out.state = Eigen::Vector4d(fix.position.x(), fix.position.y(), 0.0, 0.0);
   out.covariance = Eigen::Matrix4d::Zero();
   out.covariance.topLeftCorner<2, 2>() = fix.covariance * scale;
+  if (params.ekf.rangeErrorStates())
+  {
+    // The residuals' expected variance is now the white part and the states' prior.
+    const double prior = params.ekf.range_error_sigma * params.ekf.range_error_sigma;
+    const auto gain = fixGain(positions, variances, fix.position, fix.covariance, params.ekf.tag_height);
+    const double total_scale =
+        std::max(1.0, fix.rms_residual * fix.rms_residual / (params.static_variance + prior));
+    out.covariance.topLeftCorner<2, 2>() = (fix.covariance + prior * gain * gain.transpose()) * total_scale;
+    out.range_errors = errorStatesOfFix(used, gain, prior);
+  }
   out.covariance.bottomRightCorner<2, 2>() =
       Eigen::Matrix2d::Identity() * params.init_velocity_stddev * params.init_velocity_stddev;
   return out;

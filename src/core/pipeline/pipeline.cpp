@@ -308,7 +308,8 @@ bool NoveltyPipeline::initialise()
     ++statistics_.counters().ambiguous_fixes;
   if (!fix)
     return false;
-  motion_.reset(fix->state, fix->covariance);  // no heading: the odometry model engages once it is known
+  // No heading: the odometry model engages once it is known.
+  motion_.reset(fix->state, fix->covariance, fix->range_errors);
   restartInnovationHistory();
   initialised_ = true;
   ++statistics_.counters().initialisations;
@@ -365,8 +366,11 @@ bool NoveltyPipeline::predictionLinearisable() const
   // update cannot see, must stay within the 99 % region of what it reports (3.03 standard
   // deviations: the chi-square quantile with 2 degrees of freedom), or the estimate lands
   // outside its own ellipse.
+  // With range error states the nominal variance is the white part only: a range's own
+  // error is that and its persistent error's prior.
   constexpr double kNinetyNinePercent = 3.035;  // sqrt(9.21)
-  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance());
+  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance() +
+                                                      params_.ekf.range_error_sigma * params_.ekf.range_error_sigma);
   // The variance across a line of sight is at most the position variance's trace: with it
   // the exact test (the full predicted covariance) runs only when the bound is not enough.
   const double trace = motion_.tagPositionVarianceTrace();
