@@ -12,6 +12,7 @@
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -299,18 +300,18 @@ TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
   EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
   motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01);
   EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
-  // An initial fix from anchors 0 and 2 restarts their states (prior, correlated with the
-  // fix) and keeps anchor 1's.
-  RangeErrorStates fix;
-  fix.anchors = {0, 2};
-  fix.mean = Eigen::Vector2d::Zero();
-  fix.covariance = Eigen::Matrix2d::Identity() * 0.04;
-  fix.position_cross = Eigen::Matrix2d::Identity() * -0.01;
+  // An initial fix's states (Initialiser::fix: every state, correlated with the new
+  // position) replace them, their covariance with the position included.
+  RangeErrorStates fix = motion.rangeErrorStates();
+  const Eigen::Index one = std::find(fix.anchors.begin(), fix.anchors.end(), 1u) - fix.anchors.begin();
+  ASSERT_LT(one, fix.mean.size());
+  fix.mean[one] += 0.05;
+  fix.covariance(one, one) += 0.03;
+  fix.position_cross = Eigen::Matrix<double, 2, Eigen::Dynamic>::Constant(2, fix.mean.size(), -1e-4);
   motion.reset(Eigen::Vector4d(3.0, 1.0, 0.0, 0.0), Eigen::Matrix4d::Identity() * 0.01, fix);
-  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error);
-  EXPECT_DOUBLE_EQ(motion.rangeError(1).variance, before.variance);
-  EXPECT_DOUBLE_EQ(motion.rangeError(0).error, 0.0);
-  EXPECT_DOUBLE_EQ(motion.rangeError(2).variance, 0.04);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).error, before.error + 0.05);
+  EXPECT_DOUBLE_EQ(motion.rangeError(1).variance, fix.covariance(one, one));
+  EXPECT_LT((motion.rangeErrorStates().position_cross - fix.position_cross).norm(), 1e-12);
   motion.restartRangeErrors();
   EXPECT_FALSE(motion.rangeError(1).estimated);
 
@@ -367,6 +368,31 @@ TEST(RangeErrorStates, TheFirstFixStartsTheStatesCorrelatedWithItsPosition)
   }
   EXPECT_GT(nees, 1.5);
   EXPECT_LT(nees, 2.6);
+}
+
+// The honest start of a compact array seen from 15 m (its variance across the bearing
+// holds the states' prior) is linearisable against a range's whole nominal error, the
+// white part and what its state does not know: not reset as after a gap at every epoch.
+TEST(RangeErrorStates, AnHonestStartIsNotResetAsTooUncertainToLinearise)
+{
+  Config cfg = test::testConfig();
+  cfg.model.clear();
+  cfg.params.mode = FilterMode::kStatic;
+  cfg.params.static_variance = 0.005 * 0.005;
+  cfg.params.ekf.range_error_sigma = 0.1;
+  cfg.anchors = {{"C0", {0, 0, 0.5}}, {"C1", {3, 0, 2.0}}, {"C2", {3, 2, 0.5}}, {"C3", {0, 2, 2.0}}};
+  const Eigen::Vector3d tag(15.0, 8.0, cfg.params.ekf.tag_height);
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  const std::vector<double> error = {0.1, -0.05, 0.08, -0.12};
+  for (int k = 0; k < 20; ++k)
+  {
+    std::vector<RangeInput> ranges;
+    for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+      ranges.push_back({cfg.anchors[a].id, (tag - cfg.anchors[a].position).norm() + error[a]});
+    pipeline.process(0.1 * k, ranges);
+  }
+  EXPECT_EQ(pipeline.counters().initialisations, 1u);
+  EXPECT_EQ(pipeline.counters().gap_resets, 0u);
 }
 
 // A NaN or infinite range is gated and leaves the error states as they were.

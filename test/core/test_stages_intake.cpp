@@ -120,6 +120,20 @@ PipelineParams staticParams()
   p.mode = FilterMode::kStatic;
   return p;
 }
+
+/// The range error states' tests: a compact array (3 m x 2 m), seen from 15 m away.
+AnchorSet compactArray()
+{
+  return AnchorSet({{"C0", {0, 0, 0.5}}, {"C1", {3, 0, 2.0}}, {"C2", {3, 2, 0.5}}, {"C3", {0, 2, 2.0}}});
+}
+/// Static mode with 2 cm of white noise and range error states of 0.1 m.
+PipelineParams errorStateParams()
+{
+  PipelineParams p = staticParams();
+  p.static_variance = 0.02 * 0.02;
+  p.ekf.range_error_sigma = 0.1;
+  return p;
+}
 }  // namespace
 
 TEST(Initialiser, FixesFromThreeAnchorsCombinedOverMessages)
@@ -186,10 +200,8 @@ TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
 // Monte Carlo over a compact array seen from 15 m, where the errors dominate the fix.
 TEST(Initialiser, WithRangeErrorStatesTheFixHoldsTheErrorsAndStartsTheirStatesCorrelated)
 {
-  const AnchorSet anchors({{"C0", {0, 0, 0.5}}, {"C1", {3, 0, 2.0}}, {"C2", {3, 2, 0.5}}, {"C3", {0, 2, 2.0}}});
-  PipelineParams p = staticParams();
-  p.static_variance = 0.02 * 0.02;
-  p.ekf.range_error_sigma = 0.1;
+  const AnchorSet anchors = compactArray();
+  const PipelineParams p = errorStateParams();
   const Eigen::Vector2d truth(15.0, 8.0);
   std::mt19937 rng(4);
   std::normal_distribution<double> unit(0.0, 1.0);
@@ -225,17 +237,62 @@ TEST(Initialiser, WithRangeErrorStatesTheFixHoldsTheErrorsAndStartsTheirStatesCo
   EXPECT_LT(reported.trace(), 1.5 * position.trace());
   EXPECT_LT((states.position_cross - cross).norm(), 0.1 * cross.norm()) << states.position_cross << "\n" << cross;
   // Without the states the fix is that of the white noise alone.
-  p.ekf.range_error_sigma = 0.0;
+  PipelineParams white_only = p;
+  white_only.ekf.range_error_sigma = 0.0;
   Initialiser init(anchors.size());
   std::vector<RangeOutcome> exact(4);
   for (std::size_t a = 0; a < 4; ++a)
     exact[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm();
   init.buffer(0.0, {0, 1, 2, 3}, exact, 1.0);
-  const auto white = init.fix(anchors, p);
+  const auto white = init.fix(anchors, white_only);
   ASSERT_TRUE(white);
   EXPECT_FALSE(white->range_errors);
   const double white_trace = white->covariance.topLeftCorner<2, 2>().trace();
   EXPECT_LT(white_trace, 0.1 * position.trace());
+}
+
+// A re-initialisation after the states have learnt the errors: the fix takes the ranges
+// corrected by the states' means and grows only by what the states do not know; a used
+// anchor without a state joins at its prior.
+TEST(Initialiser, AReinitialisationUsesWhatTheStatesKnowOfTheErrors)
+{
+  const AnchorSet anchors = compactArray();
+  const PipelineParams p = errorStateParams();
+  const Eigen::Vector2d truth(15.0, 8.0);
+  const Eigen::Vector4d e(0.12, -0.08, 0.05, -0.15);
+  Initialiser init(anchors.size());
+  std::vector<RangeOutcome> outcomes(4);
+  for (std::size_t a = 0; a < 4; ++a)
+    outcomes[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm() +
+                        e[static_cast<Eigen::Index>(a)];
+  init.buffer(0.0, {0, 1, 2, 3}, outcomes, 1.0);
+  RangeErrorStates known;  // every error known to 1 mm
+  known.anchors = {0, 1, 2, 3};
+  known.mean = e;
+  known.covariance = Eigen::Matrix4d::Identity() * 1e-6;
+  const auto fresh = init.fix(anchors, p);
+  const auto informed = init.fix(anchors, p, nullptr, &known);
+  ASSERT_TRUE(fresh && informed && informed->range_errors);
+  const double fresh_error = (fresh->state.head<2>() - truth).norm();
+  const double informed_error = (informed->state.head<2>() - truth).norm();
+  EXPECT_GT(fresh_error, 0.1);
+  EXPECT_LT(informed_error, 1e-3);
+  const double fresh_trace = fresh->covariance.topLeftCorner<2, 2>().trace();
+  const double informed_trace = informed->covariance.topLeftCorner<2, 2>().trace();
+  EXPECT_LT(informed_trace, 0.1 * fresh_trace);
+  EXPECT_EQ(informed->range_errors->mean, e);
+  // Anchor 3 without a state: it joins at its prior, uncorrelated with the others.
+  known.anchors = {0, 1, 2};
+  known.mean = e.head<3>();
+  known.covariance = Eigen::Matrix3d::Identity() * 1e-6;
+  const auto partly = init.fix(anchors, p, nullptr, &known);
+  ASSERT_TRUE(partly && partly->range_errors);
+  const RangeErrorStates& states = *partly->range_errors;
+  EXPECT_EQ(states.anchors, (std::vector<std::size_t>{0, 1, 2, 3}));
+  EXPECT_DOUBLE_EQ(states.covariance(3, 3), 0.01);
+  EXPECT_DOUBLE_EQ(states.covariance(0, 3), 0.0);
+  EXPECT_LT(states.position_cross.col(0).norm(), 1e-4);  // a known error hardly moves with the fix
+  EXPECT_GT(states.position_cross.col(3).norm(), 1e-2);
 }
 
 namespace

@@ -15,8 +15,8 @@
 namespace uwb_novelty_ekf
 {
 /// A constant-velocity state [x, y, vx, vy] (velocity zero) and its covariance, and with
-/// range error states (range_error_sigma > 0) the states of the fix's anchors: at their
-/// prior, correlated with the position as the fix made them (its ranges carry the errors).
+/// range error states (range_error_sigma > 0) every error state, correlated with the
+/// position as the fix made them (its ranges carry the errors).
 struct InitialFix
 {
   Eigen::Vector4d state = Eigen::Vector4d::Zero();
@@ -45,12 +45,15 @@ public:
   /// seen from outside their hull. Nothing is published as certain then; motion or more
   /// anchors decide (a geometry whose mirror explains every range for ever, anchors
   /// exactly collinear in plan, stays undecided: said in diagnostics).
-  /// With range error states the fix's error is its gain G times the ranges' white noise
-  /// and their persistent errors: its covariance gets sigma^2 G G^T, the errors' states
-  /// their prior sigma^2 with the position's cross-covariance -sigma^2 G (else each later
-  /// range would count what the fix already knew of the errors a second time).
+  /// With range error states (`states`: the filter's, empty or null at the first fix) the
+  /// ranges are corrected by their anchors' estimated errors, and the fix's error is its
+  /// gain G times the ranges' white noise and what the states do not know of their errors:
+  /// its covariance gets G P_e G^T over the used anchors, and the states (`range_errors`:
+  /// those given, and a used anchor without one at its prior sigma^2) the cross-covariance
+  /// -G P_e(used, all) with the position (started independent, each later range would
+  /// count what the fix already knew of the errors a second time).
   std::optional<InitialFix> fix(const AnchorSet& anchors, const PipelineParams& params,
-                                bool* ambiguous = nullptr) const;
+                                bool* ambiguous = nullptr, const RangeErrorStates* states = nullptr) const;
 
 private:
   struct BufferedRange

@@ -48,8 +48,8 @@ public:
   /// state is the base's under the old offset).
   void setTagOffset(const Eigen::Vector2d& tag_offset, double init_velocity_stddev, PipelineCounters& counters);
   /// The constant-velocity filter at `tag_state`, the odometry model disengaged; the range
-  /// error states go on (not their covariance with the old estimate), those of the anchors
-  /// in `range_errors` (an initial fix's, Initialiser::fix) replaced by them.
+  /// error states go on (not their covariance with the old estimate), or are `range_errors`
+  /// (an initial fix's: Initialiser::fix, made from them).
   void reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d& covariance,
              const std::optional<RangeErrorStates>& range_errors = std::nullopt);
   bool odometryActive() const { return odometry_active_; }
@@ -66,6 +66,8 @@ public:
                      double nominal_variance, const InnovationMemory& memory);
   /// Anchor `a`'s estimated range error (none without range error states).
   RangeErrorEstimate rangeError(std::size_t a) const;
+  /// Every range error state of the model in use (empty without range error states).
+  RangeErrorStates rangeErrorStates() const;
   /// The odometry's estimated errors (none without odometry error states).
   OdometryErrorEstimate odometryErrors() const;
   /// Forgets the range error states (the range error model they were measured against changed).

@@ -109,6 +109,9 @@ private:
   /// Whether one linearised update from the epoch's prediction is reliable for every range
   /// of the message (rangeLinearisationError within the ranges' nominal noise).
   bool predictionLinearisable() const;
+  /// m: anchor `a`'s nominal range error, `white_sd` and what its error state does not know
+  /// (its variance, or its prior before it has one; none without range error states).
+  double rangeNoise(std::size_t a, double white_sd) const;
   void checkDivergence();  // resets (and counts) a non-finite or exploded estimate
   void checkRecovery(double stamp);
   void publishEstimate();  // out_'s state and (reported) covariance

@@ -4,6 +4,7 @@
 #include "uwb_novelty_ekf/pipeline/range_weighting.h"
 
 #include <algorithm>
+#include <cmath>
 
 namespace uwb_novelty_ekf
 {
@@ -24,16 +25,51 @@ Eigen::Matrix<double, 2, Eigen::Dynamic> fixGain(const std::vector<Eigen::Vector
   return covariance * weighted_jacobian;
 }
 
-/// The error states a fix from the anchors `used` starts (Initialiser::fix).
-RangeErrorStates errorStatesOfFix(const std::vector<std::size_t>& used,
-                                  const Eigen::Matrix<double, 2, Eigen::Dynamic>& gain, double prior_variance)
+/// Index of anchor `a`'s state in `states`, or -1.
+Eigen::Index stateOf(const RangeErrorStates* states, std::size_t a)
 {
-  const Eigen::Index n = static_cast<Eigen::Index>(used.size());
-  RangeErrorStates e;
-  e.anchors = used;
-  e.mean = Eigen::VectorXd::Zero(n);
-  e.covariance = Eigen::MatrixXd::Identity(n, n) * prior_variance;
-  e.position_cross = -prior_variance * gain;  // the fix's error is G (white + e)
+  if (!states)
+    return -1;
+  const auto it = std::find(states->anchors.begin(), states->anchors.end(), a);
+  return it == states->anchors.end() ? -1 : static_cast<Eigen::Index>(it - states->anchors.begin());
+}
+
+/// The error states a fix from the anchors `used` (its ranges corrected by the states'
+/// means) starts, and the fix's covariance, given its gain: the states `current` as they
+/// are and, for a used anchor without one, its prior; with the fix's error G (white + what
+/// the states do not know of its ranges' errors), its covariance grows by
+/// G P_e(used, used) G^T and its covariance with the states is -G P_e(used, all).
+RangeErrorStates errorStatesOfFix(const RangeErrorStates* current, const std::vector<std::size_t>& used,
+                                  const Eigen::Matrix<double, 2, Eigen::Dynamic>& gain, double prior_variance,
+                                  Eigen::Matrix2d& fix_covariance_growth)
+{
+  RangeErrorStates e = current ? *current : RangeErrorStates{};
+  e.idle.resize(e.anchors.size(), 0.0);
+  std::vector<Eigen::Index> index;
+  for (std::size_t a : used)
+  {
+    Eigen::Index i = stateOf(&e, a);
+    if (i < 0)
+    {
+      i = static_cast<Eigen::Index>(e.anchors.size());
+      e.anchors.push_back(a);
+      e.idle.push_back(0.0);
+      e.mean.conservativeResize(i + 1);
+      e.mean[i] = 0.0;
+      e.covariance.conservativeResizeLike(Eigen::MatrixXd::Zero(i + 1, i + 1));
+      e.covariance(i, i) = prior_variance;
+    }
+    index.push_back(i);
+  }
+  const Eigen::Index n = static_cast<Eigen::Index>(e.anchors.size()), k = static_cast<Eigen::Index>(index.size());
+  Eigen::MatrixXd used_rows(k, n);
+  for (Eigen::Index r = 0; r < k; ++r)
+    used_rows.row(r) = e.covariance.row(index[static_cast<std::size_t>(r)]);
+  e.position_cross = -gain * used_rows;
+  Eigen::MatrixXd used_block(k, k);
+  for (Eigen::Index c = 0; c < k; ++c)
+    used_block.col(c) = used_rows.col(index[static_cast<std::size_t>(c)]);
+  fix_covariance_growth = gain * used_block * gain.transpose();
   return e;
 }
 }  // namespace
@@ -61,8 +97,8 @@ void Initialiser::clear()
     b.valid = false;
 }
 
-std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const PipelineParams& params,
-                                           bool* ambiguous) const
+std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const PipelineParams& params, bool* ambiguous,
+                                           const RangeErrorStates* states) const
 {
   if (ambiguous)
     *ambiguous = false;
@@ -79,7 +115,10 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
       continue;
     used.push_back(a);
     positions.push_back(anchors[a].position);
-    ranges.push_back(std::max(params.correctedRange(a, buffer_[a].range, nominal_bias + params.anchorBias(a)), 0.0));
+    const Eigen::Index state = stateOf(params.ekf.rangeErrorStates() ? states : nullptr, a);
+    const double known_error = state < 0 ? 0.0 : states->mean[state];  // what the states know of it
+    ranges.push_back(std::max(
+        params.correctedRange(a, buffer_[a].range, nominal_bias + params.anchorBias(a)) - known_error, 0.0));
     variances.push_back(params.correctedVariance(a, params.static_variance));
   }
   if (positions.size() < 3)
@@ -102,13 +141,16 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
   out.covariance.topLeftCorner<2, 2>() = fix.covariance * scale;
   if (params.ekf.rangeErrorStates())
   {
-    // The residuals' expected variance is now the white part and the states' prior.
-    const double prior = params.ekf.range_error_sigma * params.ekf.range_error_sigma;
     const auto gain = fixGain(positions, variances, fix.position, fix.covariance, params.ekf.tag_height);
+    Eigen::Matrix2d growth;
+    out.range_errors = errorStatesOfFix(states, used, gain, std::pow(params.ekf.range_error_sigma, 2), growth);
+    // The residuals' expected variance is the white part and what the states leave.
+    double persistent = 0.0;
+    for (std::size_t a : used)
+      persistent += out.range_errors->covariance.diagonal()[stateOf(&*out.range_errors, a)] / used.size();
     const double total_scale =
-        std::max(1.0, fix.rms_residual * fix.rms_residual / (params.static_variance + prior));
-    out.covariance.topLeftCorner<2, 2>() = (fix.covariance + prior * gain * gain.transpose()) * total_scale;
-    out.range_errors = errorStatesOfFix(used, gain, prior);
+        std::max(1.0, fix.rms_residual * fix.rms_residual / (params.static_variance + persistent));
+    out.covariance.topLeftCorner<2, 2>() = (fix.covariance + growth) * total_scale;
   }
   out.covariance.bottomRightCorner<2, 2>() =
       Eigen::Matrix2d::Identity() * params.init_velocity_stddev * params.init_velocity_stddev;

@@ -1,6 +1,5 @@
 #include "uwb_novelty_ekf/pipeline/motion_models.h"
 
-#include <algorithm>
 #include <cmath>
 
 namespace uwb_novelty_ekf
@@ -22,34 +21,6 @@ std::optional<OdometryIncrement> plausibleIncrement(const OdometryPose& from, co
   return std::nullopt;
 }
 
-/// The error states after an initial fix: those of the anchors the fix did not use as
-/// they were (their covariance with the new position 0), then the fix's (Initialiser::fix).
-RangeErrorStates withFixErrorStates(const RangeErrorStates& kept, const RangeErrorStates& fix)
-{
-  std::vector<Eigen::Index> old;
-  for (std::size_t i = 0; i < kept.anchors.size(); ++i)
-    if (std::find(fix.anchors.begin(), fix.anchors.end(), kept.anchors[i]) == fix.anchors.end())
-      old.push_back(static_cast<Eigen::Index>(i));
-  const Eigen::Index n_old = static_cast<Eigen::Index>(old.size()), n = n_old + fix.mean.size();
-  RangeErrorStates e;
-  e.mean = Eigen::VectorXd::Zero(n);
-  e.covariance = Eigen::MatrixXd::Zero(n, n);
-  e.position_cross = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, n);
-  for (Eigen::Index i = 0; i < n_old; ++i)
-  {
-    e.anchors.push_back(kept.anchors[static_cast<std::size_t>(old[i])]);
-    e.idle.push_back(kept.idle.empty() ? 0.0 : kept.idle[static_cast<std::size_t>(old[i])]);
-    e.mean[i] = kept.mean[old[i]];
-    for (Eigen::Index j = 0; j < n_old; ++j)
-      e.covariance(i, j) = kept.covariance(old[i], old[j]);
-  }
-  e.anchors.insert(e.anchors.end(), fix.anchors.begin(), fix.anchors.end());
-  e.idle.resize(static_cast<std::size_t>(n), 0.0);
-  e.mean.tail(fix.mean.size()) = fix.mean;
-  e.covariance.bottomRightCorner(fix.mean.size(), fix.mean.size()) = fix.covariance;
-  e.position_cross.rightCols(fix.mean.size()) = fix.position_cross;
-  return e;
-}
 }  // namespace
 
 MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset)
@@ -80,8 +51,7 @@ void MotionModels::setParams(const EkfParams& ekf, const OdometryNoise& odometry
     const OdometryEkf::Vector3 base = withFilters([](auto& f) { return f.odometry.state(); });
     const OdometryEkf::Matrix3 base_covariance = withFilters([](auto& f) { return f.odometry.covariance(); });
     // What the states learnt goes on where the new variant has them too.
-    const RangeErrorStates range_errors = withFilters(
-        [&](auto& f) { return odometry_active_ ? f.odometry.errorStates() : f.cv.errorStates(); });
+    const RangeErrorStates range_errors = rangeErrorStates();
     const bool had_odometry_states = odometry_states_;
     const auto odometry_errors = withFilters([](auto& f) { return f.odometry.odometryErrorStates(); });
     range_states_ = range_states;
@@ -117,7 +87,7 @@ void MotionModels::reset(const Eigen::Vector4d& tag_state, const Eigen::Matrix4d
       f.cv.adoptErrorStates(f.odometry.errorStates());  // the error states go on
     f.cv.reset(tag_state, covariance);
     if (range_errors)
-      f.cv.adoptErrorStates(withFixErrorStates(f.cv.errorStates(), *range_errors));
+      f.cv.adoptErrorStates(*range_errors);
   });
   odometry_active_ = false;
 }
@@ -178,6 +148,11 @@ RangeUpdate MotionModels::update(std::size_t anchor_index, const Eigen::Vector3d
 OdometryErrorEstimate MotionModels::odometryErrors() const
 {
   return withFilters([](const auto& f) { return f.odometry.odometryErrors(); });
+}
+
+RangeErrorStates MotionModels::rangeErrorStates() const
+{
+  return withFilters([&](auto& f) { return odometry_active_ ? f.odometry.errorStates() : f.cv.errorStates(); });
 }
 
 RangeErrorEstimate MotionModels::rangeError(std::size_t a) const

@@ -303,7 +303,8 @@ void NoveltyPipeline::startOutput(double stamp)
 bool NoveltyPipeline::initialise()
 {
   bool ambiguous = false;
-  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_, &ambiguous);
+  const RangeErrorStates states = motion_.rangeErrorStates();
+  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_, &ambiguous, &states);
   if (ambiguous)
     ++statistics_.counters().ambiguous_fixes;
   if (!fix)
@@ -366,11 +367,10 @@ bool NoveltyPipeline::predictionLinearisable() const
   // update cannot see, must stay within the 99 % region of what it reports (3.03 standard
   // deviations: the chi-square quantile with 2 degrees of freedom), or the estimate lands
   // outside its own ellipse.
-  // With range error states the nominal variance is the white part only: a range's own
-  // error is that and its persistent error's prior.
+  // With range error states the nominal variance is the white part only, and a range's
+  // error is that and what its anchor's state does not know (per anchor, below).
   constexpr double kNinetyNinePercent = 3.035;  // sqrt(9.21)
-  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance() +
-                                                      params_.ekf.range_error_sigma * params_.ekf.range_error_sigma);
+  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance());
   // The variance across a line of sight is at most the position variance's trace: with it
   // the exact test (the full predicted covariance) runs only when the bound is not enough.
   const double trace = motion_.tagPositionVarianceTrace();
@@ -384,14 +384,26 @@ bool NoveltyPipeline::predictionLinearisable() const
   const std::vector<int>& range_of_anchor = intake_.rangeOfAnchor();
   for (std::size_t a = 0; a < anchors_.size(); ++a)
   {
-    if (range_of_anchor[a] < 0 || 0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance) <= noise)
+    if (range_of_anchor[a] < 0)
+      continue;
+    const double range_noise = rangeNoise(a, noise / kNinetyNinePercent) * kNinetyNinePercent;
+    if (0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance) <= range_noise)
       continue;
     if (!P)
       P = motion_.tagCovariance().topLeftCorner<2, 2>();
-    if (rangeLinearisationError(*P, x.head<2>(), params_.ekf.tag_height, anchors_[a].position) > noise)
+    if (rangeLinearisationError(*P, x.head<2>(), params_.ekf.tag_height, anchors_[a].position) > range_noise)
       return false;
   }
   return true;
+}
+
+double NoveltyPipeline::rangeNoise(std::size_t a, double white_sd) const
+{
+  if (!params_.ekf.rangeErrorStates())
+    return white_sd;
+  const RangeErrorEstimate e = motion_.rangeError(a);
+  const double persistent = e.estimated ? e.variance : params_.ekf.range_error_sigma * params_.ekf.range_error_sigma;
+  return std::sqrt(white_sd * white_sd + persistent);
 }
 
 void NoveltyPipeline::checkDivergence()
