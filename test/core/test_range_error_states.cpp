@@ -4,6 +4,7 @@
 #include "uwb_novelty_ekf/configuration/config_file.h"
 #include "uwb_novelty_ekf/filters/odometry_ekf.h"
 #include "uwb_novelty_ekf/filters/range_ekf.h"
+#include "uwb_novelty_ekf/pipeline/initialiser.h"
 #include "uwb_novelty_ekf/pipeline/motion_models.h"
 #include "uwb_novelty_ekf/pipeline/pipeline.h"
 
@@ -393,6 +394,54 @@ TEST(RangeErrorStates, AnHonestStartIsNotResetAsTooUncertainToLinearise)
   }
   EXPECT_EQ(pipeline.counters().initialisations, 1u);
   EXPECT_EQ(pipeline.counters().gap_resets, 0u);
+}
+
+// After a gap the re-initialisation's fix uses what the states learnt of the errors (the
+// ranges corrected by their means): errors that shift a fix by 0.15 m hardly move it.
+TEST(RangeErrorStates, AfterAGapTheFixUsesWhatTheStatesLearnt)
+{
+  Config cfg = test::testConfig();
+  cfg.model.clear();
+  cfg.params.mode = FilterMode::kStatic;
+  cfg.params.static_variance = 0.02 * 0.02;
+  cfg.params.ekf.range_error_sigma = 0.2;
+  const std::vector<double> error = {-0.15, 0.0, 0.15, 0.15, 0.0, -0.15};  // left short, right long
+  std::mt19937 rng(2);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  const auto ranges = [&](double t) {
+    std::vector<RangeInput> out;
+    const Eigen::Vector2d p = test::figureEight(t);
+    for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+      out.push_back({cfg.anchors[a].id,
+                     (Eigen::Vector3d(p.x(), p.y(), cfg.params.ekf.tag_height) - cfg.anchors[a].position).norm() +
+                         error[a] + noise(rng)});
+    return out;
+  };
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  double t = 0.0;
+  for (; t < 60.0; t += 0.1)
+    pipeline.process(t, ranges(t));
+  t += 3.0;  // silence: the prediction grows past what one linearised update can take
+  const std::vector<RangeInput> after = ranges(t);
+  const PipelineOutput& out = pipeline.process(t, after);
+  ASSERT_EQ(pipeline.counters().gap_resets, 1u);
+  ASSERT_EQ(out.outcome, MessageOutcome::kInitialised);
+  // The same ranges fixed afresh, as without the states' knowledge.
+  Initialiser fresh(cfg.anchors.size());
+  std::vector<RangeOutcome> outcomes(after.size());
+  std::vector<int> range_of_anchor;
+  for (std::size_t a = 0; a < after.size(); ++a)
+  {
+    outcomes[a].range = after[a].range;
+    range_of_anchor.push_back(static_cast<int>(a));
+  }
+  fresh.buffer(t, range_of_anchor, outcomes, 1.0);
+  const auto fresh_fix = fresh.fix(AnchorSet(cfg.anchors), cfg.params);
+  ASSERT_TRUE(fresh_fix);
+  const double fresh_error = (fresh_fix->state.head<2>() - test::figureEight(t)).norm();
+  const double error_after_gap = (out.state.head<2>() - test::figureEight(t)).norm();
+  EXPECT_GT(fresh_error, 0.08);
+  EXPECT_LT(error_after_gap, 0.3 * fresh_error) << error_after_gap << " vs " << fresh_error;
 }
 
 // A NaN or infinite range is gated and leaves the error states as they were.

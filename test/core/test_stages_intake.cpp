@@ -194,9 +194,9 @@ TEST(Initialiser, RemovesTheBiasTheUpdatesWouldAndWidensOnInconsistentRanges)
   EXPECT_GT(wide_trace, 10.0 * fix->covariance.block(0, 0, 2, 2).trace());
 }
 
-// With range error states the fix's ranges carry the anchors' persistent errors e: its
-// error is G (e + white), so the fix reports G (R + sigma^2) G^T and starts the states of
-// its anchors at their prior with the cross-covariance E[(fix - x)(0 - e)^T] = -sigma^2 G.
+// With range error states the first fix's ranges carry the anchors' persistent errors e:
+// its error is G (e + white), so the fix reports G (R + sigma^2) G^T and starts the states
+// of its anchors at their prior with the cross-covariance E[(fix - x)(0 - e)^T] = -sigma^2 G.
 // Monte Carlo over a compact array seen from 15 m, where the errors dominate the fix.
 TEST(Initialiser, WithRangeErrorStatesTheFixHoldsTheErrorsAndStartsTheirStatesCorrelated)
 {
@@ -266,9 +266,9 @@ TEST(Initialiser, AReinitialisationUsesWhatTheStatesKnowOfTheErrors)
     outcomes[a].range = (Eigen::Vector3d(truth.x(), truth.y(), p.ekf.tag_height) - anchors[a].position).norm() +
                         e[static_cast<Eigen::Index>(a)];
   init.buffer(0.0, {0, 1, 2, 3}, outcomes, 1.0);
-  RangeErrorStates known;  // every error known to 1 mm
-  known.anchors = {0, 1, 2, 3};
-  known.mean = e;
+  RangeErrorStates known;  // every error known to 1 mm, in another order than the anchors'
+  known.anchors = {2, 0, 3, 1};
+  known.mean = Eigen::Vector4d(e[2], e[0], e[3], e[1]);
   known.covariance = Eigen::Matrix4d::Identity() * 1e-6;
   const auto fresh = init.fix(anchors, p);
   const auto informed = init.fix(anchors, p, nullptr, &known);
@@ -280,7 +280,7 @@ TEST(Initialiser, AReinitialisationUsesWhatTheStatesKnowOfTheErrors)
   const double fresh_trace = fresh->covariance.topLeftCorner<2, 2>().trace();
   const double informed_trace = informed->covariance.topLeftCorner<2, 2>().trace();
   EXPECT_LT(informed_trace, 0.1 * fresh_trace);
-  EXPECT_EQ(informed->range_errors->mean, e);
+  EXPECT_EQ(informed->range_errors->mean, known.mean);
   // Anchor 3 without a state: it joins at its prior, uncorrelated with the others.
   known.anchors = {0, 1, 2};
   known.mean = e.head<3>();
@@ -292,6 +292,10 @@ TEST(Initialiser, AReinitialisationUsesWhatTheStatesKnowOfTheErrors)
   EXPECT_DOUBLE_EQ(states.covariance(3, 3), 0.01);
   EXPECT_DOUBLE_EQ(states.covariance(0, 3), 0.0);
   EXPECT_LT(states.position_cross.col(0).norm(), 1e-4);  // a known error hardly moves with the fix
+  // ... and anchor 3's, whose error is unknown, as at a first fix (-sigma^2 G: the sign too).
+  ASSERT_TRUE(fresh->range_errors);
+  EXPECT_LT((states.position_cross.col(3) - fresh->range_errors->position_cross.col(3)).norm(),
+            0.05 * fresh->range_errors->position_cross.col(3).norm());
   EXPECT_GT(states.position_cross.col(3).norm(), 1e-2);
 }
 

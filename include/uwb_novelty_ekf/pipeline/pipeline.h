@@ -127,6 +127,8 @@ private:
   PipelineParams params_;
   double min_anchor_height_ = 0.0;  // m, the anchors' smallest |z - tag_height| (predictionLinearisable)
   bool initialised_ = false;
+  /// The next initial fix uses what the range error states know (after a gap reset only).
+  bool fix_uses_error_states_ = false;
   RangeIntake intake_;
   Initialiser initialiser_;
   MotionModels motion_;

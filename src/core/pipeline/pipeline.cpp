@@ -101,6 +101,7 @@ void NoveltyPipeline::setTagOffset(const Eigen::Vector2d& tag_offset)
 void NoveltyPipeline::reset()
 {
   initialised_ = false;
+  fix_uses_error_states_ = false;
   // A benign state, so that outputs stay finite until the next initialisation even when
   // the reset was caused by a non-finite or exploded estimate.
   motion_.reset(Eigen::Vector4d::Zero(), Eigen::Matrix4d::Identity());
@@ -219,6 +220,7 @@ void NoveltyPipeline::processAccepted(double stamp, const std::vector<RangeInput
       ++statistics_.counters().gap_resets;
       out_.reset_by_gap = true;
       initialised_ = false;
+      fix_uses_error_states_ = true;
     }
   }
   if (initialised_)
@@ -303,8 +305,14 @@ void NoveltyPipeline::startOutput(double stamp)
 bool NoveltyPipeline::initialise()
 {
   bool ambiguous = false;
-  const RangeErrorStates states = motion_.rangeErrorStates();
-  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_, &ambiguous, &states);
+  // After a gap the range error states still know the ranges' errors, and the fix uses
+  // them; at start-up and after a divergence, a recovery, a time jump or a reset they may
+  // hold the error that caused it (a bias they absorbed), so the fix starts them over.
+  RangeErrorStates states;
+  if (fix_uses_error_states_)
+    states = motion_.rangeErrorStates();
+  const bool usable = fix_uses_error_states_ && states.mean.allFinite() && states.covariance.allFinite();
+  const std::optional<InitialFix> fix = initialiser_.fix(anchors_, params_, &ambiguous, usable ? &states : nullptr);
   if (ambiguous)
     ++statistics_.counters().ambiguous_fixes;
   if (!fix)
@@ -313,6 +321,7 @@ bool NoveltyPipeline::initialise()
   motion_.reset(fix->state, fix->covariance, fix->range_errors);
   restartInnovationHistory();
   initialised_ = true;
+  fix_uses_error_states_ = false;
   ++statistics_.counters().initialisations;
   return true;
 }
@@ -386,8 +395,11 @@ bool NoveltyPipeline::predictionLinearisable() const
   {
     if (range_of_anchor[a] < 0)
       continue;
+    const double reach = 0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance);
+    if (reach <= noise)
+      continue;
     const double range_noise = rangeNoise(a, noise / kNinetyNinePercent) * kNinetyNinePercent;
-    if (0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance) <= range_noise)
+    if (reach <= range_noise)
       continue;
     if (!P)
       P = motion_.tagCovariance().topLeftCorner<2, 2>();
@@ -428,6 +440,7 @@ void NoveltyPipeline::checkRecovery(double stamp)
   const std::pair<double, double> heading = motion_.heading();
   const double yaw_variance = heading.second + MotionModels::kEngageHeadingStddev * MotionModels::kEngageHeadingStddev;
   initialised_ = false;
+  fix_uses_error_states_ = false;
   if (initialise())
   {
     ++statistics_.counters().recovery_resets;
