@@ -36,6 +36,18 @@ EkfParams params(double sigma, double tau)
 
 double distance(const Eigen::Vector2d& p, const Eigen::Vector3d& a) { return test::trueRange(p, a); }
 
+/// The test configuration in static mode (no model) with `white` m of range noise and
+/// range error states of prior `sigma` m (constant errors).
+Config staticWithErrorStates(double white, double sigma)
+{
+  Config cfg = test::testConfig();
+  cfg.model.clear();
+  cfg.params.mode = FilterMode::kStatic;
+  cfg.params.static_variance = white * white;
+  cfg.params.ekf.range_error_sigma = sigma;
+  return cfg;
+}
+
 /// A dense EKF over [x, y, vx, vy, e_0 .. e_5]: the reference the feature filter must equal.
 struct DenseReference
 {
@@ -337,12 +349,8 @@ TEST(RangeErrorStates, MotionModelsHandTheErrorStatesOverAndForgetThemOnRequest)
 TEST(RangeErrorStates, TheFirstFixStartsTheStatesCorrelatedWithItsPosition)
 {
   constexpr double kWhite = 0.02;  // m
-  Config cfg = test::testConfig();
-  cfg.model.clear();
-  cfg.params.mode = FilterMode::kStatic;
+  Config cfg = staticWithErrorStates(kWhite, 0.1);
   cfg.params.covariance_scaling = 0.0;
-  cfg.params.static_variance = kWhite * kWhite;
-  cfg.params.ekf.range_error_sigma = 0.1;
   cfg.params.ekf.range_error_time_constant = 0.0;  // constant errors
   const Eigen::Vector3d tag(3.0, 1.5, cfg.params.ekf.tag_height);
   std::mt19937 rng(11);
@@ -376,11 +384,7 @@ TEST(RangeErrorStates, TheFirstFixStartsTheStatesCorrelatedWithItsPosition)
 // white part and what its state does not know: not reset as after a gap at every epoch.
 TEST(RangeErrorStates, AnHonestStartIsNotResetAsTooUncertainToLinearise)
 {
-  Config cfg = test::testConfig();
-  cfg.model.clear();
-  cfg.params.mode = FilterMode::kStatic;
-  cfg.params.static_variance = 0.005 * 0.005;
-  cfg.params.ekf.range_error_sigma = 0.1;
+  Config cfg = staticWithErrorStates(0.005, 0.1);
   cfg.anchors = {{"C0", {0, 0, 0.5}}, {"C1", {3, 0, 2.0}}, {"C2", {3, 2, 0.5}}, {"C3", {0, 2, 2.0}}};
   const Eigen::Vector3d tag(15.0, 8.0, cfg.params.ekf.tag_height);
   NoveltyPipeline pipeline = makePipeline(cfg);
@@ -397,14 +401,10 @@ TEST(RangeErrorStates, AnHonestStartIsNotResetAsTooUncertainToLinearise)
 }
 
 // After a gap the re-initialisation's fix uses what the states learnt of the errors (the
-// ranges corrected by their means): errors that shift a fix by 0.15 m hardly move it.
+// ranges corrected by their means): errors that shift a fix by 0.21 m hardly move it.
 TEST(RangeErrorStates, AfterAGapTheFixUsesWhatTheStatesLearnt)
 {
-  Config cfg = test::testConfig();
-  cfg.model.clear();
-  cfg.params.mode = FilterMode::kStatic;
-  cfg.params.static_variance = 0.02 * 0.02;
-  cfg.params.ekf.range_error_sigma = 0.2;
+  Config cfg = staticWithErrorStates(0.02, 0.2);
   const std::vector<double> error = {-0.15, 0.0, 0.15, 0.15, 0.0, -0.15};  // left short, right long
   std::mt19937 rng(2);
   std::normal_distribution<double> noise(0.0, 0.02);
