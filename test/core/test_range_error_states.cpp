@@ -48,6 +48,21 @@ Config staticWithErrorStates(double white, double sigma)
   return cfg;
 }
 
+/// The ranges along test::figureEight at `t`: each anchor's constant `error` and 2 cm of
+/// white noise.
+std::vector<RangeInput> figureEightRanges(const Config& cfg, double t, const std::vector<double>& error,
+                                          std::mt19937& rng)
+{
+  std::normal_distribution<double> noise(0.0, 0.02);
+  std::vector<RangeInput> out;
+  const Eigen::Vector2d p = test::figureEight(t);
+  for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
+    out.push_back({cfg.anchors[a].id,
+                   (Eigen::Vector3d(p.x(), p.y(), cfg.params.ekf.tag_height) - cfg.anchors[a].position).norm() +
+                       error[a] + noise(rng)});
+  return out;
+}
+
 /// A dense EKF over [x, y, vx, vy, e_0 .. e_5]: the reference the feature filter must equal.
 struct DenseReference
 {
@@ -407,16 +422,7 @@ TEST(RangeErrorStates, AfterAGapTheFixUsesWhatTheStatesLearnt)
   Config cfg = staticWithErrorStates(0.02, 0.2);
   const std::vector<double> error = {-0.15, 0.0, 0.15, 0.15, 0.0, -0.15};  // left short, right long
   std::mt19937 rng(2);
-  std::normal_distribution<double> noise(0.0, 0.02);
-  const auto ranges = [&](double t) {
-    std::vector<RangeInput> out;
-    const Eigen::Vector2d p = test::figureEight(t);
-    for (std::size_t a = 0; a < cfg.anchors.size(); ++a)
-      out.push_back({cfg.anchors[a].id,
-                     (Eigen::Vector3d(p.x(), p.y(), cfg.params.ekf.tag_height) - cfg.anchors[a].position).norm() +
-                         error[a] + noise(rng)});
-    return out;
-  };
+  const auto ranges = [&](double t) { return figureEightRanges(cfg, t, error, rng); };
   NoveltyPipeline pipeline = makePipeline(cfg);
   double t = 0.0;
   for (; t < 60.0; t += 0.1)
@@ -442,6 +448,25 @@ TEST(RangeErrorStates, AfterAGapTheFixUsesWhatTheStatesLearnt)
   const double error_after_gap = (out.state.head<2>() - test::figureEight(t)).norm();
   EXPECT_GT(fresh_error, 0.08);
   EXPECT_LT(error_after_gap, 0.3 * fresh_error) << error_after_gap << " vs " << fresh_error;
+}
+
+// Once the states know the errors, a range's nominal error is the white part and what its
+// state does not know, not the states' prior (0.3 m here, which would hide it): after a
+// 1.5 s gap the prediction is too uncertain for one linearised update.
+TEST(RangeErrorStates, TheLinearisationCheckReadsWhatTheStatesKnow)
+{
+  Config cfg = staticWithErrorStates(0.02, 0.3);
+  std::mt19937 rng(7);
+  const std::vector<double> error = {-0.1, 0.1, -0.1, 0.1, -0.1, 0.1};
+  const auto ranges = [&](double t) { return figureEightRanges(cfg, t, error, rng); };
+  NoveltyPipeline pipeline = makePipeline(cfg);
+  double t = 0.0;
+  for (; t < 60.0; t += 0.1)
+    pipeline.process(t, ranges(t));
+  ASSERT_EQ(pipeline.counters().gap_resets, 0u);
+  t += 1.5;  // reset from 1 s on; against the prior for every anchor only from 3 s (measured)
+  pipeline.process(t, ranges(t));
+  EXPECT_EQ(pipeline.counters().gap_resets, 1u);
 }
 
 // A NaN or infinite range is gated and leaves the error states as they were.
