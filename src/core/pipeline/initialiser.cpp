@@ -35,13 +35,13 @@ Eigen::Index stateOf(const RangeErrorStates* states, std::size_t a)
 }
 
 /// The error states a fix from the anchors `used` (its ranges corrected by the states'
-/// means) starts, and the fix's covariance, given its gain: the states `current` as they
-/// are and, for a used anchor without one, its prior; with the fix's error G (white + what
-/// the states do not know of its ranges' errors), its covariance grows by
-/// G P_e(used, used) G^T and its covariance with the states is -G P_e(used, all).
+/// means) starts, given its gain: the states `current` as they are and, for a used anchor
+/// without one, its prior; the fix's error is G (white + what the states do not know of
+/// its ranges' errors), so their covariance with the position is -G P_e(used, all).
+/// `used_covariance`: P_e(used, used), by which the fix's covariance grows (G P G^T).
 RangeErrorStates errorStatesOfFix(const RangeErrorStates* current, const std::vector<std::size_t>& used,
                                   const Eigen::Matrix<double, 2, Eigen::Dynamic>& gain, double prior_variance,
-                                  Eigen::Matrix2d& fix_covariance_growth)
+                                  Eigen::MatrixXd& used_covariance)
 {
   RangeErrorStates e = current ? *current : RangeErrorStates{};
   e.idle.resize(e.anchors.size(), 0.0);
@@ -66,10 +66,9 @@ RangeErrorStates errorStatesOfFix(const RangeErrorStates* current, const std::ve
   for (Eigen::Index r = 0; r < k; ++r)
     used_rows.row(r) = e.covariance.row(index[static_cast<std::size_t>(r)]);
   e.position_cross = -gain * used_rows;
-  Eigen::MatrixXd used_block(k, k);
+  used_covariance.resize(k, k);
   for (Eigen::Index c = 0; c < k; ++c)
-    used_block.col(c) = used_rows.col(index[static_cast<std::size_t>(c)]);
-  fix_covariance_growth = gain * used_block * gain.transpose();
+    used_covariance.col(c) = used_rows.col(index[static_cast<std::size_t>(c)]);
   return e;
 }
 }  // namespace
@@ -142,15 +141,12 @@ std::optional<InitialFix> Initialiser::fix(const AnchorSet& anchors, const Pipel
   if (params.ekf.rangeErrorStates())
   {
     const auto gain = fixGain(positions, variances, fix.position, fix.covariance, params.ekf.tag_height);
-    Eigen::Matrix2d growth;
-    out.range_errors = errorStatesOfFix(states, used, gain, std::pow(params.ekf.range_error_sigma, 2), growth);
-    // The residuals' expected variance is the white part and what the states leave.
-    double persistent = 0.0;
-    for (std::size_t a : used)
-      persistent += out.range_errors->covariance.diagonal()[stateOf(&*out.range_errors, a)] / used.size();
+    Eigen::MatrixXd unknown;  // what the states do not know of the used ranges' errors
+    out.range_errors = errorStatesOfFix(states, used, gain, std::pow(params.ekf.range_error_sigma, 2), unknown);
+    // The residuals' expected variance is the white part and that.
     const double total_scale =
-        std::max(1.0, fix.rms_residual * fix.rms_residual / (params.static_variance + persistent));
-    out.covariance.topLeftCorner<2, 2>() = (fix.covariance + growth) * total_scale;
+        std::max(1.0, fix.rms_residual * fix.rms_residual / (params.static_variance + unknown.diagonal().mean()));
+    out.covariance.topLeftCorner<2, 2>() = (fix.covariance + gain * unknown * gain.transpose()) * total_scale;
   }
   out.covariance.bottomRightCorner<2, 2>() =
       Eigen::Matrix2d::Identity() * params.init_velocity_stddev * params.init_velocity_stddev;

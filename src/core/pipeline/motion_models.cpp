@@ -20,7 +20,6 @@ std::optional<OdometryIncrement> plausibleIncrement(const OdometryPose& from, co
     return u;
   return std::nullopt;
 }
-
 }  // namespace
 
 MotionModels::MotionModels(const EkfParams& ekf, const Eigen::Vector2d& tag_offset)

@@ -379,7 +379,8 @@ bool NoveltyPipeline::predictionLinearisable() const
   // With range error states the nominal variance is the white part only, and a range's
   // error is that and what its anchor's state does not know (per anchor, below).
   constexpr double kNinetyNinePercent = 3.035;  // sqrt(9.21)
-  const double noise = kNinetyNinePercent * std::sqrt(params_.nominalRangeVariance());
+  const double white_sd = std::sqrt(params_.nominalRangeVariance());
+  const double noise = kNinetyNinePercent * white_sd;
   // The variance across a line of sight is at most the position variance's trace: with it
   // the exact test (the full predicted covariance) runs only when the bound is not enough.
   const double trace = motion_.tagPositionVarianceTrace();
@@ -398,7 +399,7 @@ bool NoveltyPipeline::predictionLinearisable() const
     const double reach = 0.5 * trace / std::max((tag - anchors_[a].position).norm(), kMinLinearisationDistance);
     if (reach <= noise)
       continue;
-    const double range_noise = rangeNoise(a, noise / kNinetyNinePercent) * kNinetyNinePercent;
+    const double range_noise = kNinetyNinePercent * rangeNoise(a, white_sd);
     if (reach <= range_noise)
       continue;
     if (!P)
